@@ -1,0 +1,31 @@
+# Two set-up-and-go commands: `make run` and `make test` (each creates .venv if missing).
+PYTHON ?= python3.11
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+
+.PHONY: run test test-fast install clean
+
+$(STAMP): pyproject.toml constraints.txt
+	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "need $(PYTHON) on PATH"; exit 1; }
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install -q --upgrade pip
+	$(BIN)/pip install -q -c constraints.txt -e ".[test]"
+	touch $(STAMP)
+
+install: $(STAMP)
+
+## run the main job: pour the H0 = 50 mm bed of 10 mm x 10 mm cylinders, write run.h5 and figures
+run: $(STAMP)
+	$(BIN)/ibmdem run experiments/pour_h50.toml --out run.h5
+	$(BIN)/ibmdem plot run.h5 --out figures
+
+## run the test suite (slow validations included)
+test: $(STAMP)
+	$(BIN)/python -m pytest -q tests
+
+test-fast: $(STAMP)
+	$(BIN)/python -m pytest -q -m "not slow" tests
+
+clean:
+	rm -rf $(VENV) run.h5 figures

@@ -1,0 +1,98 @@
+"""Linear spring–dashpot contact with a tangential spring that keeps its history (seed eqs. 10–15).
+
+For one contacting sphere pair (or sphere–wall pair) with overlap δ > 0, unit normal n pointing from
+sphere *i* to its partner, and velocity of *i* relative to the partner at the contact point v:
+
+    f_n = -(k_n δ + η_n v_n) n,                      v_n = v·n  (> 0 approaching)
+    ξ  ← rot(ξ) + v_t Δt,  f_t = -k_t ξ - η_t v_t,   v_t = v - v_n n
+    |f_t| ≤ μ max(k_n δ + η_n v_n, 0)  (Coulomb, eq. 12; the spring is reset to the cap)
+    η = 2 γ sqrt(m* k / n_c),  γ = a / sqrt(1 + a²),  a = -ln(e)/π               (eqs. 13–15)
+
+``rot`` turns the stored tangential displacement into the current tangent plane keeping its length.
+m* is the effective mass of the two *bodies* (the body mass for a wall). ``n_c`` is the number of
+sphere pairs of the same two bodies in contact at this step ("shared damping"): n_c springs in
+parallel have stiffness n_c k, so dividing η by sqrt(n_c) keeps the damping ratio at γ and the
+restitution of a flat face-to-face impact at e, as for a single contact. With ``shared=False``
+every sphere pair gets the full η (the literal per-sphere model).
+
+Without tension clipping, the normal force may turn slightly attractive just before separation and
+the restitution measured at δ = 0 is exactly e (VALIDATION.md); with ``clip_tension`` the force is
+max(·, 0) and e rises as in the table there. Friction never acts under tension.
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax.numpy as jnp
+
+from .._types import Array, Float
+
+
+class ContactCoefficients(NamedTuple):
+    k_n: Float[Array, ""]
+    k_t: Float[Array, ""]
+    gamma: Float[Array, ""]   # damping ratio from the restitution coefficient
+    mu: Float[Array, ""]
+
+
+def damping_ratio(restitution):
+    """γ(e) = a/sqrt(1+a²), a = -ln(e)/π; e = 1 gives 0, e → 0 gives → 1 (critical)."""
+    e = jnp.clip(restitution, 1e-12, 1.0)
+    a = -jnp.log(e) / jnp.pi
+    return a / jnp.sqrt(1.0 + a * a)
+
+
+def safe_norm(v: Float[Array, "... 3"]) -> Float[Array, "..."]:
+    """|v| whose gradient is finite (zero) at v = 0."""
+    s = jnp.sum(v * v, axis=-1)
+    ok = s > 0
+    return jnp.where(ok, jnp.sqrt(jnp.where(ok, s, 1.0)), 0.0)
+
+
+def _rotate_into_plane(xi, n):
+    """Project ξ onto the plane ⟂ n and restore its length (the plane turned since last step)."""
+    old = safe_norm(xi)
+    proj = xi - jnp.sum(xi * n, -1, keepdims=True) * n
+    new = safe_norm(proj)
+    scale = jnp.where(new > 0, old / jnp.where(new > 0, new, 1.0), 0.0)
+    return proj * scale[..., None]
+
+
+def spring_dashpot(overlap: Float[Array, "p"], normal: Float[Array, "p 3"],
+                   v_rel: Float[Array, "p 3"], v_disp: Float[Array, "p 3"], shear: Float[Array, "p 3"],
+                   m_eff: Float[Array, "p"], n_share: Float[Array, "p"],
+                   active: Array, coef: ContactCoefficients, dt,
+                   clip_tension: bool = False):
+    """Force on sphere *i* of each pair and the updated tangential spring ξ.
+
+    ``v_rel`` is the relative contact velocity at the force's time level (used by the dashpots and
+    the sliding direction); ``v_disp`` the mid-step velocity that increments the tangential spring,
+    so that ξ(t+Δt) = ξ(t) + v_t(t+Δt/2) Δt is second-order accurate.
+
+    Inactive pairs return zero force and a zeroed spring (the history of a pair ends when the
+    spheres separate).
+    """
+    v_n = jnp.sum(v_rel * normal, -1)
+    v_t = v_rel - v_n[..., None] * normal
+    share = jnp.maximum(n_share, 1.0)
+    eta_n = 2.0 * coef.gamma * jnp.sqrt(m_eff * coef.k_n / share)
+    eta_t = 2.0 * coef.gamma * jnp.sqrt(m_eff * coef.k_t / share)
+    fn_mag = coef.k_n * overlap + eta_n * v_n
+    fn_pos = jnp.maximum(fn_mag, 0.0)
+    if clip_tension:
+        fn_mag = fn_pos
+    f_n = -fn_mag[..., None] * normal
+
+    v_disp_t = v_disp - jnp.sum(v_disp * normal, -1, keepdims=True) * normal
+    xi = _rotate_into_plane(shear, normal) + v_disp_t * dt
+    f_t = -coef.k_t * xi - eta_t[..., None] * v_t
+    ft_mag = safe_norm(f_t)
+    cap = coef.mu * fn_pos
+    slip = ft_mag > cap
+    ratio = jnp.where(slip, cap / jnp.where(slip, ft_mag, 1.0), 1.0)
+    f_t = f_t * ratio[..., None]
+    xi = jnp.where(slip[..., None], -(f_t + eta_t[..., None] * v_t) / coef.k_t, xi)
+
+    on = active[..., None]
+    return jnp.where(on, f_n + f_t, 0.0), jnp.where(on, xi, 0.0)
+

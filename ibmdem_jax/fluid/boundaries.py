@@ -1,0 +1,133 @@
+"""Ghost layers for the MAC fields: how each boundary kind continues a field past a face.
+
+Physics contract (per face kind, for velocity component d and axis a):
+
+* ``periodic``: the field wraps around.
+* ``wall`` (no-slip): normal velocity 0 on the face; tangential velocity equals the wall's
+  (``params.wall_velocity[a, side, d]``), imposed by the linear ghost ``u_g = 2 U_w - u_i``.
+* ``slip``: normal velocity 0; zero normal gradient of the tangential velocity (mirror ghost).
+* ``inlet`` (low side): normal velocity from the inlet profile; tangential velocity as a wall.
+* ``outlet`` (high side): zero normal gradient of every velocity component (ghost = last value),
+  and p = 0 on the face (pressure ghost ``p_g = -p_i``).
+
+Pressure is Neumann on walls and inlets (the normal velocity there is fixed, so the projection
+must not change it), Dirichlet p = 0 on the outlet. Ghosts are two layers deep (QUICK needs two
+upstream values); for a normal component (a == d) the first low ghost *is* the boundary face.
+"""
+from __future__ import annotations
+
+import jax.numpy as jnp
+import numpy as np
+from jax import lax
+
+from .containers import INLET, OUTLET, PERIODIC, SLIP, WALL, FluidParams, FluidStatic
+
+
+def _take(x, axis, start, stop):
+    return lax.slice_in_dim(x, start, stop, axis=axis)
+
+
+def _row(x, axis, i):
+    return lax.slice_in_dim(x, i, i + 1, axis=axis)
+
+
+def inlet_profile(static: FluidStatic, params: FluidParams, dtype) -> jnp.ndarray:
+    """Normal velocity on the inlet face, shape = cell shape with the inlet axis of size 1.
+
+    ``uniform``: inlet_velocity. ``parabolic``: inlet_velocity * prod 6 s (1 - s) over the
+    non-periodic transverse axes (s the normalised transverse coordinate; the mean is
+    inlet_velocity). ``jet``: jet_velocity inside the central box of relative width jet_width in
+    every transverse axis, inlet_velocity outside.
+    """
+    g = static.grid
+    ax = static.inlet_axis
+    shape = [1 if a == ax else n for a, n in enumerate(g.shape)]
+    prof = np.ones(shape)
+    inside = np.ones(shape, bool)
+    for a in range(g.ndim):
+        if a == ax:
+            continue
+        s = (np.arange(g.shape[a]) + 0.5) / g.shape[a]
+        bshape = [1] * g.ndim
+        bshape[a] = -1
+        s = s.reshape(bshape)
+        if static.inlet_profile == "parabolic" and not static.periodic(a):
+            prof = prof * 6.0 * s * (1.0 - s)
+        inside = inside & (np.abs(s - 0.5) < 0.5 * static.jet_width)
+    u_in = params.inlet_velocity.astype(dtype)
+    if static.inlet_profile == "jet":
+        return jnp.where(jnp.asarray(inside), params.jet_velocity.astype(dtype), u_in) * jnp.ones(shape, dtype)
+    return u_in * jnp.asarray(prof, dtype)
+
+
+def low_face_value(q, d: int, static: FluidStatic, params: FluidParams):
+    """Normal velocity u_d on the low boundary face of axis d (the implied index k = -1)."""
+    kind = static.bc[d][0]
+    n = q.shape[d]
+    if kind == PERIODIC:
+        return _row(q, d, n - 1)
+    if kind == INLET:
+        return inlet_profile(static, params, q.dtype) * jnp.ones_like(_row(q, d, 0))
+    return jnp.zeros_like(_row(q, d, 0))
+
+
+def fixed_face_index(static: FluidStatic, d: int) -> int | None:
+    """Index along d of the stored face of u_d fixed by a wall on the high side (else None)."""
+    return static.grid.shape[d] - 1 if static.bc[d][1] in (WALL, SLIP) else None
+
+
+def zero_fixed_faces(u, static: FluidStatic):
+    """Set the stored wall-normal velocities on high-side walls to zero (u: (ndim, *shape))."""
+    for d in range(static.ndim):
+        k = fixed_face_index(static, d)
+        if k is not None:
+            idx = [d] + [slice(None)] * static.ndim
+            idx[1 + d] = k
+            u = u.at[tuple(idx)].set(0.0)
+    return u
+
+
+def pad_velocity(q, d: int, a: int, static: FluidStatic, params: FluidParams, g: int = 2):
+    """u_d padded with ``g`` (1 or 2) ghost layers on both sides of axis a.
+
+    a == d (normal): padded index p <-> face k = p - g; the first low ghost is the boundary face.
+    a != d (tangential): padded index p <-> centre j = p - g.
+    """
+    lo, hi = static.bc[a]
+    n = q.shape[a]
+    r = lambda i: _row(q, a, i)
+    if lo == PERIODIC:
+        return jnp.concatenate([_take(q, a, n - g, n), q, _take(q, a, 0, g)], axis=a)
+    if a == d:
+        # low side: boundary face value, then an odd (wall) or linear (inlet) extension
+        b = low_face_value(q, d, static, params)
+        lo_pad = [2.0 * b - r(0), b] if g == 2 else [b]
+        # high side: a wall face is stored at n-1 (odd reflection about it); outlet: zero gradient
+        if hi == OUTLET:
+            hi_pad = [r(n - 1)] * g
+        else:
+            hi_pad = [-r(n - 2), -r(n - 3)][:g]
+    else:
+        def dirichlet_or_mirror(kind, side, inner):
+            if kind in (WALL, INLET):
+                w = params.wall_velocity[a, side, d].astype(q.dtype)
+                return [2.0 * w - x for x in inner]
+            if kind == SLIP:
+                return list(inner)
+            return [inner[0]] * len(inner)  # outlet: zero gradient
+        lo_pad = dirichlet_or_mirror(lo, 0, [r(1), r(0)][2 - g:])
+        hi_pad = dirichlet_or_mirror(hi, 1, [r(n - 1), r(n - 2)][:g])
+    return jnp.concatenate(lo_pad + [q] + hi_pad, axis=a)
+
+
+def pad_pressure_high(p, a: int, static: FluidStatic):
+    """p with one ghost layer on the high side of axis a (periodic wrap, Neumann, or p = 0 face)."""
+    n = p.shape[a]
+    lo, hi = static.bc[a]
+    if lo == PERIODIC:
+        ghost = _row(p, a, 0)
+    elif hi == OUTLET:
+        ghost = -_row(p, a, n - 1)
+    else:
+        ghost = _row(p, a, n - 1)
+    return jnp.concatenate([p, ghost], axis=a)
