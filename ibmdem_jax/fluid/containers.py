@@ -21,9 +21,9 @@ KINDS = (PERIODIC, WALL, SLIP, INLET, OUTLET)
 PROFILES = ("uniform", "parabolic", "jet")
 PRESSURE_SOLVERS = ("fast", "cg")
 
-# Explicit stability limits of AB2 with QUICK advection and central diffusion (von Neumann, 1-D
-# modes; see docs/gas.md): the advective CFL  dt * sum_a max|u_a| / h_a  and the viscous number
-# dt * nu * sum_a 1 / h_a^2.
+# Explicit stability limits of AB2 with QUICK advection and central diffusion (von Neumann; see
+# docs/gas.md), combined linearly: CFL / CFL_LIMIT + viscous number / VISCOUS_LIMIT <= 1, with the
+# CFL  dt * sum_a max|u_a| / h_a  and the viscous number  dt * nu * sum_a 1 / h_a^2.
 CFL_LIMIT = 0.5
 VISCOUS_LIMIT = 0.25
 
@@ -103,7 +103,8 @@ class FluidParams(NamedTuple):
     gravity: body acceleration (ndim,); inlet_velocity: mean normal inlet velocity (m/s);
     jet_velocity: jet velocity of the ``jet`` profile; wall_velocity: (ndim, 2, ndim) velocity of
     the face (axis, side) — only its tangential components act (a moving lid); cfl: advective CFL
-    number of the adaptive step; viscous_number: dt nu sum 1/h^2 of the adaptive step; dt: the fixed
+    number and viscous_number (dt nu sum 1/h^2) of the adaptive step, dt = 1 / (A / cfl + V /
+    viscous_number) (see ``timestep``); dt: the fixed
     step (``static.fixed_dt``); max_dt: cap on the adaptive step.
     """
 
@@ -120,7 +121,7 @@ class FluidParams(NamedTuple):
 
 
 def make_params(static: FluidStatic, *, nu, rho=1.0, gravity=None, inlet_velocity=0.0,
-                jet_velocity=0.0, wall_velocity=None, cfl=0.3, viscous_number=0.2, dt=0.0,
+                jet_velocity=0.0, wall_velocity=None, cfl=0.4, viscous_number=0.2, dt=0.0,
                 max_dt=np.inf, dtype=None) -> FluidParams:
     """Build ``FluidParams`` (float32 unless ``dtype`` or x64 says otherwise)."""
     nd = static.ndim
