@@ -20,11 +20,13 @@ import json
 import math
 import os
 import re
+import resource
 import shutil
 import statistics
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -184,6 +186,7 @@ thermo_modify   lost warn norm no flush yes
 # insertion step (counted in time to rest, not in the per-step figures)
 run 1
 print "@@INSERTED"
+write_dump all custom {initial} id mol type x y z radius
 
 variable armed equal 0
 label chunk
@@ -214,11 +217,18 @@ def _write_inputs(workdir: Path, p: dict) -> Path:
                header="x y z r (m): 21-sphere clump of a D = L cylinder (seed Fig. 3c)")
     deck = workdir / "in.pour"
     deck.write_text(_DECK.format(deck=deck.name, clump="clump21.multisphere",
-                                 final="final_atoms.dump", **p))
+                                 final="final_atoms.dump", initial="initial_atoms.dump", **p))
     return deck
 
 
-def _settled_height_mm(dump: Path, n_bodies: int) -> tuple[float, int, float]:
+def _stamped(stream, copy):
+    """Yield (monotonic time, line) as LIGGGHTS prints (thermo_modify flush yes + stdbuf -oL)."""
+    for line in stream:
+        copy.write(line)
+        yield time.monotonic(), line
+
+
+def _bed_height_mm(dump: Path) -> tuple[float, int, float]:
     """H = 2 x mean z of the body centres (mean of each body's 21 sphere centres, which is the
     centre of mass of the equal-sphere, centred clump), in mm; also bodies found and max z."""
     lines = dump.read_text().splitlines()
@@ -275,36 +285,49 @@ def run_pour(workdir, n_bodies: int = 155, dt: float = 5e-6, width: float = 0.15
     cmd = [exe, "-in", deck.name, "-log", "log.liggghts"]
     if shutil.which("stdbuf"):
         cmd = ["stdbuf", "-oL"] + cmd
+    ru0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t_launch = time.monotonic()
-    t_setup = t_inserted = t_rest = None
+    t_setup = t_inserted = None
     thermo, loops, tail = [], [], []
     version, status = None, "?"
     with open(workdir / "screen.txt", "w") as screen, subprocess.Popen(
             cmd, cwd=workdir, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
             bufsize=1) as proc:
-        for line in proc.stdout:
-            now = time.monotonic()
-            screen.write(line)
-            tail = (tail + [line])[-30:]
-            if now - t_launch > timeout_s:
-                proc.kill()
-                raise RuntimeError(f"LIGGGHTS exceeded timeout_s={timeout_s} s; see {workdir}")
-            if version is None and (m := _VERSION.search(line)):
-                version = m.group(1).strip()
-            elif t_setup is None and line.startswith("Setting up run"):
-                t_setup = now
-            elif m := _THERMO.match(line):
-                thermo.append((int(m.group(1)), int(m.group(2)), float(m.group(4)), now))
-            elif m := _LOOP.match(line):
-                loops.append((float(m.group(1)), int(m.group(2))))
-            elif line.startswith("@@INSERTED"):
-                t_inserted = now
-            elif line.startswith("@@REST"):
-                t_rest, status = now, "rest"
-            elif line.startswith("@@TMAX"):
-                status = "t_max"
+        killed = threading.Event()
+
+        def _kill():  # also fires if LIGGGHTS hangs without printing
+            killed.set()
+            proc.kill()
+
+        watchdog = threading.Timer(timeout_s, _kill)
+        watchdog.start()
+        try:
+            lines = list(_stamped(proc.stdout, screen))
+        finally:
+            watchdog.cancel()
         rc = proc.wait()
     t_end = time.monotonic()
+    ru1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu_s = (ru1.ru_utime - ru0.ru_utime) + (ru1.ru_stime - ru0.ru_stime)
+    if killed.is_set():
+        raise RuntimeError(f"LIGGGHTS killed after timeout_s={timeout_s} s; see {workdir}")
+    for now, line in lines:
+        tail = (tail + [line])[-30:]
+        if version is None and (m := _VERSION.search(line)):
+            version = m.group(1).strip()
+        elif t_setup is None and line.startswith("Setting up run"):
+            t_setup = now
+        elif m := _THERMO.match(line):
+            thermo.append((int(m.group(1)), int(m.group(2)), float(m.group(4)), now))
+        elif m := _LOOP.match(line):
+            loops.append((float(m.group(1)), int(m.group(2))))
+        elif line.startswith("@@INSERTED"):
+            t_inserted = now
+        elif line.startswith("@@REST"):
+            status = "rest"
+            break
+        elif line.startswith("@@TMAX"):
+            status = "t_max"
     if rc != 0 or not (workdir / "final_atoms.dump").exists():
         raise RuntimeError(f"LIGGGHTS failed (rc={rc}); last output:\n{''.join(tail)}")
 
@@ -315,18 +338,12 @@ def run_pour(workdir, n_bodies: int = 155, dt: float = 5e-6, width: float = 0.15
     chunk_loops = loops[1:]  # loops[0] is the 1-step insertion run
     per_step_us = [1e6 * t / n for t, n in chunk_loops if n > 0]
     n_steps = sum(n for _, n in loops)
-    # first chunk end (thermo line) at which the criterion held, and its wall stamp
+    # the deck stops at the end of the first chunk where the criterion held: its last thermo line
     rest_step = rest_stamp = None
-    if status == "rest":
-        armed = False
-        for step, _, vrms, stamp in thermo:
-            if step < 1:
-                continue
-            armed = armed or vrms > arm_factor * rest_vrms
-            if armed and vrms < rest_vrms:
-                rest_step, rest_stamp = step, stamp
-                break
-    h_mm, n_found, zmax = _settled_height_mm(workdir / "final_atoms.dump", n_bodies)
+    if status == "rest" and thermo:
+        rest_step, _, _, rest_stamp = thermo[-1]
+    h_mm, n_found, zmax = _bed_height_mm(workdir / "final_atoms.dump")
+    h0_mm, _, _ = _bed_height_mm(workdir / "initial_atoms.dump")
     n_spheres = n_bodies * SPHERES_PER_CLUMP
     step_us = statistics.median(per_step_us) if per_step_us else float("nan")
     loop_to_rest = None
@@ -359,8 +376,14 @@ def run_pour(workdir, n_bodies: int = 155, dt: float = 5e-6, width: float = 0.15
         "liggghts_sim_time_to_rest_s": rest_step * dt if rest_step is not None else None,
         "liggghts_settled_height_mm": h_mm,
         "liggghts_max_sphere_z_mm": 1e3 * zmax,
+        "liggghts_initial_height_mm": h0_mm,  # same definition, just after insertion
         "liggghts_insert_s": (t_inserted - t_setup) if t_inserted and t_setup else None,
         "liggghts_process_wall_s": t_end - t_launch,
+        # CPU seconds of the LIGGGHTS process; cpu/wall < 1 means it was starved by other load
+        "liggghts_process_cpu_s": cpu_s,
+        "liggghts_cpu_over_wall": cpu_s / (t_end - t_launch),
+        # load-insensitive cross-check: process CPU time / steps (includes start-up and insertion)
+        "liggghts_cpu_us_per_step": 1e6 * cpu_s / n_steps if n_steps else None,
         "check_every_steps": check_every,
         "rest_vrms": rest_vrms,
         "arm_vrms": arm_factor * rest_vrms,
