@@ -4,7 +4,7 @@ Physics contract: ``project(u_star, dt)`` returns ``(u, phi)`` with ``u = u_star
 and ``div_h u = 0`` at every cell to the round-off of the Poisson solve (fast path:
 ``max |div_h u| * h / U`` of order 1e-6 in float32 and 1e-14 in float64), where ``div_h`` is
 face -> centre and ``grad_h`` centre -> face. Normal velocities on walls and inlets are left
-unchanged (Neumann phi); the outlet face velocity is corrected with phi = 0 on the face, so the
+unchanged (Neumann phi; stored high-side wall faces are set to zero first); the outlet face velocity is corrected with phi = 0 on the face, so the
 outflow equals the inflow to round-off.
 
 Stencils (axis d; face k is the high face of cell k)::
@@ -46,6 +46,7 @@ def gradient_centre_to_face(phi, static: FluidStatic):
 
 def project(u_star, dt, static: FluidStatic, params: FluidParams, solve, phi0=None):
     """Project u_star onto div_h u = 0; returns (u, phi) with u = u_star - dt grad_h phi."""
+    u_star = zero_fixed_faces(u_star, static)
     rhs = divergence_face_to_centre(u_star, static, params) / dt
     if static.outlet_axis is None:
         rhs = rhs - jnp.mean(rhs)  # compatibility of the Neumann / periodic problem
