@@ -3,7 +3,7 @@
 Drives the Debian ``liggghts`` package (LIGGGHTS-PUBLIC 3.8.0), serially, on the same pour as the
 JAX code: the project's 21-sphere clump of a D = L = 10 mm cylinder with the true cylinder's mass and
 inertia, the seed's linear spring-dashpot contact with tangential history (k_n, k_t, absolute
-damping eta = 2 gamma sqrt(m* k_n), separate particle-particle and particle-wall friction), the
+damping eta = 2 gamma sqrt(m* k), separate particle-particle and particle-wall friction), the
 150 x 20 x 300 mm box (open top), all bodies inserted at once at rest, and the same rest criterion
 (rms body speed below ``rest_vrms``).  Self-contained: numpy and the standard library only.
 
@@ -102,14 +102,15 @@ def union_volume_mc(spheres: np.ndarray, n: int = 2_000_000, seed: int = 0) -> f
     return float(inside.mean() * np.prod(hi - lo))
 
 
-def damping_coefficients(k_n: float, e: float, mass: float) -> tuple[float, float]:
-    """(eta_pp, eta_pw) = 2 gamma sqrt(m* k_n), gamma = a/sqrt(1+a^2), a = -ln(e)/pi.
+def damping_coefficients(k: float, e: float, mass: float) -> tuple[float, float]:
+    """(eta_pp, eta_pw) = 2 gamma sqrt(m* k), gamma = a/sqrt(1+a^2), a = -ln(e)/pi.
 
-    m* = m/2 for two equal bodies, m* = m against a wall (seed eqs. 13-15, DESIGN.md).
+    m* = m/2 for two equal bodies, m* = m against a wall (seed eqs. 13-15, DESIGN.md).  Called with
+    k = k_n for the normal dashpot and k = k_t for the tangential one, as the JAX contact does.
     """
     a = -math.log(e) / math.pi
     gamma = a / math.sqrt(1.0 + a * a)
-    return (2.0 * gamma * math.sqrt(0.5 * mass * k_n), 2.0 * gamma * math.sqrt(mass * k_n))
+    return (2.0 * gamma * math.sqrt(0.5 * mass * k), 2.0 * gamma * math.sqrt(mass * k))
 
 
 def _cylinder(diameter: float, density: float) -> tuple[float, float, float]:
@@ -138,12 +139,13 @@ neighbor        {skin:g} bin
 neigh_modify    delay 0
 
 # atom type 1 = clump spheres, type 2 = walls.  Linear spring-dashpot, absolute damping (N s/m):
-# eta_pp = 2 gamma sqrt(m/2 k_n) = {eta_pp:.6g}, eta_pw = 2 gamma sqrt(m k_n) = {eta_pw:.6g}
-# (m = {mass:.6g} kg, e = {e:g}); the same eta in the tangential dashpot (seed eq. 11).
+# normal     eta_pp = 2 gamma sqrt(m/2 k_n) = {eta_pp:.6g}, eta_pw = 2 gamma sqrt(m k_n) = {eta_pw:.6g}
+# tangential eta_pp = 2 gamma sqrt(m/2 k_t) = {etat_pp:.6g}, eta_pw = 2 gamma sqrt(m k_t) = {etat_pw:.6g}
+# (m = {mass:.6g} kg, e = {e:g}, gamma = {gamma:.6g}), as in ibmdem_jax/dem/contact.py.
 fix kn all property/global kn peratomtypepair 2 {kn:.9g} {kn:.9g} {kn:.9g} {kn:.9g}
 fix kt all property/global kt peratomtypepair 2 {kt:.9g} {kt:.9g} {kt:.9g} {kt:.9g}
 fix gn all property/global gamman_abs peratomtypepair 2 {eta_pp:.9g} {eta_pw:.9g} {eta_pw:.9g} {eta_pw:.9g}
-fix gt all property/global gammat_abs peratomtypepair 2 {eta_pp:.9g} {eta_pw:.9g} {eta_pw:.9g} {eta_pw:.9g}
+fix gt all property/global gammat_abs peratomtypepair 2 {etat_pp:.9g} {etat_pw:.9g} {etat_pw:.9g} {etat_pw:.9g}
 fix cf all property/global coefficientFriction peratomtypepair 2 {mu_pp:g} {mu_pw:g} {mu_pw:g} {mu_pw:g}
 
 pair_style      gran model hooke/stiffness tangential history absolute_damping on
@@ -178,7 +180,7 @@ fix integr all multisphere
 compute tke all ke/multisphere
 variable vrms equal sqrt(2.0*c_tke/({n}*{mass:.9g}))
 variable isfast equal v_vrms>{arm_v:.9g}
-variable isrest equal v_vrms<{rest_v:.9g}
+variable isrest equal (v_vrms<{rest_v:.9g})&&(time>={tmin:.9g})
 thermo_style    custom step atoms c_tke v_vrms cpu
 thermo          0
 thermo_modify   lost warn norm no flush yes
@@ -249,13 +251,14 @@ def run_pour(workdir, n_bodies: int = 155, dt: float = 5e-6, width: float = 0.15
              mu_pp: float = 0.64, mu_pw: float = 0.34, density: float = 900.0,
              diameter: float = 0.010, seed: int = 32452843, timeout_s: float = 3600.0,
              check_every: int = 400, insert_z: tuple[float, float] = (0.005, 0.25),
-             arm_factor: float = 10.0, skin: float = 0.001,
+             arm_factor: float = 10.0, rest_min_time: float = 0.0, skin: float = 0.001,
              executable: str | None = None) -> dict:
     """Pour ``n_bodies`` clumps with LIGGGHTS until at rest (or ``t_max``) and return the figures.
 
     The rest criterion v_rms = sqrt(2 KE_trans/(N m)) < ``rest_vrms`` is checked every
     ``check_every`` steps, once the bed has been moving (v_rms > ``arm_factor`` x ``rest_vrms``;
-    the bodies start at rest, so the criterion trivially holds at t = 0).  Raises
+    the bodies start at rest, so the criterion trivially holds at t = 0) and simulated time has
+    reached ``rest_min_time`` (the JAX scenes' ``rest_min_time``; default 0).  Raises
     :class:`LiggghtsNotFound` if LIGGGHTS is absent, RuntimeError if the run fails or inserts
     fewer bodies than asked.
     """
@@ -270,16 +273,20 @@ def run_pour(workdir, n_bodies: int = 155, dt: float = 5e-6, width: float = 0.15
     v_union = float(np.sum(4.0 / 3.0 * math.pi * spheres[:, 3] ** 3))  # exact: spheres only touch
     v_cyl = math.pi * diameter ** 2 / 4 * diameter
     eta_pp, eta_pw = damping_coefficients(k_n, e, mass)
+    etat_pp, etat_pw = damping_coefficients(k_t, e, mass)
+    a = -math.log(e) / math.pi
     nsteps_max = int(math.ceil(t_max / dt))
     nchunks = max(1, int(math.ceil((nsteps_max - 1) / check_every)))
     margin = 0.001
     p = dict(n=n_bodies, D=diameter, D_mm=diameter * 1e3, dt=dt, W=width, Dp=depth,
              bx0=-margin, bx1=width + margin, by0=-margin, by1=depth + margin, bz0=-margin,
              bz1=height + margin, skin=skin, kn=k_n, kt=k_t, eta_pp=eta_pp, eta_pw=eta_pw,
+             etat_pp=etat_pp, etat_pw=etat_pw, gamma=a / math.sqrt(1 + a * a),
              mu_pp=mu_pp, mu_pw=mu_pw, e=e, mass=mass, Iax=i_ax, Itr=i_tr, density=density,
              rho_match=mass / v_union, seed_t=15485863, seed_d=15485867, seed_i=int(seed),
              iz0=insert_z[0], iz1=min(insert_z[1], height), every=int(check_every),
-             nchunks=nchunks, arm_v=arm_factor * rest_vrms, rest_v=rest_vrms)
+             nchunks=nchunks, arm_v=arm_factor * rest_vrms, rest_v=rest_vrms,
+             tmin=rest_min_time)
     deck = _write_inputs(workdir, p)
 
     cmd = [exe, "-in", deck.name, "-log", "log.liggghts"]
@@ -387,6 +394,7 @@ def run_pour(workdir, n_bodies: int = 155, dt: float = 5e-6, width: float = 0.15
         "check_every_steps": check_every,
         "rest_vrms": rest_vrms,
         "arm_vrms": arm_factor * rest_vrms,
+        "rest_min_time_s": rest_min_time,
         "mass_kg": mass,
         "inertia_axial_kgm2": i_ax,
         "inertia_transverse_kgm2": i_tr,
@@ -394,6 +402,8 @@ def run_pour(workdir, n_bodies: int = 155, dt: float = 5e-6, width: float = 0.15
         "union_over_cylinder_volume": v_union / v_cyl,
         "eta_pp": eta_pp,
         "eta_pw": eta_pw,
+        "eta_t_pp": etat_pp,
+        "eta_t_pw": etat_pw,
         "loadavg_1min_at_end": os.getloadavg()[0] if hasattr(os, "getloadavg") else None,
     }
 
@@ -404,6 +414,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--dt", type=float, default=5e-6, help="time step (s)")
     ap.add_argument("--tmax", type=float, default=1.5, help="max simulated time (s)")
     ap.add_argument("--rest-vrms", type=float, default=0.01, help="rest threshold (m/s)")
+    ap.add_argument("--rest-min-time", type=float, default=0.0,
+                    help="no rest before this simulated time (s)")
     ap.add_argument("--check-every", type=int, default=400, help="steps between rest checks")
     ap.add_argument("--seed", type=int, default=32452843, help="insertion seed (prime > 1e4)")
     ap.add_argument("--workdir", default=None, help="where the deck and logs go (default: tmp)")
@@ -414,7 +426,8 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     workdir = a.workdir or tempfile.mkdtemp(prefix="liggghts_pour_")
     res = run_pour(workdir, n_bodies=a.n, dt=a.dt, t_max=a.tmax, rest_vrms=a.rest_vrms,
-                   check_every=a.check_every, seed=a.seed, timeout_s=a.timeout)
+                   rest_min_time=a.rest_min_time, check_every=a.check_every, seed=a.seed,
+                   timeout_s=a.timeout)
     print(json.dumps(res, indent=2))
     return 0
 
