@@ -38,6 +38,7 @@ __all__ = [
     "skip_message",
     "clump_spheres",
     "damping_coefficients",
+    "union_volume_mc",
     "run_pour",
 ]
 
