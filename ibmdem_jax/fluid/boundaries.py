@@ -35,8 +35,8 @@ def inlet_profile(static: FluidStatic, params: FluidParams, dtype) -> jnp.ndarra
     """Normal velocity on the inlet face, shape = cell shape with the inlet axis of size 1.
 
     ``uniform``: inlet_velocity. ``parabolic``: inlet_velocity * prod 6 s (1 - s) over the
-    non-periodic transverse axes (s the normalised transverse coordinate; the mean is
-    inlet_velocity). ``jet``: jet_velocity inside the central box of relative width jet_width in
+    non-periodic transverse axes (s the normalised transverse coordinate), rescaled so that the
+    discrete mean over the face cells is exactly inlet_velocity. ``jet``: jet_velocity inside the central box of relative width jet_width in
     every transverse axis, inlet_velocity outside.
     """
     g = static.grid
@@ -52,7 +52,8 @@ def inlet_profile(static: FluidStatic, params: FluidParams, dtype) -> jnp.ndarra
         bshape[a] = -1
         s = s.reshape(bshape)
         if static.inlet_profile == "parabolic" and not static.periodic(a):
-            prof = prof * 6.0 * s * (1.0 - s)
+            shape_a = s * (1.0 - s)
+            prof = prof * shape_a / shape_a.mean()  # discrete mean exactly 1 (flux = U_in * area)
         inside = inside & (np.abs(s - 0.5) < 0.5 * static.jet_width)
     u_in = params.inlet_velocity.astype(dtype)
     if static.inlet_profile == "jet":
