@@ -21,7 +21,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 from jax import lax
 
-from .boundaries import low_face_value, pad_velocity
+from .boundaries import assemble, low_face_value, pad_velocity
 from .containers import PERIODIC, FluidParams, FluidStatic
 
 
@@ -41,7 +41,7 @@ def advecting_velocity_edge(u, d: int, a: int, static: FluidStatic, params: Flui
     position along d (the high neighbour along d comes from u_a's tangential ghost).
     """
     ua = u[a]
-    ua = jnp.concatenate([low_face_value(ua, a, static, params), ua], axis=a)
+    ua = assemble([low_face_value(ua, a, static, params)], ua, [], a)
     P = pad_velocity(ua, a, d, static, params, g=1)
     n = ua.shape[d]
     return 0.5 * (lax.slice_in_dim(P, 1, n + 1, axis=d) + lax.slice_in_dim(P, 2, n + 2, axis=d))
@@ -62,7 +62,8 @@ def advection_face(u, d: int, padded, static: FluidStatic, params: FluidParams):
             if not static.periodic(a):
                 mean = lambda i: 0.5 * (lax.slice_in_dim(P, i, i + 1, axis=a)
                                         + lax.slice_in_dim(P, i + 1, i + 2, axis=a))
-                qf = jnp.concatenate([mean(1), lax.slice_in_dim(qf, 1, n, axis=a), mean(n + 1)], axis=a)
+                qf = lax.dynamic_update_slice_in_dim(qf, mean(1).astype(qf.dtype), 0, axis=a)
+                qf = lax.dynamic_update_slice_in_dim(qf, mean(n + 1).astype(qf.dtype), n, axis=a)
         flux = velocity * qf
         out = out - (lax.slice_in_dim(flux, 1, n + 1, axis=a)
                      - lax.slice_in_dim(flux, 0, n, axis=a)) / static.grid.spacing[a]

@@ -31,6 +31,27 @@ def _row(x, axis, i):
     return lax.slice_in_dim(x, i, i + 1, axis=axis)
 
 
+def assemble(lo_rows, q, hi_rows, axis):
+    """``concatenate(lo_rows + [q] + hi_rows, axis)`` written as one pad plus in-place updates.
+
+    XLA:CPU emits concatenations along minor axes as branchy per-element loops (~6x slower than a
+    copy at 128^3); ``lax.pad`` + ``dynamic_update_slice`` vectorises."""
+    g_lo = sum(r.shape[axis] for r in lo_rows)
+    g_hi = sum(r.shape[axis] for r in hi_rows)
+    cfg = [(0, 0, 0)] * q.ndim
+    cfg[axis] = (g_lo, g_hi, 0)
+    P = lax.pad(q, jnp.zeros((), q.dtype), cfg)
+    at = 0
+    for r in lo_rows:
+        P = lax.dynamic_update_slice_in_dim(P, r.astype(q.dtype), at, axis=axis)
+        at += r.shape[axis]
+    at = g_lo + q.shape[axis]
+    for r in hi_rows:
+        P = lax.dynamic_update_slice_in_dim(P, r.astype(q.dtype), at, axis=axis)
+        at += r.shape[axis]
+    return P
+
+
 def inlet_profile(static: FluidStatic, params: FluidParams, dtype) -> jnp.ndarray:
     """Normal velocity on the inlet face, shape = cell shape with the inlet axis of size 1.
 
@@ -98,7 +119,7 @@ def pad_velocity(q, d: int, a: int, static: FluidStatic, params: FluidParams, g:
     n = q.shape[a]
     r = lambda i: _row(q, a, i)
     if lo == PERIODIC:
-        return jnp.concatenate([_take(q, a, n - g, n), q, _take(q, a, 0, g)], axis=a)
+        return assemble([_take(q, a, n - g, n)], q, [_take(q, a, 0, g)], a)
     if a == d:
         # low side: boundary face value, then an odd (wall) or linear (inlet) extension
         b = low_face_value(q, d, static, params)
@@ -118,7 +139,7 @@ def pad_velocity(q, d: int, a: int, static: FluidStatic, params: FluidParams, g:
             return [inner[0]] * len(inner)  # outlet: zero gradient
         lo_pad = dirichlet_or_mirror(lo, 0, [r(1), r(0)][2 - g:])
         hi_pad = dirichlet_or_mirror(hi, 1, [r(n - 1), r(n - 2)][:g])
-    return jnp.concatenate(lo_pad + [q] + hi_pad, axis=a)
+    return assemble(lo_pad, q, hi_pad, a)
 
 
 def pad_pressure_high(p, a: int, static: FluidStatic):
@@ -131,4 +152,4 @@ def pad_pressure_high(p, a: int, static: FluidStatic):
         ghost = -_row(p, a, n - 1)
     else:
         ghost = _row(p, a, n - 1)
-    return jnp.concatenate([p, ghost], axis=a)
+    return assemble([], p, [ghost], a)

@@ -17,7 +17,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 from jax import lax
 
-from .boundaries import low_face_value, pad_pressure_high, zero_fixed_faces
+from .boundaries import assemble, low_face_value, pad_pressure_high, zero_fixed_faces
 from .containers import FluidParams, FluidStatic
 
 
@@ -27,8 +27,7 @@ def divergence_face_to_centre(u, static: FluidStatic, params: FluidParams):
     for d in range(static.ndim):
         q = u[d]
         n = q.shape[d]
-        prev = jnp.concatenate([low_face_value(q, d, static, params),
-                                lax.slice_in_dim(q, 0, n - 1, axis=d)], axis=d)
+        prev = assemble([low_face_value(q, d, static, params)], lax.slice_in_dim(q, 0, n - 1, axis=d), [], d)
         out = out + (q - prev) / static.grid.spacing[d]
     return out
 

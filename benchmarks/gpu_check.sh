@@ -1,0 +1,13 @@
+#!/usr/bin/env bash
+# GPU check of the gas step (prepared; run it where a GPU and jax[cuda] are available).
+# Runs fluid-step on the fluidized-bed grid at d_p/h = 15 (225 x 30 x 450 = 3.04 M cells) and at
+# d_p/h = 6, plus the 128^3 periodic cube, without peers; a few minutes in all. Prints JSON lines
+# and a readable table; record the figures in the README's benchmark table with the device name.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+PY=${PYTHON:-.venv/bin/python}
+"$PY" -c "import jax; print('devices:', jax.devices())"
+"$PY" -c "import jax, sys; sys.exit(0 if jax.devices()[0].platform == 'gpu' else 1)" \
+  || echo "warning: no GPU visible to JAX; the figures below are CPU figures" >&2
+"$PY" benchmarks/fluid_step.py --grids bed15,bed6,n128 --no-peers --inner 10 --reps 5 --json
+"$PY" benchmarks/fluid_step.py --grids bed15 --no-peers --inner 10 --reps 5
