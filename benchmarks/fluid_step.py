@@ -33,6 +33,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from ibmdem_jax.fluid import (FluidStatic, divergence_face_to_centre, gradient_centre_to_face,  # noqa: E402
                               init_state, make_fluid_step, make_params, make_poisson_solver)
 from ibmdem_jax.fluid.solver import advection_tendency, diffusion_tendency  # noqa: E402
+from ibmdem_jax.fluid.timestep import time_step  # noqa: E402
 from ibmdem_jax.grid import Grid  # noqa: E402
 
 PER = ("periodic", "periodic")
@@ -89,7 +90,8 @@ def bench_ours(name: str, inner: int, reps: int, breakdown: bool = True) -> dict
     compile_s = time.perf_counter() - t0
     _, t = timed(run, state, p, reps=reps)
     out = {"step_ms": 1e3 * t / inner, "compile_s": compile_s, "cells": st.grid.n_cells,
-           "mcups": st.grid.n_cells / (t / inner) / 1e6, "shape": st.grid.shape}
+           "mcups": st.grid.n_cells / (t / inner) / 1e6, "shape": st.grid.shape,
+           "dt": float(time_step(state.u, st, p))}
     if breakdown:
         u = jax.block_until_ready(run(state, p)).u
         solve = make_poisson_solver(st)
@@ -166,6 +168,9 @@ def bench_jaxcfd(n: int, solver: str, inner: int, reps: int):
     return 1e3 * t / inner
 
 
+ICOFOAM_DT = 5e-4  # the peer's step (Courant 0.32 at 64^3, lid 1 m/s, 0.1 m box)
+
+
 def bench_icofoam(n: int, steps: int):
     here = os.path.dirname(os.path.abspath(__file__))
     sys.path.insert(0, here)
@@ -173,7 +178,7 @@ def bench_icofoam(n: int, steps: int):
     if not icofoam_cavity.available():
         return "OpenFOAM icoFoam not found on PATH (Debian: apt-get install openfoam)"
     try:
-        return 1e3 * icofoam_cavity.seconds_per_step(n, steps)["s_per_step"]
+        return 1e3 * icofoam_cavity.seconds_per_step(n, steps, dt=ICOFOAM_DT)["s_per_step"]
     except Exception as exc:  # noqa: BLE001
         return f"icoFoam run failed: {exc}"
 
@@ -253,6 +258,11 @@ def main(argv=None):
             else:
                 m("icofoam_step_ms_n64", r, "ms")
                 m("speedup_vs_icofoam_n64", r / ours["walls64"]["step_ms"], "x")
+                # icoFoam is implicit in diffusion (dt = 5e-4 s here); our explicit step is limited by
+                # the viscous number at this low cell Reynolds number, so also compare per simulated second
+                m("dt_walls64", ours["walls64"]["dt"], "s")
+                m("speedup_vs_icofoam_n64_per_simulated_time",
+                  (r / ICOFOAM_DT) / (ours["walls64"]["step_ms"] / ours["walls64"]["dt"]), "x")
                 one = one_thread_step_ms("walls64", a.inner, a.reps)
                 if isinstance(one, str):
                     notes.append(one)
