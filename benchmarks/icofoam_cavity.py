@@ -84,7 +84,25 @@ def seconds_per_step(n: int = 64, steps: int = 5, dt: float = 5e-4, solver: str 
             "cells": n ** 3, "solver": solver}
 
 
+def main(argv=None):
+    import json
+    import time
+    args = [a for a in (sys.argv[1:] if argv is None else argv) if not a.startswith("--")]
+    as_json = "--json" in (sys.argv[1:] if argv is None else argv)
+    n = int(args[0]) if args else 64
+    steps = int(args[1]) if len(args) > 1 else 5
+    if not available():
+        print("skipped: OpenFOAM icoFoam not found on PATH (Debian: apt-get install openfoam)", file=sys.stderr)
+        return
+    t0 = time.perf_counter()
+    r = seconds_per_step(n, steps)
+    if as_json:
+        print(json.dumps({"case": "icofoam-cavity", "device": "cpu:1 core (OpenFOAM)",
+                          "runtime_s": round(time.perf_counter() - t0, 2),
+                          "metrics": {f"icofoam_step_ms_n{n}": {"value": 1e3 * r["s_per_step"], "unit": "ms"}}}))
+    else:
+        print(r)
+
+
 if __name__ == "__main__":
-    n = int(sys.argv[1]) if len(sys.argv) > 1 else 64
-    steps = int(sys.argv[2]) if len(sys.argv) > 2 else 5
-    print(seconds_per_step(n, steps))
+    main()
