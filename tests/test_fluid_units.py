@@ -150,7 +150,7 @@ def test_wall_layers_grow_from_uniform_inlet():
     ds = m["delta_star"]
     nx = st.grid.shape[0]
     assert ds[0] < 0.08 and np.all(np.diff(ds[: nx // 4]) > 0)
-    # fully developed plane Poiseuille: delta* = H/6 per wall (total 1/3 of the width... per wall H/6)
+    # fully developed plane Poiseuille, u/u_c = 4 s (1 - s): displacement thickness H/6 per wall
     assert ds[int(0.85 * nx)] == pytest.approx(1.0 / 6.0, rel=0.03)
     u = np.asarray(state.u[0])
     assert np.all(u[:, 0] > 0) and np.all(u[:, -1] > 0)  # positive shear at both walls
@@ -170,3 +170,16 @@ def test_sample_velocity_and_grid_positions():
     st = FluidStatic(g, (PER, WALLS))
     u = sample_velocity(st, lambda x, y: (x + 0 * y, 10 * y + 0 * x))
     assert u[0, 0, 0] == pytest.approx(0.25) and u[1, 0, 0] == pytest.approx(2.5)
+
+
+def test_cg_fallback_step_matches_fast_step():
+    """The Krylov path gives the same flow as the exact fast path (bed layout, 20 steps)."""
+    grid = Grid((8, 6, 12), (0.1, 0.1, 0.1))
+    bc = (WALLS, WALLS, ("inlet", "outlet"))
+    out = []
+    for solver in ("fast", "cg"):
+        st = FluidStatic(grid, bc, pressure_solver=solver, cg_tol=1e-7, inlet_profile="jet", jet_width=0.5)
+        p = make_params(st, nu=2e-3, inlet_velocity=0.5, jet_velocity=2.0, gravity=(0, 0, -9.81))
+        out.append(simulate(make_fluid_step(st), init_state(st), p, 20, static=st))
+    np.testing.assert_allclose(out[1].u, out[0].u, atol=2e-5)
+    np.testing.assert_allclose(out[1].p, out[0].p, rtol=1e-4, atol=1e-4 * float(jnp.abs(out[0].p).max()))

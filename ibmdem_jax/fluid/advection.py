@@ -22,7 +22,7 @@ import jax.numpy as jnp
 from jax import lax
 
 from .boundaries import assemble, low_face_value, pad_velocity
-from .containers import PERIODIC, FluidParams, FluidStatic
+from .containers import FluidParams, FluidStatic
 
 
 def quick_face(P, a: int, n: int, velocity):
@@ -69,5 +69,3 @@ def advection_face(u, d: int, padded, static: FluidStatic, params: FluidParams):
                      - lax.slice_in_dim(flux, 0, n, axis=a)) / static.grid.spacing[a]
     return out
 
-
-__all__ = ["quick_face", "advecting_velocity_edge", "advection_face", "PERIODIC"]

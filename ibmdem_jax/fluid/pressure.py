@@ -165,7 +165,7 @@ def make_fast_solver(static: FluidStatic):
     nd = static.ndim
     shape = static.grid.shape
 
-    def eig_arrays(dtype):
+    def eig_arrays():
         lam = np.zeros([1] * nd)
         for a in range(nd):
             if a == tri:
@@ -189,7 +189,7 @@ def make_fast_solver(static: FluidStatic):
             x = dct2(x, a)
         if periodic:
             x = jnp.fft.rfftn(x, axes=periodic)
-        lam_np = eig_arrays(dtype)
+        lam_np = eig_arrays()
         if tri is None:
             singular = lam_np == 0.0
             lam = jnp.asarray(np.where(singular, 1.0, lam_np), dtype)

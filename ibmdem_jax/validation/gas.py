@@ -101,7 +101,8 @@ def channel_poiseuille(ny: int = 32, dtype=jnp.float32):
 
 
 def duct_exact(y, z, a, b, G, nu, terms=41):
-    """Fully developed square/rectangular duct flow (-a<y<a, -b<z<b), body force G (White, eq. 3-48)."""
+    """Fully developed rectangular-duct flow (-a<y<a, -b<z<b) driven by body force G: the classical
+    Fourier-series solution (e.g. White, Viscous Fluid Flow, sec. 3-3)."""
     s = 0.0
     for i in range(1, 2 * terms, 2):
         s = s + (-1) ** ((i - 1) // 2) * (1 - np.cosh(i * np.pi * z / (2 * a)) / np.cosh(i * np.pi * b / (2 * a))) \
