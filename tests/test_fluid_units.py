@@ -183,3 +183,27 @@ def test_cg_fallback_step_matches_fast_step():
         out.append(simulate(make_fluid_step(st), init_state(st), p, 20, static=st))
     np.testing.assert_allclose(out[1].u, out[0].u, atol=2e-5)
     np.testing.assert_allclose(out[1].p, out[0].p, rtol=1e-4, atol=1e-4 * float(jnp.abs(out[0].p).max()))
+
+
+def test_gradients_wrt_lid_velocity_and_external_force():
+    """Boundary values and the IBM force hook are differentiable: grad vs central differences (x64)."""
+    with jax.enable_x64(True):
+        st = FluidStatic(Grid((12, 12), (1 / 12, 1 / 12)), (WALLS, WALLS), fixed_dt=True)
+        step = make_fluid_step(st)
+        shape = (2, 12, 12)
+        pattern = jnp.asarray(np.random.default_rng(3).standard_normal(shape))
+
+        @jax.jit
+        def ke(lid, amp):
+            wv = jnp.zeros((2, 2, 2)).at[1, 1, 0].set(lid)
+            p = make_params(st, nu=0.01, dt=0.004)._replace(wall_velocity=wv)
+            s = jax.lax.fori_loop(0, 8, lambda i, s: step(s, p, amp * pattern), init_state(st))
+            return jnp.sum(s.u ** 2)
+
+        g_lid, g_amp = jax.grad(ke, argnums=(0, 1))(1.0, 0.5)
+        eps = 1e-6
+        fd_lid = (ke(1.0 + eps, 0.5) - ke(1.0 - eps, 0.5)) / (2 * eps)
+        fd_amp = (ke(1.0, 0.5 + eps) - ke(1.0, 0.5 - eps)) / (2 * eps)
+        assert float(g_lid) == pytest.approx(float(fd_lid), rel=1e-6)
+        assert float(g_amp) == pytest.approx(float(fd_amp), rel=1e-6)
+        assert abs(float(g_lid)) > 1e-3 and abs(float(g_amp)) > 1e-3
