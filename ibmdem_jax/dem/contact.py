@@ -23,9 +23,11 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
 
 from .._types import Array, Float
+from .vec3 import V3
 
 
 class ContactCoefficients(NamedTuple):
@@ -42,38 +44,32 @@ def damping_ratio(restitution):
     return a / jnp.sqrt(1.0 + a * a)
 
 
-def safe_norm(v: Float[Array, "... 3"]) -> Float[Array, "..."]:
-    """|v| whose gradient is finite (zero) at v = 0."""
-    s = jnp.sum(v * v, axis=-1)
+def safe_norm(v, axis: int = -1):
+    """|v| along ``axis`` whose gradient is finite (zero) at v = 0."""
+    s = jnp.sum(v * v, axis=axis)
     ok = s > 0
     return jnp.where(ok, jnp.sqrt(jnp.where(ok, s, 1.0)), 0.0)
 
 
-def _rotate_into_plane(xi, n):
+def _rotate_into_plane(xi: V3, n: V3) -> V3:
     """Project ξ onto the plane ⟂ n and restore its length (the plane turned since last step)."""
-    old = safe_norm(xi)
-    proj = xi - jnp.sum(xi * n, -1, keepdims=True) * n
-    new = safe_norm(proj)
-    scale = jnp.where(new > 0, old / jnp.where(new > 0, new, 1.0), 0.0)
-    return proj * scale[..., None]
+    old = xi.norm()
+    proj = xi - n * xi.dot(n)
+    new = proj.norm()
+    return proj * jnp.where(new > 0, old / jnp.where(new > 0, new, 1.0), 0.0)
 
 
-def spring_dashpot(overlap: Float[Array, "p"], normal: Float[Array, "p 3"],
-                   v_rel: Float[Array, "p 3"], v_disp: Float[Array, "p 3"], shear: Float[Array, "p 3"],
-                   m_eff: Float[Array, "p"], n_share: Float[Array, "p"],
-                   active: Array, coef: ContactCoefficients, dt,
-                   clip_tension: bool = False):
-    """Force on sphere *i* of each pair and the updated tangential spring ξ.
+def spring_dashpot(overlap, normal: V3, v_rel: V3, v_disp: V3, shear: V3, m_eff, n_share, active,
+                   coef: ContactCoefficients, dt, clip_tension: bool = False):
+    """Force on sphere *i* of each pair and the updated tangential spring ξ (both :class:`V3`).
 
     ``v_rel`` is the relative contact velocity at the force's time level (used by the dashpots and
     the sliding direction); ``v_disp`` the mid-step velocity that increments the tangential spring,
-    so that ξ(t+Δt) = ξ(t) + v_t(t+Δt/2) Δt is second-order accurate.
-
-    Inactive pairs return zero force and a zeroed spring (the history of a pair ends when the
-    spheres separate).
+    so that ξ(t+Δt) = ξ(t) + v_t(t+Δt/2) Δt is second-order accurate. Inactive pairs return zero
+    force and a zeroed spring (the history of a pair ends when the spheres separate).
     """
-    v_n = jnp.sum(v_rel * normal, -1)
-    v_t = v_rel - v_n[..., None] * normal
+    v_n = v_rel.dot(normal)
+    v_t = v_rel - normal * v_n
     share = jnp.maximum(n_share, 1.0)
     eta_n = 2.0 * coef.gamma * jnp.sqrt(m_eff * coef.k_n / share)
     eta_t = 2.0 * coef.gamma * jnp.sqrt(m_eff * coef.k_t / share)
@@ -81,18 +77,14 @@ def spring_dashpot(overlap: Float[Array, "p"], normal: Float[Array, "p 3"],
     fn_pos = jnp.maximum(fn_mag, 0.0)
     if clip_tension:
         fn_mag = fn_pos
-    f_n = -fn_mag[..., None] * normal
+    f_n = normal * (-fn_mag)
 
-    v_disp_t = v_disp - jnp.sum(v_disp * normal, -1, keepdims=True) * normal
+    v_disp_t = v_disp - normal * v_disp.dot(normal)
     xi = _rotate_into_plane(shear, normal) + v_disp_t * dt
-    f_t = -coef.k_t * xi - eta_t[..., None] * v_t
-    ft_mag = safe_norm(f_t)
+    f_t = xi * (-coef.k_t) - v_t * eta_t
+    ft_mag = f_t.norm()
     cap = coef.mu * fn_pos
     slip = ft_mag > cap
-    ratio = jnp.where(slip, cap / jnp.where(slip, ft_mag, 1.0), 1.0)
-    f_t = f_t * ratio[..., None]
-    xi = jnp.where(slip[..., None], -(f_t + eta_t[..., None] * v_t) / coef.k_t, xi)
-
-    on = active[..., None]
-    return jnp.where(on, f_n + f_t, 0.0), jnp.where(on, xi, 0.0)
-
+    f_t = f_t * jnp.where(slip, cap / jnp.where(slip, ft_mag, 1.0), 1.0)
+    xi = V3.where(slip, (f_t + v_t * eta_t) * (-1.0 / coef.k_t), xi)
+    return V3.where(active, f_n + f_t, 0.0), V3.where(active, xi, 0.0)

@@ -8,6 +8,7 @@ gravity + contacts (+ optional external loads, the hook for the fluid coupling).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from typing import Any, NamedTuple, Optional
 
@@ -19,11 +20,11 @@ from .. import errors
 from .._types import Array, Float, Int
 from . import quaternion as quat
 from . import rigid_body
-from .contact import ContactCoefficients, damping_ratio, safe_norm, spring_dashpot
-from .neighbours import (all_pairs, body_pair_segments, clip_into_box, did_rebuild,
-                         make_neighbour_fn, remap_history)
+from .contact import ContactCoefficients, damping_ratio, spring_dashpot
+from .vec3 import V3
+from .neighbours import (all_pairs, all_sphere_walls, body_pair_segments, body_wall_segments,
+                         clip_into_box, did_rebuild, make_neighbour_fn, remap_history, wall_candidates)
 from .shapes import Shape
-from .walls import Wall, wall_arrays, wall_overlap
 
 PAIR_MODES = ("neighbour_list", "all")
 
@@ -85,9 +86,11 @@ class DemState(NamedTuple):
     torque: Float[Array, "n 3"]
     contact_force: Float[Array, "n 3"]
     pair_idx: Int[Array, "2 p"]              # sphere pairs (padding = n_spheres)
-    pair_shear: Float[Array, "p 3"]          # tangential spring per pair slot
+    pair_shear: V3                           # tangential spring per pair slot, components (p,)
     pair_segment: Int[Array, "p"]            # body-pair id per slot
-    wall_shear: Float[Array, "n s w 3"]
+    wall_idx: Int[Array, "2 c"]              # (sphere, wall) candidates (padding sphere = n_spheres)
+    wall_shear: V3                           # tangential spring per candidate slot, components (c,)
+    wall_segment: Int[Array, "c"]            # body–wall id per slot
     nbrs: Any                                # jax_md NeighborList or None
     time: Float[Array, ""]
     step: Int[Array, ""]
@@ -121,116 +124,159 @@ def _mass_props(static: DemStatic, params: DemParams):
 
 
 def _sphere_frame(static: DemStatic, position, orientation):
-    """World centres (N·S, 3) and arms from the body centre (N·S, 3) of the contact spheres."""
+    """World centres and arms (from the body centre) of the contact spheres as :class:`V3` of
+    (N·S,) components; sphere k belongs to body k // S."""
     off = jnp.asarray(np.asarray(static.shape.offsets), jnp.float32)
     R = quat.to_matrix(orientation)
-    arms = jnp.einsum("nij,sj->nsi", R, off)
-    xs = position[:, None, :] + arms
-    return xs.reshape(-1, 3), arms.reshape(-1, 3)
+    arms = jnp.einsum("nkj,sj->kns", R, off).reshape(3, static.n_spheres)
+    arms = V3.of(arms)
+    n, S = static.n_bodies, static.shape.n_spheres
+    centre = V3.of(position, axis=1).map(lambda c: jnp.broadcast_to(c[:, None], (n, S)).reshape(-1))
+    return centre + arms, arms
 
 
 def _loads(static: DemStatic, params: DemParams, position, orientation, velocity, omega,
-           pair_idx, pair_shear, pair_segment, wall_shear, error, velocity_mid=None, omega_mid=None):
-    """Contact forces/torques per body and the updated histories.
+           pair_idx, pair_shear, pair_segment, wall_idx, wall_shear, wall_segment, error,
+           velocity_mid=None, omega_mid=None):
+    """Contact forces/torques per body (N, 3) and the updated histories.
 
     ``velocity``/``omega`` are the body velocities at the force's time level (dashpots);
     ``velocity_mid``/``omega_mid`` the mid-step ones that increment the tangential springs
-    (default: the same).
+    (default: the same). Histories are :class:`V3` of 1-D arrays: per pair slot, and per wall
+    per sphere.
     """
     if velocity_mid is None:
         velocity_mid, omega_mid = velocity, omega
     S, N = static.shape.n_spheres, static.n_bodies
     NS = N * S
-    radii = jnp.tile(jnp.asarray(static.shape.radii, jnp.float32), N)
+    uniform = len(set(static.shape.radii)) == 1
+    r_tmpl = jnp.asarray(static.shape.radii, jnp.float32)
+    radii = jnp.tile(r_tmpl, N)
     m, _ = _mass_props(static, params)
     dt = params.dt
     gamma = damping_ratio(params.restitution)
     xs, arms = _sphere_frame(static, position, orientation)
+    X = V3.of(position, axis=1)
+    v, w = V3.of(velocity, axis=1), V3.of(omega, axis=1)
+    vm, wm = V3.of(velocity_mid, axis=1), V3.of(omega_mid, axis=1)
 
     # ---- sphere–sphere
     i, j = pair_idx[0], pair_idx[1]
     valid = i < NS
     ic, jc = jnp.minimum(i, NS - 1), jnp.minimum(j, NS - 1)
     bi, bj = ic // S, jc // S
-    d = xs[jc] - xs[ic]
-    dist = safe_norm(d)
-    normal = d / jnp.where(dist > 0, dist, 1.0)[:, None]
-    ri, rj = radii[ic], radii[jc]
+    x_i = xs.take(ic)
+    d = xs.take(jc) - x_i
+    dist = d.norm()
+    normal = d / jnp.where(dist > 0, dist, 1.0)
+    if uniform:   # a constant: no per-element modulo in the fused kernels
+        ri = rj = static.shape.radii[0]
+    else:
+        ri, rj = radii[ic], radii[jc]
     overlap = ri + rj - dist
     active = valid & (overlap > 0)
-    contact_point = xs[ic] + normal * (ri - 0.5 * overlap)[:, None]
-    lever_i = contact_point - position[bi]
-    lever_j = contact_point - position[bj]
+    contact_point = x_i + normal * (ri - 0.5 * overlap)
+    lever_i = contact_point - X.take(bi)
+    lever_j = contact_point - X.take(bj)
+
     def contact_velocity(v, w):
-        return (v[bi] + jnp.cross(w[bi], lever_i)) - (v[bj] + jnp.cross(w[bj], lever_j))
-    v_rel = contact_velocity(velocity, omega)
-    v_mid = contact_velocity(velocity_mid, omega_mid)
+        return (v.take(bi) + w.take(bi).cross(lever_i)) - (v.take(bj) + w.take(bj).cross(lever_j))
     if static.shared_damping:
         counts = jnp.zeros(pair_segment.shape, jnp.float32).at[pair_segment].add(active.astype(jnp.float32))
         n_share = counts[pair_segment]
     else:
         n_share = jnp.ones_like(overlap)
     coef = ContactCoefficients(params.k_n, params.k_t, gamma, params.friction_pp)
-    m_eff = jnp.full_like(overlap, 0.5 * m)
-    f_pair, pair_shear = spring_dashpot(overlap, normal, v_rel, v_mid, pair_shear, m_eff, n_share,
-                                        active, coef, dt, static.clip_tension)
-    seg_i = jnp.where(valid, bi, N)
-    seg_j = jnp.where(valid, bj, N)
-    force = jnp.zeros((N + 1, 3), jnp.float32).at[seg_i].add(f_pair).at[seg_j].add(-f_pair)
-    torque = (jnp.zeros((N + 1, 3), jnp.float32).at[seg_i].add(jnp.cross(lever_i, f_pair))
-              .at[seg_j].add(-jnp.cross(lever_j, f_pair)))
-    force, torque = force[:N], torque[:N]
+    f_pair, pair_shear = spring_dashpot(overlap, normal, contact_velocity(v, w), contact_velocity(vm, wm),
+                                        pair_shear, 0.5 * m, n_share, active, coef, dt, static.clip_tension)
+    seg_i, seg_j = jnp.where(valid, bi, N), jnp.where(valid, bj, N)
+    t_i, t_j = lever_i.cross(f_pair), lever_j.cross(f_pair)
+
+    # every load reaches the bodies through 1-D scatter-adds (XLA keeps them separate kernels;
+    # reductions fused into a final stack would run as slow scalar code on CPU)
+    f_parts = [(seg_i, f_pair), (seg_j, -f_pair)]
+    t_parts = [(seg_i, t_i), (seg_j, -t_j)]
     deepest = jnp.max(jnp.where(active, overlap / jnp.minimum(ri, rj), 0.0), initial=0.0)
 
-    # ---- sphere–wall
+    # ---- sphere–wall: the candidate (sphere, wall) slots, same kernel as the pairs
     if static.walls:
-        W = len(static.walls)
-        points, normals = wall_arrays(static.walls)
-        ov = wall_overlap(xs, radii, points, normals)                # (NS, W)
-        act = ov > 0
-        n_c = -normals[None, :, :] * jnp.ones((NS, 1, 1))            # sphere → wall
-        lever = arms[:, None, :] + n_c * (radii[:, None] - 0.5 * ov)[..., None]
-        def sphere_velocity(v, w):
-            vb = jnp.repeat(v, S, axis=0)[:, None, :]
-            wb = jnp.repeat(w, S, axis=0)[:, None, :]
-            return vb + jnp.cross(wb, lever)
-        v_sph = sphere_velocity(velocity, omega)
-        v_sph_mid = sphere_velocity(velocity_mid, omega_mid)
+        sw, wi = wall_idx[0], wall_idx[1]
+        valid_w = sw < NS
+        swc = jnp.minimum(sw, NS - 1)
+        bw = swc // S
+        points = jnp.asarray(np.asarray([wl.point for wl in static.walls], np.float32))
+        normals = jnp.asarray(np.asarray([wl.normal for wl in static.walls], np.float32))
+        P_w, N_w = V3.of(points[wi], axis=1), V3.of(normals[wi], axis=1)
+        r_w = static.shape.radii[0] if uniform else radii[swc]
+        x_s = xs.take(swc)
+        ov = r_w - (x_s - P_w).dot(N_w)
+        act = valid_w & (ov > 0)
+        n_c = -N_w                                              # sphere → wall
+        lever = arms.take(swc) + n_c * (r_w - 0.5 * ov)
         if static.shared_damping:
-            n_share = jnp.sum(act.reshape(N, S, W), axis=1, keepdims=True) * jnp.ones((1, S, 1))
-            n_share = n_share.reshape(NS, W).astype(jnp.float32)
+            cnt = jnp.zeros(wall_segment.shape, jnp.float32).at[wall_segment].add(act.astype(jnp.float32))
+            n_share_w = cnt[wall_segment]
         else:
-            n_share = jnp.ones_like(ov)
+            n_share_w = jnp.ones_like(ov)
         coef_w = ContactCoefficients(params.k_n, params.k_t, gamma, params.friction_pw)
-        f_w, ws = spring_dashpot(ov.reshape(-1), n_c.reshape(-1, 3), v_sph.reshape(-1, 3),
-                                 v_sph_mid.reshape(-1, 3), wall_shear.reshape(-1, 3), jnp.full((NS * W,), m), n_share.reshape(-1),
-                                 act.reshape(-1), coef_w, dt, static.clip_tension)
-        f_w = f_w.reshape(NS, W, 3)
-        wall_shear = ws.reshape(wall_shear.shape)
-        force = force + jnp.sum(f_w.reshape(N, S * W, 3), axis=1)
-        torque = torque + jnp.sum(jnp.cross(lever, f_w).reshape(N, S * W, 3), axis=1)
-        deepest = jnp.maximum(deepest, jnp.max(jnp.where(act, ov / radii[:, None], 0.0), initial=0.0))
+        f_w, wall_shear = spring_dashpot(ov, n_c, v.take(bw) + w.take(bw).cross(lever),
+                                         vm.take(bw) + wm.take(bw).cross(lever), wall_shear, m,
+                                         n_share_w, act, coef_w, dt, static.clip_tension)
+        seg_w = jnp.where(valid_w, bw, N)
+        f_parts.append((seg_w, f_w))
+        t_parts.append((seg_w, lever.cross(f_w)))
+        deepest = jnp.maximum(deepest, jnp.max(jnp.where(act, ov / r_w, 0.0), initial=0.0))
 
     error = errors.raise_flag(error, deepest > static.max_overlap_fraction, errors.Flag.OVERLAP_TOO_DEEP)
-    return force, torque, pair_shear, wall_shear, error
+    def accumulate(parts):
+        out = []
+        for c in range(3):
+            acc = jnp.zeros((N + 1,), jnp.float32)
+            for index, vec in parts:
+                acc = acc.at[index].add(vec[c])
+            out.append(acc[:N])
+        return jnp.stack(out, axis=1)
+    return accumulate(f_parts), accumulate(t_parts), pair_shear, wall_shear, error
 
 
-def _pairs_update(static: DemStatic, state: DemState, neighbour_fn, xs):
-    """Update the neighbour list; on a rebuild move the histories to the new slots."""
+def _wall_gap(static: DemStatic, xs: V3):
+    """Distance of each sphere surface to each wall minus the skin, (W, NS)."""
+    r = jnp.tile(jnp.asarray(static.shape.radii, jnp.float32), static.n_bodies)
+    return jnp.stack([sum((xs[k] - w.point[k]) * w.normal[k] for k in range(3) if w.normal[k]) - r
+                      for w in static.walls]) - static.skin_length
+
+
+def _build_wall_list(static: DemStatic, xs: V3, capacity: int):
+    idx, overflow = wall_candidates(_wall_gap(static, xs), capacity)
+    seg = body_wall_segments(idx, static.n_spheres, static.shape.n_spheres, len(static.walls))
+    return idx, seg, overflow
+
+
+def _pairs_update(static: DemStatic, state: DemState, xs):
+    """Update the neighbour list (and the wall candidates with it); on a rebuild move the
+    histories to the new slots."""
+    keep = (state.nbrs, state.pair_idx, state.pair_shear, state.pair_segment,
+            state.wall_idx, state.wall_shear, state.wall_segment, state.error)
     if static.pair_mode == "all":
-        return state.nbrs, state.pair_idx, state.pair_shear, state.pair_segment, state.error
-    box = static.domain
-    nbrs = state.nbrs.update(clip_into_box(xs, box))
+        return keep
+    nbrs = state.nbrs.update(clip_into_box(xs.stack(axis=1), static.domain))
     rebuilt = did_rebuild(state.nbrs, nbrs)
 
     def remap(_):
         shear = remap_history(state.pair_idx, state.pair_shear, nbrs.idx, static.n_spheres)
         seg = body_pair_segments(nbrs.idx, static.n_spheres, static.shape.n_spheres, static.n_bodies)
-        return shear, seg
+        if static.walls:
+            widx, wseg, w_over = _build_wall_list(static, xs, state.wall_idx.shape[1])
+            wshear = remap_history(state.wall_idx, state.wall_shear, widx, static.n_spheres)
+        else:
+            widx, wseg, wshear, w_over = state.wall_idx, state.wall_segment, state.wall_shear, False
+        return shear, seg, widx, wshear, wseg, jnp.asarray(w_over)
 
-    shear, seg = jax.lax.cond(rebuilt, remap, lambda _: (state.pair_shear, state.pair_segment), None)
-    error = errors.raise_flag(state.error, nbrs.did_buffer_overflow, errors.Flag.NEIGHBOUR_OVERFLOW)
-    return nbrs, nbrs.idx, shear, seg, error
+    shear, seg, widx, wshear, wseg, w_over = jax.lax.cond(
+        rebuilt, remap, lambda _: (state.pair_shear, state.pair_segment, state.wall_idx,
+                                   state.wall_shear, state.wall_segment, jnp.asarray(False)), None)
+    error = errors.raise_flag(state.error, nbrs.did_buffer_overflow | w_over, errors.Flag.NEIGHBOUR_OVERFLOW)
+    return nbrs, nbrs.idx, shear, seg, widx, wshear, wseg, error
 
 
 def make_dem_step(static: DemStatic):
@@ -238,8 +284,6 @@ def make_dem_step(static: DemStatic):
 
     ``ext_force``/``ext_torque`` (N, 3) are held constant over the step (the fluid coupling hook).
     """
-    neighbour_fn = _neighbour_fn(static)
-
     def step(state: DemState, params: DemParams, ext_force=None, ext_torque=None) -> DemState:
         m, inertia = _mass_props(static, params)
         inertia_b = jnp.broadcast_to(inertia, state.angular_velocity.shape)
@@ -256,15 +300,15 @@ def make_dem_step(static: DemStatic):
             omega = jnp.einsum("nij,nj->ni", R, L_body / inertia_b)
         with jax.named_scope("dem_neighbours"):
             xs, _ = _sphere_frame(static, x, q)
-            nbrs, idx, shear, seg, error = _pairs_update(static, state, neighbour_fn, xs)
+            nbrs, idx, shear, seg, widx, wshear, wseg, error = _pairs_update(static, state, xs)
         with jax.named_scope("dem_contact"):
             # dashpots see the end-of-step velocity predicted with the previous loads; the
             # springs are incremented with the mid-step velocity (both second order)
             v_pred = v + 0.5 * dt * state.force / m
             L_pred = jnp.einsum("nij,nj->ni", R, L_body * inertia_b) + 0.5 * dt * state.torque
             omega_pred = rigid_body.omega_from_momentum(q, L_pred, inertia_b)
-            fc, tc, shear, wall_shear, error = _loads(static, params, x, q, v_pred, omega_pred, idx,
-                                                      shear, seg, state.wall_shear, error, v, omega)
+            fc, tc, shear, wshear, error = _loads(static, params, x, q, v_pred, omega_pred, idx, shear, seg,
+                                                  widx, wshear, wseg, error, v, omega)
         force = fc + m * params.gravity
         torque = tc
         if ext_force is not None:
@@ -281,12 +325,13 @@ def make_dem_step(static: DemStatic):
         hi = jnp.asarray(static.domain) + static.shape.bounding_radius
         outside = jnp.any((x < lo) | (x > hi))
         error = errors.raise_flag(error, outside, errors.Flag.LEFT_DOMAIN)
-        return DemState(x, q, v, omega, force, torque, fc, idx, shear, seg, wall_shear, nbrs,
+        return DemState(x, q, v, omega, force, torque, fc, idx, shear, seg, widx, wshear, wseg, nbrs,
                         state.time + dt, state.step + 1, error)
 
     return step
 
 
+@functools.lru_cache(maxsize=32)
 def _neighbour_fn(static: DemStatic):
     if static.pair_mode == "all":
         return None
@@ -295,9 +340,18 @@ def _neighbour_fn(static: DemStatic):
                              static.capacity_multiplier)
 
 
+def _zeros_v3(n: int) -> V3:
+    z = jnp.zeros((n,), jnp.float32)
+    return V3(z, z, z)
+
+
 def init_state(static: DemStatic, params: DemParams, position, orientation=None, velocity=None,
-               angular_velocity=None, extra_capacity: int = 0) -> DemState:
-    """State at t = 0 with the loads of the initial pose evaluated (host side, not jitted)."""
+               angular_velocity=None, extra_capacity: int = 1) -> DemState:
+    """State at t = 0 with the loads of the initial pose evaluated (host side, not jitted).
+
+    The neighbour list gets ``extra_capacity`` × N_spheres free slots on top of the current pairs
+    (a loose initial lattice has almost none; a dense bed needs ~1 per sphere).
+    """
     N, S = static.n_bodies, static.shape.n_spheres
     f = lambda a, shape: (jnp.zeros(shape, jnp.float32) if a is None else jnp.asarray(a, jnp.float32).reshape(shape))
     position = f(position, (N, 3))
@@ -309,14 +363,31 @@ def init_state(static: DemStatic, params: DemParams, position, orientation=None,
         idx = jnp.asarray(all_pairs(N, S)) if N > 1 else jnp.full((2, 1), N * S, jnp.int32)
         nbrs = None
     else:
-        nbrs = _neighbour_fn(static).allocate(clip_into_box(xs, static.domain), extra_capacity=extra_capacity)
+        nbrs = _neighbour_fn(static).allocate(clip_into_box(xs.stack(axis=1), static.domain), extra_capacity=extra_capacity)
         idx = nbrs.idx
     seg = body_pair_segments(idx, static.n_spheres, S, N)
-    W = len(static.walls)
+    widx, wseg = _initial_wall_list(static, xs)
     state = DemState(position, orientation, velocity, omega, jnp.zeros((N, 3)), jnp.zeros((N, 3)),
-                     jnp.zeros((N, 3)), idx, jnp.zeros((idx.shape[1], 3)), seg,
-                     jnp.zeros((N, S, W, 3)), nbrs, jnp.float32(0.0), jnp.int32(0), jnp.int32(0))
+                     jnp.zeros((N, 3)), idx, _zeros_v3(idx.shape[1]), seg, widx,
+                     _zeros_v3(widx.shape[1]), wseg, nbrs, jnp.float32(0.0), jnp.int32(0), jnp.int32(0))
     return refresh_loads(static, params, state)
+
+
+def _initial_wall_list(static: DemStatic, xs, capacity: int | None = None):
+    """All (sphere, wall) combinations for the all-pairs mode; otherwise the candidates near the
+    walls with room for as many again plus N_spheres/2 (host side)."""
+    NS, W = static.n_spheres, len(static.walls)
+    if W == 0:
+        idx = jnp.full((2, 1), NS, jnp.int32).at[1].set(0)
+        return idx, jnp.zeros((1,), jnp.int32)
+    if static.pair_mode == "all":
+        idx = jnp.asarray(all_sphere_walls(NS, W))
+        return idx, body_wall_segments(idx, NS, static.shape.n_spheres, W)
+    if capacity is None:
+        count = int(jnp.sum(_wall_gap(static, xs) < 0))
+        capacity = max(32, int(static.capacity_multiplier * count) + NS // 2)
+    idx, seg, _ = _build_wall_list(static, xs, capacity)
+    return idx, seg
 
 
 def refresh_loads(static: DemStatic, params: DemParams, state: DemState) -> DemState:
@@ -326,17 +397,23 @@ def refresh_loads(static: DemStatic, params: DemParams, state: DemState) -> DemS
     p0 = params._replace(dt=jnp.float32(0.0))
     fc, tc, _, _, err = _loads(static, p0, state.position, state.orientation, state.velocity,
                                state.angular_velocity, state.pair_idx, state.pair_shear,
-                               state.pair_segment, state.wall_shear, state.error)
+                               state.pair_segment, state.wall_idx, state.wall_shear, state.wall_segment,
+                               state.error)
     return state._replace(force=fc + m * params.gravity, torque=tc, contact_force=fc, error=err)
 
 
 def reallocate(static: DemStatic, state: DemState, extra_capacity: int) -> DemState:
-    """Host side: a larger neighbour list for the current pose, histories carried over."""
+    """Host side: larger pair and wall lists for the current pose, histories carried over."""
     xs, _ = _sphere_frame(static, state.position, state.orientation)
-    nbrs = _neighbour_fn(static).allocate(clip_into_box(xs, static.domain), extra_capacity=extra_capacity)
+    nbrs = _neighbour_fn(static).allocate(clip_into_box(xs.stack(axis=1), static.domain), extra_capacity=extra_capacity)
     shear = remap_history(state.pair_idx, state.pair_shear, nbrs.idx, static.n_spheres)
     seg = body_pair_segments(nbrs.idx, static.n_spheres, static.shape.n_spheres, static.n_bodies)
+    widx, wseg = _initial_wall_list(static, xs)
+    if widx.shape[1] < 2 * state.wall_idx.shape[1] and static.walls:
+        widx, wseg = _initial_wall_list(static, xs, capacity=2 * state.wall_idx.shape[1])
+    wshear = remap_history(state.wall_idx, state.wall_shear, widx, static.n_spheres)
     return state._replace(nbrs=nbrs, pair_idx=nbrs.idx, pair_shear=shear, pair_segment=seg,
+                          wall_idx=widx, wall_shear=wshear, wall_segment=wseg,
                           error=state.error & ~jnp.int32(int(errors.Flag.NEIGHBOUR_OVERFLOW)))
 
 
@@ -353,13 +430,12 @@ def energies(static: DemStatic, params: DemParams, state: DemState) -> dict:
     i, j = state.pair_idx
     valid = i < NS
     ic, jc = jnp.minimum(i, NS - 1), jnp.minimum(j, NS - 1)
-    ov = jnp.where(valid, radii[ic] + radii[jc] - safe_norm(xs[jc] - xs[ic]), 0.0)
+    ov = jnp.where(valid, radii[ic] + radii[jc] - (xs.take(jc) - xs.take(ic)).norm(), 0.0)
     elastic = 0.5 * params.k_n * jnp.sum(jnp.maximum(ov, 0.0) ** 2)
-    elastic = elastic + 0.5 * params.k_t * jnp.sum(state.pair_shear ** 2)
-    if static.walls:
-        points, normals = wall_arrays(static.walls)
-        wov = wall_overlap(xs, radii, points, normals)
+    elastic = elastic + 0.5 * params.k_t * jnp.sum(state.pair_shear.dot(state.pair_shear))
+    for w in static.walls:
+        wov = radii - sum((xs[k] - w.point[k]) * w.normal[k] for k in range(3) if w.normal[k])
         elastic = elastic + 0.5 * params.k_n * jnp.sum(jnp.maximum(wov, 0.0) ** 2)
-        elastic = elastic + 0.5 * params.k_t * jnp.sum(state.wall_shear ** 2)
+    elastic = elastic + 0.5 * params.k_t * jnp.sum(state.wall_shear.dot(state.wall_shear))
     return {"kinetic_translational": jnp.sum(tr), "kinetic_rotational": jnp.sum(rot),
             "potential_gravity": pot, "elastic": elastic}

@@ -31,9 +31,9 @@ def _pair_key(idx, n_spheres: int):
 
 
 def remap_history(old_idx, old_values, new_idx, n_spheres: int):
-    """Values of ``old_values`` (aligned with ``old_idx`` slots) moved to ``new_idx`` slots.
-
-    Pairs absent from the old list get zeros. Works for lists of different capacity.
+    """Values ``old_values`` (a pytree of (..., P_old) arrays), aligned with the ``old_idx`` slots on the last axis,
+    moved to the ``new_idx`` slots (..., P_new). Pairs absent from the old list get zeros; the two
+    lists may have different capacities.
     """
     k_old = _pair_key(old_idx, n_spheres)
     order = jnp.argsort(k_old)
@@ -41,8 +41,16 @@ def remap_history(old_idx, old_values, new_idx, n_spheres: int):
     k_new = _pair_key(new_idx, n_spheres)
     pos = jnp.clip(jnp.searchsorted(k_sorted, k_new), 0, k_sorted.shape[0] - 1)
     match = (k_sorted[pos] == k_new) & (k_new != _SENTINEL)
-    moved = old_values[order][pos]
-    return jnp.where(match.reshape(match.shape + (1,) * (moved.ndim - 1)), moved, 0.0)
+    return jax.tree_util.tree_map(lambda a: jnp.where(match, a[..., order][..., pos], 0.0), old_values)
+
+
+def segments_from_keys(key):
+    """Segment id per slot such that slots with equal ``key`` share an id (sentinel keys too)."""
+    order = jnp.argsort(key)
+    ks = key[order]
+    new = jnp.concatenate([jnp.ones((1,), bool), ks[1:] != ks[:-1]])
+    seg_sorted = jnp.cumsum(new.astype(jnp.int32)) - 1
+    return jnp.zeros_like(seg_sorted).at[order].set(seg_sorted)
 
 
 def body_pair_segments(idx, n_spheres: int, spheres_per_body: int, n_bodies: int):
@@ -50,12 +58,34 @@ def body_pair_segments(idx, n_spheres: int, spheres_per_body: int, n_bodies: int
     valid = idx[0] < n_spheres
     bi = (idx[0] // spheres_per_body).astype(jnp.uint32)
     bj = (idx[1] // spheres_per_body).astype(jnp.uint32)
-    key = jnp.where(valid, bi * jnp.uint32(n_bodies) + bj, _SENTINEL)
-    order = jnp.argsort(key)
-    ks = key[order]
-    new = jnp.concatenate([jnp.ones((1,), bool), ks[1:] != ks[:-1]])
-    seg_sorted = jnp.cumsum(new.astype(jnp.int32)) - 1
-    return jnp.zeros_like(seg_sorted).at[order].set(seg_sorted)
+    return segments_from_keys(jnp.where(valid, bi * jnp.uint32(n_bodies) + bj, _SENTINEL))
+
+
+def body_wall_segments(idx, n_spheres: int, spheres_per_body: int, n_walls: int):
+    """Segment id per sphere–wall slot: slots of the same body and wall share an id."""
+    valid = idx[0] < n_spheres
+    b = (idx[0] // spheres_per_body).astype(jnp.uint32)
+    return segments_from_keys(jnp.where(valid, b * jnp.uint32(n_walls) + idx[1].astype(jnp.uint32), _SENTINEL))
+
+
+def wall_candidates(gap, capacity: int):
+    """Compact list (2, capacity) of (sphere, wall) with ``gap`` (W, NS) below zero, padded with
+    (NS, 0), and whether it overflowed. ``gap`` is the sphere–wall distance minus radius minus skin."""
+    W, NS = gap.shape
+    near = (gap < 0).T.reshape(-1)                         # sphere-major: key = sphere·NS + wall ordered
+    slot = jnp.cumsum(near.astype(jnp.int32)) - 1
+    count = slot[-1] + 1
+    target = jnp.where(near & (slot < capacity), slot, capacity)
+    flat = jnp.arange(NS * W, dtype=jnp.int32)
+    sphere = jnp.full((capacity + 1,), NS, jnp.int32).at[target].set(flat // W)[:capacity]
+    wall = jnp.zeros((capacity + 1,), jnp.int32).at[target].set(flat % W)[:capacity]
+    return jnp.stack([sphere, wall]), count > capacity
+
+
+def all_sphere_walls(n_spheres: int, n_walls: int) -> np.ndarray:
+    """(2, NS·W) every (sphere, wall) combination."""
+    s, w = np.meshgrid(np.arange(n_spheres), np.arange(n_walls), indexing="ij")
+    return np.stack([s.reshape(-1), w.reshape(-1)]).astype(np.int32)
 
 
 def all_pairs(n_bodies: int, spheres_per_body: int) -> np.ndarray:

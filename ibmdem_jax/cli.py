@@ -1,0 +1,175 @@
+"""Command line: ``ibmdem run | validate | bench | plot``.
+
+Run ``ibmdem <command> --help`` for each command's options; ``ibmdem run --keys`` lists every
+scene-file key with its default and allowed range.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import pathlib
+import subprocess
+import sys
+
+EPILOG = """examples:
+  ibmdem run experiments/pour_h50.toml --out pour.h5          pour the H0 = 50 mm bed
+  ibmdem run experiments/pour_h50.toml --set particles.count=60 --set time.end=0.5
+  ibmdem run experiments/pour_h50.toml --out pour.h5 --resume  continue from pour.h5's checkpoint
+  ibmdem plot pour.h5 --out figures                           packing views + height/energy history
+  ibmdem validate --list                                      the validation cases
+  ibmdem validate dem-normal-impact --json                    one case, machine-readable
+  ibmdem bench dem-pour --json                                performance case (vs LIGGGHTS if installed)
+"""
+
+
+def _cmd_run(args) -> int:
+    from . import schema
+    if args.keys:
+        print(schema.describe())
+        return 0
+    if not args.scene:
+        print("ibmdem run: a SCENE.toml is required (or --keys)", file=sys.stderr)
+        return 2
+    from . import io, scenes, simulation
+    from .errors import SceneError, SimulationError
+    try:
+        scene = scenes.load(args.scene, args.set)
+    except SceneError as exc:
+        print(f"scene error: {exc}", file=sys.stderr)
+        return 2
+    cfg = scene.config
+    out = pathlib.Path(args.out or cfg["output"]["file"] or pathlib.Path(args.scene).with_suffix(".h5").name)
+    state = scene.state
+    if args.resume:
+        if not out.is_file():
+            print(f"--resume: {out} does not exist", file=sys.stderr)
+            return 2
+        state, _ = io.read_checkpoint(out, scene.static, scene.state)
+        writer = io.RunWriter(out, scene.static.n_bodies, resume_at_step=int(state.step))
+        print(f"resuming {out} at t = {float(state.time):.6g} s (step {int(state.step)})", file=sys.stderr)
+    else:
+        writer = io.RunWriter(out, scene.static.n_bodies, scene.text,
+                              attrs={f"dem_{k}": v for k, v in scene.dt_info.items()})
+    d = scene.dt_info
+    print(f"{scene.name}: {scene.static.n_bodies} bodies x {scene.static.shape.n_spheres} spheres "
+          f"({scene.static.shape.template}), dt = {d['dt']:.4g} s ({d['mode']}; stiffest collision "
+          f"{d['t_collision_min']:.4g} s = {d['steps_per_stiffest_collision']:.1f} steps)", file=sys.stderr)
+    tim = cfg["time"]
+    try:
+        state, summary = simulation.run(
+            scene.static, scene.params, state, tim["end"], writer=writer,
+            output_interval=cfg["output"]["interval"], checkpoint_interval=cfg["output"]["checkpoint_interval"],
+            chunk_steps=tim["chunk_steps"], stop_at_rest=tim["stop_at_rest"], rest_velocity=tim["rest_velocity"],
+            rest_min_time=tim["rest_min_time"], progress=not args.quiet, label=scene.name)
+    except SimulationError as exc:
+        print(f"simulation error: {exc}", file=sys.stderr)
+        return 3
+    writer.set_attrs(**{f"summary_{k}": v for k, v in summary.items() if not isinstance(v, list)})
+    summary["file"] = str(out)
+    if summary["bodies_outside_domain"]:
+        print(f"warning: bodies outside the domain at the end: {summary['bodies_outside_domain']}", file=sys.stderr)
+    print(json.dumps(summary) if args.json else
+          f"done: t = {summary['sim_time_s']:.4g} s in {summary['steps']} steps, {summary['wall_s']:.1f} s wall; "
+          f"bed height {summary['bed_height'] * 1e3:.2f} mm; rms speed {summary['rms_velocity']:.3g} m/s"
+          f"{' (at rest)' if summary['at_rest'] else ''}; wrote {out}")
+    return 0
+
+
+def _cmd_validate(args) -> int:
+    from .validation import load_all, run_case
+    cases = load_all()
+    if args.list:
+        for c in cases.values():
+            print(f"{c.name:34s} [{c.group}] {c.description}")
+        return 0
+    names = args.cases or list(cases)
+    unknown = [n for n in names if n not in cases]
+    if unknown:
+        print(f"unknown case(s) {unknown}; see `ibmdem validate --list`", file=sys.stderr)
+        return 2
+    ok = True
+    for n in names:
+        res = run_case(n)
+        ok &= res["passed"]
+        if args.json:
+            print(json.dumps(res), flush=True)
+        else:
+            print(f"{'PASS' if res['passed'] else 'FAIL'} {n} ({res['runtime_s']:.1f} s)")
+            for k, m in res["metrics"].items():
+                tol = f"{m['tolerance']:.3g}{' rel' if m['tolerance_kind'] == 'relative' else ''}"
+                print(f"    {k:40s} {m['value']:<12.6g} ref {m['reference']:<12.6g} tol {tol:10s} "
+                      f"{'ok' if m['passed'] else 'FAIL'}", flush=True)
+    return 0 if ok else 1
+
+
+def _bench_dir() -> pathlib.Path:
+    for base in (pathlib.Path.cwd(), pathlib.Path(__file__).resolve().parents[1]):
+        if (base / "benchmarks").is_dir():
+            return base / "benchmarks"
+    raise FileNotFoundError("benchmarks/ not found: run `ibmdem bench` from the repository root")
+
+
+def _cmd_bench(args) -> int:
+    bdir = _bench_dir()
+    scripts = {p.stem.replace("_", "-"): p for p in sorted(bdir.glob("*.py")) if not p.stem.startswith("_")}
+    if args.list or not args.cases:
+        for name, p in scripts.items():
+            doc = (p.read_text().split('"""')[1].strip().splitlines() or [""])[0] if '"""' in p.read_text() else ""
+            print(f"{name:20s} {doc}")
+        return 0
+    rc = 0
+    for name in args.cases:
+        if name not in scripts:
+            print(f"unknown benchmark {name!r}; see `ibmdem bench --list`", file=sys.stderr)
+            return 2
+        cmd = [sys.executable, str(scripts[name])] + (["--json"] if args.json else []) + (["--quick"] if args.quick else [])
+        env = dict(os.environ, PYTHONPATH=str(bdir.parent) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+        rc |= subprocess.call(cmd, cwd=bdir.parent, env=env)
+    return rc
+
+
+def _cmd_plot(args) -> int:
+    from . import plots
+    files = plots.plot_run(args.run, args.out)
+    for f in files:
+        print(f)
+    return 0
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="ibmdem", description=__doc__.split("\n\n")[0],
+                                 epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    r = sub.add_parser("run", help="run a scene file", epilog="`ibmdem run --keys` lists every scene key",
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    r.add_argument("scene", nargs="?", help="scene TOML file")
+    r.add_argument("--out", help="HDF5 run file (default: [output] file, else SCENE.h5 here)")
+    r.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                   help="override a scene key (TOML value); repeatable")
+    r.add_argument("--resume", action="store_true", help="continue from the checkpoint in --out")
+    r.add_argument("--quiet", action="store_true", help="no progress bar")
+    r.add_argument("--json", action="store_true", help="print the summary as JSON")
+    r.add_argument("--keys", action="store_true", help="list all scene keys with defaults and ranges")
+    r.set_defaults(fn=_cmd_run)
+    v = sub.add_parser("validate", help="run validation cases against published/analytic references")
+    v.add_argument("cases", nargs="*")
+    v.add_argument("--list", action="store_true")
+    v.add_argument("--json", action="store_true", help="one JSON object per case")
+    v.set_defaults(fn=_cmd_validate)
+    b = sub.add_parser("bench", help="performance cases (scripts in benchmarks/)")
+    b.add_argument("cases", nargs="*")
+    b.add_argument("--list", action="store_true")
+    b.add_argument("--json", action="store_true", help="one JSON object per case")
+    b.add_argument("--quick", action="store_true", help="smaller, faster variant where the case has one")
+    b.set_defaults(fn=_cmd_bench)
+    p = sub.add_parser("plot", help="figures of a run file (PNG)")
+    p.add_argument("run")
+    p.add_argument("--out", default="figures", help="output folder")
+    p.set_defaults(fn=_cmd_plot)
+    args = ap.parse_args(argv)
+    return args.fn(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,204 @@
+"""Scenes: a TOML file (validated by :mod:`schema`) turned into static config, params and state.
+
+Only what the scene uses is built: a scene without a fluid has no grid, a scene of ≤ 4 bodies
+uses the fixed all-pairs list instead of a neighbour list.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import pathlib
+import tomllib
+
+import numpy as np
+
+from . import schema
+from .dem import quaternion as quat
+from .dem.model import DemParams, DemStatic, critical_time_step, init_state, make_params
+from .dem.shapes import Shape, make_shape
+from .dem.walls import box_walls
+from .errors import SceneError
+
+
+@dataclasses.dataclass
+class Scene:
+    config: dict
+    text: str
+    static: DemStatic
+    params: DemParams
+    state: object
+    dt_info: dict
+    name: str = "scene"
+
+
+def load(path, overrides=None) -> Scene:
+    path = pathlib.Path(path)
+    if not path.is_file():
+        raise SceneError(f"scene file not found: {path}")
+    text = path.read_text()
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise SceneError(f"{path}: not valid TOML: {exc}") from None
+    raw = schema.apply_overrides(raw, overrides)
+    scene = build(raw, base_dir=path.parent, text=text, name=path.stem)
+    if overrides:
+        scene.text += "\n# --set overrides\n" + "\n".join(f"# {o}" for o in overrides) + "\n"
+    return scene
+
+
+def random_quaternions(n: int, rng: np.random.Generator) -> np.ndarray:
+    """Uniformly distributed unit quaternions (Shoemake 1992)."""
+    u1, u2, u3 = rng.random((3, n))
+    a, b = np.sqrt(1 - u1), np.sqrt(u1)
+    q = np.stack([a * np.sin(2 * np.pi * u2), a * np.cos(2 * np.pi * u2),
+                  b * np.sin(2 * np.pi * u3), b * np.cos(2 * np.pi * u3)], axis=1)
+    return q[:, [3, 0, 1, 2]]
+
+
+def lattice_positions(count: int, region, spacing: float, margin: float, jitter: float,
+                      rng: np.random.Generator) -> np.ndarray:
+    """Bodies on a lattice filling ``region`` from the bottom up (x fastest, then y, z). Odd layers
+    are shifted by half a spacing in x (one site fewer per row), so that bodies dropped from the
+    lattice land on gaps instead of stacking into stable columns; ``jitter`` moves each site by up
+    to that fraction of the free gap."""
+    lo = np.asarray(region[0], float) + margin
+    hi = np.asarray(region[1], float) - margin
+    ext = hi - lo
+    if np.any(ext < 0):
+        raise SceneError(f"particles.fill_region is smaller than one particle (bounding radius {margin:g} m)")
+    n = np.maximum(1, np.floor(ext / spacing + 1e-9).astype(int) + 1)
+    step = np.where(n > 1, ext / np.maximum(n - 1, 1), 0.0)
+    centre = (lo + hi) / 2.0
+    sites = []
+    for k in range(n[2]):
+        shifted = k % 2 == 1 and n[0] > 1
+        xs = lo[0] + (np.arange(n[0] - 1) + 0.5) * step[0] if shifted else lo[0] + np.arange(n[0]) * step[0]
+        if n[0] == 1:
+            xs = np.array([centre[0]])
+        ys = lo[1] + np.arange(n[1]) * step[1] if n[1] > 1 else np.array([centre[1]])
+        z = lo[2] + k * step[2] if n[2] > 1 else centre[2]
+        for y in ys:
+            for x in xs:
+                sites.append((x, y, z))
+        if len(sites) >= count:
+            break
+    if count > len(sites):
+        raise SceneError(f"particles.count = {count} does not fit the lattice: at most {len(sites)} bodies "
+                         f"at spacing {spacing:g} m in the fill region; enlarge fill_region or the domain, "
+                         "or reduce count")
+    pos = np.asarray(sites[:count])
+    gap = np.maximum(np.where(n > 1, step, 2 * margin) - 2 * margin, 0.0)
+    gap[n <= 1] = np.maximum(ext[n <= 1], 0.0)
+    pos += (rng.random(pos.shape) - 0.5) * jitter * gap
+    return pos
+
+
+def _bodies_from_file(path: pathlib.Path):
+    from .io import read_final_frame
+    if not path.is_file():
+        raise SceneError(f"particles.packing: file not found: {path}")
+    return read_final_frame(path)
+
+
+def check_overlaps(static: DemStatic, position, orientation, tol: float = 1e-9):
+    """Raise SceneError when two bodies' spheres, or a sphere and a wall, overlap at t = 0."""
+    from scipy.spatial import cKDTree
+    off = np.asarray(static.shape.offsets)
+    rad = np.asarray(static.shape.radii)
+    R = np.asarray(quat.to_matrix(np.asarray(orientation, np.float32)))
+    xs = (np.asarray(position)[:, None, :] + np.einsum("nij,sj->nsi", R, off)).reshape(-1, 3)
+    r = np.tile(rad, static.n_bodies)
+    S = static.shape.n_spheres
+    if static.n_bodies > 1:
+        pairs = cKDTree(xs).query_pairs(2 * rad.max(), output_type="ndarray")
+        if len(pairs):
+            i, j = pairs.T
+            ov = r[i] + r[j] - np.linalg.norm(xs[i] - xs[j], axis=1)
+            bad = ((i // S) != (j // S)) & (ov > tol)
+            if bad.any():
+                k = int(np.argmax(np.where(bad, ov, -np.inf)))
+                raise SceneError(f"initially overlapping particles: bodies {i[k] // S} and {j[k] // S} overlap "
+                                 f"by {ov[k]:.3g} m ({int(bad.sum())} sphere pairs); move them apart, "
+                                 "increase particles.spacing or reduce particles.count")
+    for w in static.walls:
+        ov = r - (xs - np.asarray(w.point)) @ np.asarray(w.normal)
+        if np.any(ov > tol):
+            b = int(np.argmax(ov)) // S
+            raise SceneError(f"particle {b} overlaps wall {w.name} by {ov.max():.3g} m at t = 0")
+
+
+def build(raw: dict, base_dir=".", text: str = "", name: str = "scene") -> Scene:
+    cfg = schema.validate(raw)
+    dom, par, con, tim = cfg["domain"], cfg["particles"], cfg["contact"], cfg["time"]
+    try:
+        shape: Shape = make_shape(par["shape"], par["diameter"], par["length"] or par["diameter"],
+                                  par["template"])
+    except ValueError as exc:
+        raise SceneError(str(exc)) from None
+    size = tuple(dom["size"])
+    rng = np.random.default_rng(par["seed"])
+
+    fill = par["fill"]
+    vel = ang = None
+    if fill == "lattice":
+        if par["count"] is None:
+            raise SceneError("particles.count is required for fill = 'lattice'")
+        n = par["count"]
+        region = par["fill_region"] or [[0.0, 0.0, 0.0], list(size)]
+        spacing = par["spacing"] or 2.4 * shape.bounding_radius
+        pos = lattice_positions(n, region, spacing, shape.bounding_radius * 1.001, par["jitter"], rng)
+        ori = random_quaternions(n, rng) if par["random_orientation"] else np.tile([1.0, 0, 0, 0], (n, 1))
+    elif fill == "file":
+        if not par["packing"]:
+            raise SceneError("particles.packing (a run file) is required for fill = 'file'")
+        frame = _bodies_from_file(pathlib.Path(base_dir) / par["packing"])
+        pos, ori = frame["position"], frame["orientation"]
+        n = len(pos)
+    else:
+        if not par["positions"]:
+            raise SceneError("particles.positions is required for fill = 'list'")
+        pos = np.asarray(par["positions"], float)
+        n = len(pos)
+        if pos.shape != (n, 3):
+            raise SceneError("particles.positions: expected a list of [x, y, z]")
+        ori = np.asarray(par["orientations"] or [[1.0, 0, 0, 0]] * n, float)
+        if ori.shape != (n, 4):
+            raise SceneError(f"particles.orientations: expected {n} quaternions [w, x, y, z]")
+        vel = np.asarray(par["velocities"], float) if par["velocities"] else None
+        ang = np.asarray(par["angular_velocities"], float) if par["angular_velocities"] else None
+        for key, a in (("velocities", vel), ("angular_velocities", ang)):
+            if a is not None and a.shape != (n, 3):
+                raise SceneError(f"particles.{key}: expected {n} vectors of 3 numbers")
+    if vel is None:
+        vel = np.tile(np.asarray(par["initial_velocity"]), (n, 1))
+    if par["velocity_jitter"] > 0:
+        vel = vel + (rng.random((n, 3)) * 2 - 1) * par["velocity_jitter"]
+
+    mode = con["pair_mode"]
+    if mode == "auto":
+        mode = "all" if n <= 4 else "neighbour_list"
+    walls = box_walls(size, faces=tuple(dom["walls"]))
+    static = DemStatic(shape=shape, n_bodies=n, domain=size, walls=walls, pair_mode=mode,
+                       skin=con["neighbour_skin"], capacity_multiplier=con["capacity_multiplier"],
+                       clip_tension=con["clip_tension"], shared_damping=con["shared_damping"])
+    params = make_params(dt=0.0, density=par["density"], k_n=con["k_n"], k_t=con["k_t"],
+                         restitution=con["restitution"], friction_pp=con["friction_pp"],
+                         friction_pw=con["friction_pw"], gravity=dom["gravity"])
+    dt_auto, tc = critical_time_step(params, static, tim["dem_steps_per_collision"])
+    if tim["dt"] == "auto":
+        dt = dt_auto
+    else:
+        dt = tim["dt"]
+        limit = tc / 8.0
+        if dt > limit:
+            raise SceneError(f"time.dt = {dt:g} s is above the DEM stability/accuracy limit t_c/8 = {limit:.4g} s "
+                             f"(stiffest collision t_c = {tc:.4g} s with {shape.n_parallel} sphere pairs in "
+                             f"parallel at k_n = {con['k_n']:g} N/m); use dt <= {limit:.4g} or dt = 'auto' "
+                             f"({dt_auto:.4g} s)")
+    params = params._replace(dt=np.float32(dt))
+    check_overlaps(static, pos, ori)
+    state = init_state(static, params, pos, ori, vel, ang)
+    dt_info = {"dt": float(dt), "dt_auto": float(dt_auto), "t_collision_min": float(tc),
+               "steps_per_stiffest_collision": float(tc / dt), "mode": "auto" if tim["dt"] == "auto" else "fixed"}
+    return Scene(cfg, text, static, params, state, dt_info, name)

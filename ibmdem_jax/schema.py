@@ -1,0 +1,210 @@
+"""Scene-file schema: every key, its type, default, allowed range and meaning.
+
+Validation is strict: an unknown section or key, a wrong type or a value outside its range raises
+:class:`~ibmdem_jax.errors.SceneError` naming ``section.key`` and what is allowed. ``ibmdem run
+--help`` prints this table (``describe()``).
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from typing import Any
+
+from .errors import SceneError
+
+REQUIRED = object()
+
+
+@dataclasses.dataclass(frozen=True)
+class Key:
+    kind: str                  # float | int | bool | str | choice | vec3 | list | box | any
+    default: Any = REQUIRED
+    lo: float | None = None
+    hi: float | None = None
+    choices: tuple = ()
+    doc: str = ""
+    lo_open: bool = False      # exclusive lower bound
+
+    def range_text(self) -> str:
+        if self.kind == "choice":
+            return "one of " + ", ".join(repr(c) for c in self.choices)
+        if self.lo is None and self.hi is None:
+            return self.kind
+        lo = "-inf" if self.lo is None else f"{self.lo:g}"
+        hi = "inf" if self.hi is None else f"{self.hi:g}"
+        return f"{self.kind} in {'(' if self.lo_open else '['}{lo}, {hi}]"
+
+
+def _num(name, key: Key, v, integer=False):
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or (integer and not isinstance(v, int)):
+        raise SceneError(f"{name}: expected {key.range_text()}, got {v!r}")
+    if not math.isfinite(v):
+        raise SceneError(f"{name}: must be finite, got {v!r}")
+    below = key.lo is not None and (v <= key.lo if key.lo_open else v < key.lo)
+    if below or (key.hi is not None and v > key.hi):
+        raise SceneError(f"{name}: {v!r} is outside the allowed range {key.range_text()}")
+    return int(v) if integer else float(v)
+
+
+def check_value(name: str, key: Key, v):
+    k = key.kind
+    if k == "float":
+        return _num(name, key, v)
+    if k == "int":
+        return _num(name, key, v, integer=True)
+    if k == "bool":
+        if not isinstance(v, bool):
+            raise SceneError(f"{name}: expected true or false, got {v!r}")
+        return v
+    if k == "str":
+        if not isinstance(v, str):
+            raise SceneError(f"{name}: expected a string, got {v!r}")
+        return v
+    if k == "choice":
+        if v not in key.choices:
+            raise SceneError(f"{name}: {v!r} is not allowed; {key.range_text()}")
+        return v
+    if k == "vec3":
+        if not (isinstance(v, list) and len(v) == 3):
+            raise SceneError(f"{name}: expected a list of 3 numbers, got {v!r}")
+        return [_num(f"{name}[{i}]", dataclasses.replace(key, kind="float"), x) for i, x in enumerate(v)]
+    if k == "box":
+        if not (isinstance(v, list) and len(v) == 2 and all(isinstance(c, list) and len(c) == 3 for c in v)):
+            raise SceneError(f"{name}: expected [[x0, y0, z0], [x1, y1, z1]], got {v!r}")
+        lo, hi = (check_value(name, Key("vec3", lo=key.lo, hi=key.hi), c) for c in v)
+        if any(a >= b for a, b in zip(lo, hi)):
+            raise SceneError(f"{name}: lower corner must be below the upper corner, got {v!r}")
+        return [lo, hi]
+    if k == "list":
+        if not isinstance(v, list):
+            raise SceneError(f"{name}: expected a list, got {v!r}")
+        for x in v:
+            if key.choices and x not in key.choices:
+                raise SceneError(f"{name}: {x!r} is not allowed; each entry one of {key.choices}")
+        return v
+    if k == "dt":
+        if v == "auto":
+            return v
+        return _num(name, dataclasses.replace(key, kind="float"), v)
+    return v
+
+
+FACES = ("x-", "x+", "y-", "y+", "z-", "z+")
+
+SCHEMA: dict[str, dict[str, Key]] = {
+    "domain": {
+        "size": Key("vec3", REQUIRED, 1e-4, 100.0, doc="box extent (L_x, L_y, L_z) in m; the box is [0, L]"),
+        "walls": Key("list", ["x-", "x+", "y-", "y+", "z-"], choices=FACES,
+                     doc="faces that are solid walls for the particles (top z+ open by default)"),
+        "gravity": Key("vec3", [0.0, 0.0, -9.81], -1000.0, 1000.0, doc="gravitational acceleration, m/s²"),
+    },
+    "particles": {
+        "shape": Key("choice", "cylinder", choices=("cylinder", "sphere"), doc="true particle shape"),
+        "diameter": Key("float", REQUIRED, 0.0, 10.0, lo_open=True, doc="particle diameter D, m"),
+        "length": Key("float", None, 0.0, 10.0, lo_open=True, doc="cylinder length L, m (default D)"),
+        "template": Key("choice", None, choices=("1-sphere", "2-sphere", "3-sphere", "21-sphere"),
+                        doc="multi-sphere contact template (seed Fig. 3); default 21-sphere (cylinder) / 1-sphere"),
+        "density": Key("float", REQUIRED, 0.0, 1e5, lo_open=True, doc="particle density, kg/m³"),
+        "count": Key("int", None, 1, 20000, doc="number of bodies (fill = lattice)"),
+        "fill": Key("choice", "lattice", choices=("lattice", "file", "list"),
+                    doc="lattice: regular loose lattice in fill_region, bottom up; file: the final frame of "
+                        "a run file (packing); list: explicit positions"),
+        "fill_region": Key("box", None, -100.0, 100.0, doc="[[x0,y0,z0],[x1,y1,z1]] for the lattice (default: domain)"),
+        "spacing": Key("float", None, 0.0, 10.0, lo_open=True,
+                       doc="lattice spacing, m (default: 1.2 × the clump's bounding diameter)"),
+        "jitter": Key("float", 0.5, 0.0, 1.0, doc="random lattice offset, fraction of the free gap"),
+        "random_orientation": Key("bool", True, doc="uniformly random initial orientations"),
+        "packing": Key("str", None, doc="run file whose last frame is the initial packing (fill = file)"),
+        "positions": Key("list", None, doc="[[x, y, z], ...] body centres (fill = list)"),
+        "orientations": Key("list", None, doc="[[w, x, y, z], ...] unit quaternions (fill = list)"),
+        "velocities": Key("list", None, doc="[[vx, vy, vz], ...] (fill = list)"),
+        "angular_velocities": Key("list", None, doc="[[wx, wy, wz], ...] lab frame (fill = list)"),
+        "initial_velocity": Key("vec3", [0.0, 0.0, 0.0], -100.0, 100.0, doc="velocity of every body at t = 0"),
+        "velocity_jitter": Key("float", 0.0, 0.0, 100.0,
+                               doc="random extra velocity per component, uniform in ±value, m/s (breaks lattice symmetry)"),
+        "seed": Key("int", 0, 0, 2 ** 31 - 1, doc="random seed for the fill"),
+    },
+    "contact": {
+        "k_n": Key("float", 810.0, 0.0, 1e12, lo_open=True, doc="normal spring stiffness per sphere pair, N/m"),
+        "k_t": Key("float", 260.0, 0.0, 1e12, lo_open=True, doc="tangential spring stiffness, N/m"),
+        "restitution": Key("float", 0.59, 0.0, 1.0, lo_open=True, doc="coefficient of restitution e"),
+        "friction_pp": Key("float", 0.64, 0.0, 10.0, doc="particle–particle Coulomb friction μ"),
+        "friction_pw": Key("float", 0.34, 0.0, 10.0, doc="particle–wall Coulomb friction μ"),
+        "clip_tension": Key("bool", False, doc="clip the attractive tail of the normal force (raises the effective e)"),
+        "shared_damping": Key("bool", True, doc="divide η by sqrt(n) for n sphere pairs of the same two bodies in contact"),
+        "pair_mode": Key("choice", "auto", choices=("auto", "neighbour_list", "all"),
+                         doc="candidate pairs: jax-md cell/neighbour list, or all inter-body pairs (auto: all for ≤ 4 bodies)"),
+        "neighbour_skin": Key("float", 0.0, 0.0, 1.0, doc="neighbour-list skin, m (0: half the smallest sphere radius)"),
+        "capacity_multiplier": Key("float", 1.5, 1.0, 10.0, doc="neighbour-list headroom"),
+    },
+    "time": {
+        "end": Key("float", REQUIRED, 0.0, 1e5, lo_open=True, doc="simulated end time, s"),
+        "dt": Key("dt", "auto", 0.0, 1.0, lo_open=True,
+                  doc="'auto' (stiffest collision / dem_steps_per_collision) or a fixed DEM step, s"),
+        "dem_steps_per_collision": Key("float", 20.0, 8.0, 1e6,
+                                       doc="steps per stiffest collision for dt = auto; a fixed dt must give ≥ 8"),
+        "chunk_steps": Key("int", 2000, 1, 10 ** 7, doc="max steps per jitted chunk between host checks"),
+        "stop_at_rest": Key("bool", False, doc="stop when the rms body speed falls below rest_velocity"),
+        "rest_velocity": Key("float", 0.01, 0.0, 100.0, lo_open=True, doc="rest threshold on rms body speed, m/s"),
+        "rest_min_time": Key("float", 0.05, 0.0, 1e5, doc="never stop at rest before this time, s"),
+    },
+    "output": {
+        "file": Key("str", None, doc="HDF5 run file (default: the scene name with .h5)"),
+        "interval": Key("float", 0.01, 0.0, 1e5, lo_open=True, doc="time between output frames, s"),
+        "checkpoint_interval": Key("float", 0.1, 0.0, 1e5, doc="time between restart checkpoints, s (0: only at the end)"),
+    },
+}
+
+
+def validate(raw: dict) -> dict:
+    """Fill defaults and check every key; returns a nested dict of plain values."""
+    if not isinstance(raw, dict):
+        raise SceneError("scene: expected a TOML table")
+    for sec in raw:
+        if sec not in SCHEMA:
+            raise SceneError(f"unknown section [{sec}]; allowed sections: {', '.join(SCHEMA)}")
+    out = {}
+    for sec, keys in SCHEMA.items():
+        given = raw.get(sec, {})
+        if not isinstance(given, dict):
+            raise SceneError(f"[{sec}] must be a table")
+        for k in given:
+            if k not in keys:
+                raise SceneError(f"unknown key {sec}.{k}; allowed keys in [{sec}]: {', '.join(keys)}")
+        vals = {}
+        for k, spec in keys.items():
+            name = f"{sec}.{k}"
+            if k in given:
+                vals[k] = check_value(name, spec, given[k])
+            elif spec.default is REQUIRED:
+                raise SceneError(f"missing required key {name} ({spec.range_text()}: {spec.doc})")
+            else:
+                vals[k] = spec.default
+        out[sec] = vals
+    return out
+
+
+def apply_overrides(raw: dict, overrides: list[str]) -> dict:
+    """Apply ``section.key=value`` overrides (value parsed as TOML, else taken as a string)."""
+    for item in overrides or []:
+        if "=" not in item or "." not in item.split("=", 1)[0]:
+            raise SceneError(f"--set expects section.key=value, got {item!r}")
+        path, text = item.split("=", 1)
+        sec, key = path.strip().split(".", 1)
+        try:
+            value = tomllib.loads(f"v = {text}")["v"]
+        except tomllib.TOMLDecodeError:
+            value = text
+        raw.setdefault(sec, {})[key] = value
+    return raw
+
+
+def describe() -> str:
+    lines = []
+    for sec, keys in SCHEMA.items():
+        lines.append(f"[{sec}]")
+        for k, spec in keys.items():
+            d = "required" if spec.default is REQUIRED else f"default {spec.default!r}"
+            lines.append(f"  {k:26s} {spec.range_text()}; {d}. {spec.doc}")
+    return "\n".join(lines)

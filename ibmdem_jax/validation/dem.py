@@ -1,0 +1,218 @@
+"""DEM validation cases against the analytic references of ``shared/VALIDATION.md``.
+
+Every case builds a tiny system through the public API (shapes → DemStatic → params → state →
+``make_dem_step``), runs it in a jitted ``lax.scan`` and compares with a closed-form result. Sweeps
+over restitution run as one ``vmap`` (one compile per geometry).
+"""
+from __future__ import annotations
+
+import functools
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..dem import quaternion as quat
+from ..dem.contact import damping_ratio
+from ..dem.model import DemStatic, collision_time, energies, init_state, make_dem_step, make_params
+from ..dem.shapes import make_shape
+from ..dem.walls import box_walls
+from .registry import Metric, bound, case
+
+SPHERE = make_shape("sphere", 0.010)
+CYL21 = make_shape("cylinder", 0.010, 0.010, "21-sphere")
+BOX = (0.2, 0.2, 0.2)
+STEPS_PER_COLLISION = 40   # validation resolution (second-order scheme: e error ≈ 0.2 % here)
+
+
+def clipped_restitution(e: float) -> float:
+    """Restitution of the linear spring–dashpot when the normal force is clipped at zero (no
+    tension): the contact ends when k δ + η δ' = 0 (computed from the closed-form solution)."""
+    g = float(damping_ratio(e))
+    wd = math.sqrt(1 - g * g)
+    # δ(τ) = e^{-gτ} sin(wd τ)/wd, δ'(τ) = e^{-gτ}(cos(wd τ) - g sin(wd τ)/wd); force ∝ δ + 2g δ'
+    tau = (math.pi - math.atan2(2 * g * wd, 1 - 2 * g * g)) / wd
+    return -math.exp(-g * tau) * (math.cos(wd * tau) - g * math.sin(wd * tau) / wd)
+
+
+@functools.lru_cache(maxsize=None)
+def _runner(static: DemStatic, n_steps: int, record: str):
+    """Jitted scan of ``n_steps`` returning the final state and a per-step record."""
+    step = make_dem_step(static)
+    S = static.shape.n_spheres
+    r = float(max(static.shape.radii))
+
+    def rec(s):
+        if record == "pair_gap":      # body 0 vs 1 centre distance minus contact distance (1-sphere)
+            return jnp.linalg.norm(s.position[1] - s.position[0]) - 2 * r
+        if record == "wall_gap":      # lowest sphere surface above z = 0
+            off = jnp.asarray(np.asarray(static.shape.offsets), jnp.float32)
+            zs = s.position[0, 2] + (quat.rotate(s.orientation[0], off))[:, 2]
+            return jnp.min(zs) - r
+        if record == "face_gap":      # cylinder faces along z (bodies 0 below 1)
+            return s.position[1, 2] - s.position[0, 2] - static.shape.length
+        if record == "z0":
+            return s.position[0, 2]
+        if record == "omega_body":
+            R = quat.to_matrix(s.orientation[0])
+            return R.T @ s.angular_velocity[0]
+        return jnp.zeros(())
+
+    @jax.jit
+    def run(state, params):
+        def body(s, _):
+            s = step(s, params)
+            return s, rec(s)
+        return jax.lax.scan(body, state, None, length=n_steps)
+    return run
+
+
+def _contact_duration(gap: np.ndarray, dt: float) -> float:
+    """Time between the first downward and the next upward zero crossing of ``gap`` (linear
+    interpolation between steps)."""
+    inside = np.nonzero(gap < 0)[0]
+    if len(inside) == 0:
+        return float("nan")
+    a, b = inside[0], inside[-1]
+    t_in = (a - 1) + gap[a - 1] / (gap[a - 1] - gap[a])
+    t_out = b + gap[b] / (gap[b] - gap[b + 1])
+    return (t_out - t_in) * dt
+
+
+def _impact_batch(static, restitutions, kind: str, v0: float = 1.0, k_n: float = 810.0,
+                  clip: bool = False):
+    """vmapped normal impacts; returns (measured e, measured t_c, analytic t_c) per restitution."""
+    es = np.asarray(restitutions, np.float32)
+    base = make_params(dt=1e-5, k_n=k_n, restitution=float(es[0]), gravity=(0, 0, 0))
+    n_par = 7 if kind == "face" else 1
+    tcs = np.array([collision_time(base._replace(restitution=jnp.float32(e)), static, n_par,
+                                   wall=(kind == "wall")) for e in es])
+    dts = tcs / STEPS_PER_COLLISION
+    n_steps = int(3 * STEPS_PER_COLLISION)
+    gap0 = 0.25 * v0 * tcs.max()            # start a quarter collision time before contact
+    if kind == "wall":
+        pos = [[0.1, 0.1, SPHERE.radii[0] + gap0]]
+        vel = [[0, 0, -v0]]
+    elif kind == "pair":
+        pos = [[0.1 - 0.005 - gap0 / 2, 0.1, 0.1], [0.1 + 0.005 + gap0 / 2, 0.1, 0.1]]
+        vel = [[v0 / 2, 0, 0], [-v0 / 2, 0, 0]]
+    else:  # cylinders face to face along z
+        pos = [[0.1, 0.1, 0.1 - 0.005 - gap0 / 2], [0.1, 0.1, 0.1 + 0.005 + gap0 / 2]]
+        vel = [[0, 0, v0 / 2], [0, 0, -v0 / 2]]
+    state = init_state(static, base, pos, velocity=vel)
+    params = jax.tree_util.tree_map(lambda a: jnp.broadcast_to(a, (len(es),) + a.shape), base)
+    params = params._replace(restitution=jnp.asarray(es), dt=jnp.asarray(dts, jnp.float32))
+    record = {"wall": "wall_gap", "pair": "pair_gap", "face": "face_gap"}[kind]
+    final, gaps = jax.vmap(_runner(static, n_steps, record), in_axes=(None, 0))(state, params)
+    v = np.asarray(final.velocity)
+    if kind == "wall":
+        e_meas = v[:, 0, 2] / v0
+    elif kind == "pair":
+        e_meas = (v[:, 1, 0] - v[:, 0, 0]) / v0
+    else:
+        e_meas = (v[:, 1, 2] - v[:, 0, 2]) / v0
+    t_meas = np.array([_contact_duration(np.asarray(g, float), float(dt)) for g, dt in zip(gaps, dts)])
+    return e_meas, t_meas, tcs
+
+
+def _static(shape, n, walls=(), **kw):
+    return DemStatic(shape=shape, n_bodies=n, domain=BOX, walls=walls, pair_mode="all", **kw)
+
+
+E_SWEEP = (0.1, 0.59, 0.9)
+
+
+@case("dem-normal-impact", "dem",
+      "sphere–sphere and sphere–wall normal impact: restitution = e (0.5 %), duration = t_c (2 %)")
+def normal_impact():
+    out = {}
+    for kind, static in (("pair", _static(SPHERE, 2)),
+                         ("wall", _static(SPHERE, 1, box_walls(BOX, faces=("z-",))))):
+        e_m, t_m, t_ref = _impact_batch(static, E_SWEEP, kind)
+        for e, em, tm, tr in zip(E_SWEEP, e_m, t_m, t_ref):
+            out[f"{kind}_e{e}_restitution"] = Metric(float(em), e, 0.005)
+            out[f"{kind}_e{e}_contact_time_s"] = Metric(float(tm), float(tr), 0.02)
+    return out
+
+
+@case("dem-cylinder-face-impact", "dem",
+      "two 21-sphere cylinders face to face (7 sphere pairs in parallel): e (0.5 %), t_c (2 %)")
+def cylinder_face_impact():
+    e_m, t_m, t_ref = _impact_batch(_static(CYL21, 2), E_SWEEP, "face")
+    out = {}
+    for e, em, tm, tr in zip(E_SWEEP, e_m, t_m, t_ref):
+        out[f"face_e{e}_restitution"] = Metric(float(em), e, 0.005)
+        out[f"face_e{e}_contact_time_s"] = Metric(float(tm), float(tr), 0.02)
+    return out
+
+
+@case("dem-clipped-tension", "dem",
+      "normal force clipped at zero: restitution rises to the closed-form value (VALIDATION table)")
+def clipped_tension():
+    static = _static(SPHERE, 1, box_walls(BOX, faces=("z-",)), clip_tension=True)
+    es = (0.1, 0.5, 0.9)
+    e_m, _, _ = _impact_batch(static, es, "wall")
+    table = {0.1: 0.2527, 0.5: 0.5503, 0.9: 0.9020}
+    out = {}
+    for e, em in zip(es, e_m):
+        out[f"e{e}_clipped_restitution"] = Metric(float(em), table[e], 0.005)
+        out[f"e{e}_closed_form_vs_table"] = Metric(clipped_restitution(e), table[e], 0.001)
+    return out
+
+
+@case("dem-oblique-impact", "dem",
+      "oblique sphere–wall impact, gross sliding: e_t = 1 − μ(1+e)/tanθ and ω' = 2.5 μ(1+e)V_n/R (2 %)")
+def oblique_impact():
+    static_free = _static(SPHERE, 1, box_walls(BOX, faces=("z-",)))
+    static_clip = _static(SPHERE, 1, box_walls(BOX, faces=("z-",)), clip_tension=True)
+    mu, theta = 0.3, math.radians(70.0)
+    vn, vt = math.cos(theta), math.sin(theta)
+    out = {}
+    for label, static, e, e_eff in (("e0.9", static_free, 0.9, 0.9), ("e0.5_clipped", static_clip, 0.5, 0.5503)):
+        assert math.tan(theta) > 3.5 * mu * (1 + e_eff)
+        p = make_params(dt=1e-5, restitution=e, friction_pw=mu, gravity=(0, 0, 0))
+        tc = collision_time(p, static, 1, wall=True)
+        p = p._replace(dt=jnp.float32(tc / STEPS_PER_COLLISION))
+        r = SPHERE.radii[0]
+        s0 = init_state(static, p, [[0.1, 0.1, r + 0.25 * vn * tc]], velocity=[[vt, 0, -vn]])
+        s1, _ = _runner(static, 3 * STEPS_PER_COLLISION, "none")(s0, p)
+        v, w = np.asarray(s1.velocity[0]), np.asarray(s1.angular_velocity[0])
+        et_ref = 1 - mu * (1 + e_eff) / math.tan(theta)
+        out[f"{label}_tangential_restitution"] = Metric(float(v[0] / vt), et_ref, 0.02)
+        out[f"{label}_rebound_spin_rad_s"] = Metric(float(abs(w[1])), 2.5 * mu * (1 + e_eff) * vn / r, 0.02)
+        out[f"{label}_normal_restitution"] = Metric(float(v[2] / vn), e_eff, 0.01)
+    return out
+
+
+def free_top(n_steps: int = 4000, dt: float = 2e-4, omega=(3.0, 0.0, 40.0)):
+    """A 21-sphere cylinder spinning freely (no contacts): returns state, records, inertia."""
+    static = _static(CYL21, 1)
+    p = make_params(dt=dt, gravity=(0, 0, 0))
+    q0 = quat.from_axis_angle(jnp.array([1.0, 0, 0]), 0.3)[None]
+    R0 = np.asarray(quat.to_matrix(q0[0]))
+    s0 = init_state(static, p, [[0.1, 0.1, 0.1]], orientation=q0, angular_velocity=[R0 @ np.asarray(omega)])
+    s1, wb = _runner(static, n_steps, "omega_body")(s0, p)
+    return static, p, s0, s1, np.asarray(wb, float)
+
+
+@case("dem-torque-free-cylinder", "dem",
+      "torque-free symmetric top: energy and angular momentum conserved, body-frame precession "
+      "Ω = (I_a − I_t)/I_t ω_axial within 1 %")
+def torque_free():
+    static, p, s0, s1, wb = free_top()
+    e0 = energies(static, p, s0)["kinetic_rotational"]
+    e1 = energies(static, p, s1)["kinetic_rotational"]
+    I = static.shape.inertia_per_mass() * float(p.density) * static.shape.volume
+
+    def L_lab(s):
+        R = np.asarray(quat.to_matrix(s.orientation[0]))
+        return R @ (I * (R.T @ np.asarray(s.angular_velocity[0])))
+    L0, L1 = L_lab(s0), L_lab(s1)
+    phase = np.unwrap(np.arctan2(wb[:, 1], wb[:, 0]))
+    t = np.arange(1, len(phase) + 1) * float(p.dt)
+    rate = np.polyfit(t, phase, 1)[0]
+    ref = (I[2] - I[0]) / I[0] * wb[0, 2]
+    return {"energy_drift_rel": bound(abs(float(e1 / e0) - 1), 1e-4),
+            "angular_momentum_drift_rel": bound(float(np.linalg.norm(L1 - L0) / np.linalg.norm(L0)), 1e-4),
+            "precession_rate_rad_s": Metric(float(rate), float(ref), 0.01)}
