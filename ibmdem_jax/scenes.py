@@ -91,7 +91,7 @@ def lattice_positions(count: int, region, spacing: float, margin: float, jitter:
     gap = np.maximum(np.where(n > 1, step, 2 * margin) - 2 * margin, 0.0)
     gap[n <= 1] = np.maximum(ext[n <= 1], 0.0)
     pos += (rng.random(pos.shape) - 0.5) * jitter * gap
-    return pos
+    return np.clip(pos, lo, hi)
 
 
 def _bodies_from_file(path: pathlib.Path):

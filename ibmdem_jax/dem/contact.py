@@ -59,21 +59,32 @@ def _rotate_into_plane(xi: V3, n: V3) -> V3:
     return proj * jnp.where(new > 0, old / jnp.where(new > 0, new, 1.0), 0.0)
 
 
-def spring_dashpot(overlap, normal: V3, v_rel: V3, v_disp: V3, shear: V3, m_eff, n_share, active,
+def spring_dashpot(overlap, normal: V3, v_rel: V3, v_disp: V3, shear: V3, m_eff, n_share, valid,
                    coef: ContactCoefficients, dt, clip_tension: bool = False):
     """Force on sphere *i* of each pair and the updated tangential spring ξ (both :class:`V3`).
 
     ``v_rel`` is the relative contact velocity at the force's time level (used by the dashpots and
     the sliding direction); ``v_disp`` the mid-step velocity that increments the tangential spring,
-    so that ξ(t+Δt) = ξ(t) + v_t(t+Δt/2) Δt is second-order accurate. Inactive pairs return zero
-    force and a zeroed spring (the history of a pair ends when the spheres separate).
+    so that ξ(t+Δt) = ξ(t) + v_t(t+Δt/2) Δt is second-order accurate. Pairs out of contact return
+    zero spring force and a zeroed spring (the history of a pair ends when the spheres separate).
+
+    The normal dashpot jumps to η v_n when a contact starts (and drops from it when it ends). A
+    force evaluated at t_{n+1} acts over the kick window [t_{n+1} − Δt/2, t_{n+1} + Δt/2]; the
+    dashpot is weighted by the fraction of that window spent in contact, estimated from
+    δ/|v_n| (φ = clip(δ/(|v_n| Δt) + 1/2, 0, 1), so also just before a contact and just after it).
+    This removes the O(Δt), phase-dependent error of the impulse at contact start and end, and
+    makes the force continuous in time (smoother gradients). Resting contacts have φ = 1.
     """
     v_n = v_rel.dot(normal)
     v_t = v_rel - normal * v_n
     share = jnp.maximum(n_share, 1.0)
     eta_n = 2.0 * coef.gamma * jnp.sqrt(m_eff * coef.k_n / share)
     eta_t = 2.0 * coef.gamma * jnp.sqrt(m_eff * coef.k_t / share)
-    fn_mag = coef.k_n * overlap + eta_n * v_n
+    active = valid & (overlap > 0)
+    window = jnp.maximum(jnp.abs(v_n) * dt, 1e-30)
+    phi = jnp.clip(overlap / window + 0.5, 0.0, 1.0)
+    near = valid & (phi > 0)
+    fn_mag = coef.k_n * jnp.maximum(overlap, 0.0) + phi * eta_n * v_n
     fn_pos = jnp.maximum(fn_mag, 0.0)
     if clip_tension:
         fn_mag = fn_pos
@@ -87,4 +98,9 @@ def spring_dashpot(overlap, normal: V3, v_rel: V3, v_disp: V3, shear: V3, m_eff,
     slip = ft_mag > cap
     f_t = f_t * jnp.where(slip, cap / jnp.where(slip, ft_mag, 1.0), 1.0)
     xi = V3.where(slip, (f_t + v_t * eta_t) * (-1.0 / coef.k_t), xi)
-    return V3.where(active, f_n + f_t, 0.0), V3.where(active, xi, 0.0)
+    # within the kick window of a contact's start/end (no overlap, φ > 0): the weighted dashpots,
+    # friction capped as usual, no spring
+    f_t_near = v_t * (-phi * eta_t)
+    ftn = f_t_near.norm()
+    f_t_near = f_t_near * jnp.where(ftn > cap, cap / jnp.where(ftn > cap, ftn, 1.0), 1.0)
+    return (V3.where(active, f_n + f_t, V3.where(near, f_n + f_t_near, 0.0)), V3.where(active, xi, 0.0))

@@ -188,7 +188,7 @@ def _loads(static: DemStatic, params: DemParams, position, orientation, velocity
         n_share = jnp.ones_like(overlap)
     coef = ContactCoefficients(params.k_n, params.k_t, gamma, params.friction_pp)
     f_pair, pair_shear = spring_dashpot(overlap, normal, contact_velocity(v, w), contact_velocity(vm, wm),
-                                        pair_shear, 0.5 * m, n_share, active, coef, dt, static.clip_tension)
+                                        pair_shear, 0.5 * m, n_share, valid, coef, dt, static.clip_tension)
     seg_i, seg_j = jnp.where(valid, bi, N), jnp.where(valid, bj, N)
     t_i, t_j = lever_i.cross(f_pair), lever_j.cross(f_pair)
 
@@ -221,7 +221,7 @@ def _loads(static: DemStatic, params: DemParams, position, orientation, velocity
         coef_w = ContactCoefficients(params.k_n, params.k_t, gamma, params.friction_pw)
         f_w, wall_shear = spring_dashpot(ov, n_c, v.take(bw) + w.take(bw).cross(lever),
                                          vm.take(bw) + wm.take(bw).cross(lever), wall_shear, m,
-                                         n_share_w, act, coef_w, dt, static.clip_tension)
+                                         n_share_w, valid_w, coef_w, dt, static.clip_tension)
         seg_w = jnp.where(valid_w, bw, N)
         f_parts.append((seg_w, f_w))
         t_parts.append((seg_w, lever.cross(f_w)))
@@ -305,7 +305,7 @@ def make_dem_step(static: DemStatic):
             # dashpots see the end-of-step velocity predicted with the previous loads; the
             # springs are incremented with the mid-step velocity (both second order)
             v_pred = v + 0.5 * dt * state.force / m
-            L_pred = jnp.einsum("nij,nj->ni", R, L_body * inertia_b) + 0.5 * dt * state.torque
+            L_pred = jnp.einsum("nij,nj->ni", R, L_body) + 0.5 * dt * state.torque
             omega_pred = rigid_body.omega_from_momentum(q, L_pred, inertia_b)
             fc, tc, shear, wshear, error = _loads(static, params, x, q, v_pred, omega_pred, idx, shear, seg,
                                                   widx, wshear, wseg, error, v, omega)
@@ -317,7 +317,7 @@ def make_dem_step(static: DemStatic):
             torque = torque + ext_torque
         with jax.named_scope("dem_kick"):
             v = v + 0.5 * dt * force / m
-            L = jnp.einsum("nij,nj->ni", R, L_body * inertia_b) + 0.5 * dt * torque
+            L = jnp.einsum("nij,nj->ni", R, L_body) + 0.5 * dt * torque
             omega = rigid_body.omega_from_momentum(q, L, inertia_b)
         finite = jnp.all(jnp.isfinite(x)) & jnp.all(jnp.isfinite(v)) & jnp.all(jnp.isfinite(omega))
         error = errors.raise_flag(error, ~finite, errors.Flag.NON_FINITE)

@@ -10,6 +10,7 @@ import functools
 import math
 
 import jax
+import jax.experimental
 import jax.numpy as jnp
 import numpy as np
 
@@ -23,7 +24,7 @@ from .registry import Metric, bound, case
 SPHERE = make_shape("sphere", 0.010)
 CYL21 = make_shape("cylinder", 0.010, 0.010, "21-sphere")
 BOX = (0.2, 0.2, 0.2)
-STEPS_PER_COLLISION = 40   # validation resolution (second-order scheme: e error ≈ 0.2 % here)
+STEPS_PER_COLLISION = 64   # validation resolution (second-order scheme: e error ≤ 0.4 % at e = 0.1)
 
 
 def clipped_restitution(e: float) -> float:
@@ -54,6 +55,8 @@ def _runner(static: DemStatic, n_steps: int, record: str):
             return s.position[1, 2] - s.position[0, 2] - static.shape.length
         if record == "z0":
             return s.position[0, 2]
+        if record == "x0":
+            return s.position[0, 0]
         if record == "omega_body":
             R = quat.to_matrix(s.orientation[0])
             return R.T @ s.angular_velocity[0]
@@ -216,3 +219,214 @@ def torque_free():
     return {"energy_drift_rel": bound(abs(float(e1 / e0) - 1), 1e-4),
             "angular_momentum_drift_rel": bound(float(np.linalg.norm(L1 - L0) / np.linalg.norm(L0)), 1e-4),
             "precession_rate_rad_s": Metric(float(rate), float(ref), 0.01)}
+
+
+def _tilted_gravity(theta: float, g: float = 9.81):
+    return (g * math.sin(theta), 0.0, -g * math.cos(theta))
+
+
+def _standing_cylinder(theta: float, mu: float, v_up: float, t_end: float, k_t: float = 260.0):
+    """A 21-sphere cylinder standing on its end face on a floor whose gravity is tilted by θ about
+    y (an incline), launched 'uphill' (−x) at ``v_up``. Returns (x(t) samples, dt)."""
+    static = _static(CYL21, 1, box_walls(BOX, faces=("z-",)))
+    p = make_params(dt=1e-5, friction_pw=mu, k_t=k_t, restitution=0.59, gravity=(0, 0, -9.81))
+    dt = collision_time(p, static, 7, wall=True) / STEPS_PER_COLLISION
+    p = p._replace(dt=jnp.float32(dt))
+    # settle on the floor first (vertical gravity), then tilt
+    s0 = init_state(static, p, [[0.1, 0.1, 0.005 + 1e-6]])   # just touching; settles in ~20 ms
+    s1, _ = _runner(static, int(0.05 / dt), "none")(s0, p)
+    p2 = p._replace(gravity=jnp.asarray(_tilted_gravity(theta), jnp.float32))
+    s1 = s1._replace(velocity=s1.velocity.at[0, 0].set(-v_up))
+    n = int(t_end / dt)
+    s2, xs = _runner(static, n, "x0")(s1, p2)
+    return np.asarray(xs, float), dt, float(s1.position[0, 0]), static, p2, s1
+
+
+@case("dem-static-friction", "dem",
+      "cylinder on an incline (tilted gravity): sticks below atan μ (creep < 10 µm), slides above it "
+      "with a = g(sin θ − μ cos θ) (2 %)")
+def static_friction():
+    mu = 0.34
+    crit = math.degrees(math.atan(mu))
+    out = {}
+    xs, dt, x0, *_ = _standing_cylinder(math.radians(crit - 4.0), mu, 0.0, 0.2)
+    out["stick_theta_minus4deg_drift_m"] = bound(float(np.max(np.abs(xs - x0))), 1e-5)
+    th = math.radians(crit + 4.0)
+    xs, dt, x0, *_ = _standing_cylinder(th, mu, 0.0, 0.2)
+    t = (np.arange(len(xs)) + 1) * dt
+    late = t > 0.05
+    acc = 2 * np.polyfit(t[late], xs[late], 2)[0]
+    out["slide_theta_plus4deg_acceleration_m_s2"] = Metric(float(acc), 9.81 * (math.sin(th) - mu * math.cos(th)), 0.02)
+    return out
+
+
+def stopping_height(mu, theta=math.radians(10.0), v_up=0.2, t_end=0.12):
+    """Height gained by a cylinder launched up an incline before friction stops it (θ < atan μ),
+    as a differentiable function of μ (jax.grad-able; used by the calibration examples)."""
+    static = _static(CYL21, 1, box_walls(BOX, faces=("z-",)))
+    base = make_params(dt=1e-5, gravity=(0, 0, -9.81))
+    dt = collision_time(base, static, 7, wall=True) / STEPS_PER_COLLISION
+    p = base._replace(dt=jnp.float32(dt))
+    s0 = init_state(static, p, [[0.1, 0.1, 0.005 + 1e-6]])
+    settled, _ = _runner(static, int(0.05 / dt), "none")(s0, p)
+    run = _runner(static, int(t_end / dt), "none")
+
+    def height(mu):
+        pm = p._replace(friction_pw=jnp.asarray(mu, jnp.float32),
+                        gravity=jnp.asarray(_tilted_gravity(theta), jnp.float32))
+        s = settled._replace(velocity=settled.velocity.at[0, 0].set(-v_up))
+        s1, _ = run(s, pm)
+        return -(s1.position[0, 0] - settled.position[0, 0]) * math.sin(theta)
+    return height(mu), height
+
+
+@case("dem-gradients", "dem",
+      "jax.grad vs central finite differences: d(rebound velocity)/de and d(rest height)/dμ (2 %), "
+      "gradients finite through contact start and end; rest height vs the analytic stopping height")
+def gradients():
+    out = {}
+    static = _static(SPHERE, 1, box_walls(BOX, faces=("z-",)))
+    p = make_params(dt=1e-5, restitution=0.59, gravity=(0, 0, 0))
+    tc = collision_time(p, static, 1, wall=True)
+    p = p._replace(dt=jnp.float32(tc / STEPS_PER_COLLISION))
+    run = _runner(static, 3 * STEPS_PER_COLLISION, "none")
+
+    def rebound(e, z0=SPHERE.radii[0] + 0.25 * tc):
+        s0 = init_state(static, p, [[0.1, 0.1, 0.0]], velocity=[[0, 0, -1.0]])
+        s0 = s0._replace(position=s0.position.at[0, 2].set(z0))
+        s1, _ = run(s0, p._replace(restitution=jnp.asarray(e, jnp.float32)))
+        return s1.velocity[0, 2]
+    g = float(jax.grad(rebound)(0.59))
+    h = 0.02
+    fd = float((rebound(0.59 + h) - rebound(0.59 - h)) / (2 * h))
+    out["drebound_de_grad_vs_fd"] = Metric(g, fd, 0.02)
+    gz = jax.grad(rebound, argnums=1)(0.59)
+    out["drebound_dz0_finite"] = Metric(float(np.isfinite(float(gz))), 1.0, 0.0)
+
+    mu, theta, v_up = 0.6, math.radians(10.0), 0.2
+    h0, height = stopping_height(mu, theta, v_up)
+    gm = float(jax.grad(height)(mu))
+    hm = 0.05
+    fdm = float((height(mu + hm) - height(mu - hm)) / (2 * hm))
+    a = 9.81 * (math.sin(theta) + mu * math.cos(theta))
+    h_ref = v_up ** 2 / (2 * a) * math.sin(theta)
+    out["rest_height_m"] = Metric(float(h0), h_ref, 0.05)
+    out["drest_height_dmu_grad_vs_fd"] = Metric(gm, fdm, 0.02)
+    out["drest_height_dmu_vs_analytic"] = Metric(gm, -h_ref * 9.81 * math.cos(theta) / a, 0.05)
+    return out
+
+
+@case("dem-energy-box", "dem",
+      "undamped (e = 1), frictionless box of 16 clumps, no gravity: total energy conserved within 1 % "
+      "over many collisions")
+def energy_box():
+    from ..scenes import build
+    raw = {"domain": {"size": [0.06, 0.06, 0.06], "walls": ["x-", "x+", "y-", "y+", "z-", "z+"],
+                      "gravity": [0.0, 0.0, 0.0]},
+           "particles": {"diameter": 0.01, "density": 900.0, "count": 16, "velocity_jitter": 0.5, "seed": 3},
+           "contact": {"restitution": 1.0, "friction_pp": 0.0, "friction_pw": 0.0},
+           "time": {"end": 0.5}}
+    sc = build(raw)
+    from ..simulation import advance
+    e_of = jax.jit(lambda s: sum(energies(sc.static, sc.params, s).values()))
+    s = sc.state
+    e0 = float(e_of(s))
+    worst, n_chunks, contacts = 0.0, 50, 0
+    steps = int(0.5 / float(sc.params.dt)) // n_chunks
+    for _ in range(n_chunks):
+        s = advance(sc.static, sc.params, s, steps)
+        worst = max(worst, abs(float(e_of(s)) / e0 - 1))
+    return {"energy_error_max_rel": bound(worst, 0.01),
+            "sim_time_s": Metric(float(s.time), float(steps * n_chunks * sc.params.dt), 1e-3)}
+
+
+@case("dem-resting-bed", "dem",
+      "a poured bed of 24 cylinders at rest does not creep: max body displacement over 0.25 s < 20 µm")
+def resting_bed():
+    from ..scenes import build
+    from ..simulation import run
+    raw = {"domain": {"size": [0.06, 0.02, 0.2]},
+           "particles": {"diameter": 0.01, "density": 900.0, "count": 24, "velocity_jitter": 0.2, "seed": 5},
+           "time": {"end": 1.5}}
+    sc = build(raw)
+    s, summ = run(sc.static, sc.params, sc.state, 1.5, output_interval=0.02, stop_at_rest=True,
+                  rest_velocity=0.002, rest_min_time=0.2, progress=False)
+    x0 = np.asarray(s.position)
+    s2, _ = run(sc.static, sc.params, s, float(s.time) + 0.25, output_interval=0.05, progress=False)
+    drift = float(np.max(np.linalg.norm(np.asarray(s2.position) - x0, axis=1)))
+    return {"at_rest_before_check": Metric(float(summ["at_rest"]), 1.0, 0.0),
+            "max_drift_m": bound(drift, 2e-5)}
+
+
+@case("dem-extreme", "dem",
+      "stiff (k_n × 1000, automatic Δt), e = 0.01, e = 1 and 10 m/s impacts stay accurate; a 10 m/s "
+      "impact too deep for k_n is reported as an error")
+def extreme():
+    from ..errors import SimulationError
+    from ..simulation import advance
+    out = {}
+    wall = box_walls(BOX, faces=("z-",))
+    static = _static(SPHERE, 1, wall)
+    for label, e, k, v0 in (("stiff_kn_x1000", 0.59, 810e3, 1.0), ("e0.01", 0.01, 810.0, 1.0),
+                            ("e1", 1.0, 810.0, 1.0), ("v10_stiff", 0.59, 810e3, 10.0)):
+        e_m, _, _ = _impact_batch(static, (e,), "wall", v0=v0, k_n=k)
+        tol, rel = (0.002, False) if e < 0.05 else (0.005, True)
+        out[f"{label}_restitution"] = Metric(float(e_m[0]), e, tol, relative=rel)
+    p = make_params(dt=1e-5, gravity=(0, 0, 0))
+    p = p._replace(dt=jnp.float32(collision_time(p, static, 1, wall=True) / STEPS_PER_COLLISION))
+    s0 = init_state(static, p, [[0.1, 0.1, 0.0052]], velocity=[[0, 0, -10.0]])
+    try:
+        advance(static, p, s0, 3 * STEPS_PER_COLLISION)
+        flagged = 0.0
+    except SimulationError as exc:
+        flagged = float("overlap" in str(exc))
+    out["v10_soft_overlap_error_raised"] = Metric(flagged, 1.0, 0.0)
+    return out
+
+
+@case("dem-integrator-order", "dem",
+      "second-order convergence (fitted slope 2 ± 0.2): free asymmetric rigid body orientation and a "
+      "damped sphere oscillating on a wall")
+def integrator_order():
+    out = {}
+    # torque-free asymmetric body: orientation error at T vs a fine reference
+    shape = make_shape("cylinder", 0.01, 0.03, "3-sphere")  # I_x = I_y ≠ I_z; make it asymmetric via ω
+    static = _static(shape, 1)
+    T = 0.2
+    q0 = quat.from_axis_angle(jnp.array([0.0, 1.0, 0.0]), 0.4)[None]
+
+    def final_q(n):
+        p = make_params(dt=T / n, gravity=(0, 0, 0))
+        s0 = init_state(static, p, [[0.1, 0.1, 0.1]], orientation=q0, angular_velocity=[[20.0, 5.0, 60.0]])
+        s1, _ = _runner(static, n, "none")(s0, p)
+        return np.asarray(s1.orientation[0], float)
+    with jax.experimental.enable_x64():
+        ref = final_q(8192)
+        ns = np.array([64, 128, 256])
+        errs = [min(np.linalg.norm(final_q(n) - ref), np.linalg.norm(final_q(n) + ref)) for n in ns]
+    slope = -np.polyfit(np.log(ns), np.log(errs), 1)[0]
+    out["free_body_orientation_slope"] = Metric(float(slope), 2.0, 0.2, relative=False)
+
+    # sphere resting on a wall, released from a compressed state: stays in contact, damped oscillator
+    wstatic = _static(SPHERE, 1, box_walls(BOX, faces=("z-",)))
+    k, e = 810.0, 0.7
+    m = 900.0 * SPHERE.volume
+    g = float(damping_ratio(e))
+    w0 = math.sqrt(k / m)
+    T2 = 2 * math.pi / w0 * 1.5
+    A = 0.2 * m * 9.81 / k
+
+    def final_z(n):
+        p = make_params(dt=T2 / n, k_n=k, restitution=e)
+        z_eq = SPHERE.radii[0] - m * 9.81 / k
+        s0 = init_state(wstatic, p, [[0.1, 0.1, z_eq - A]])
+        s1, _ = _runner(wstatic, n, "none")(s0, p)
+        return float(s1.position[0, 2]) - z_eq
+    wd = w0 * math.sqrt(1 - g * g)
+    exact = -A * math.exp(-g * w0 * T2) * (math.cos(wd * T2) + g * w0 / wd * math.sin(wd * T2))
+    with jax.experimental.enable_x64():
+        ns = np.array([60, 120, 240])
+        errs = [abs(final_z(n) - exact) for n in ns]
+    slope = -np.polyfit(np.log(ns), np.log(errs), 1)[0]
+    out["damped_oscillator_slope"] = Metric(float(slope), 2.0, 0.2, relative=False)
+    return out
