@@ -81,8 +81,10 @@ def spring_dashpot(overlap, normal: V3, v_rel: V3, v_disp: V3, shear: V3, m_eff,
     eta_n = 2.0 * coef.gamma * jnp.sqrt(m_eff * coef.k_n / share)
     eta_t = 2.0 * coef.gamma * jnp.sqrt(m_eff * coef.k_t / share)
     active = valid & (overlap > 0)
-    window = jnp.maximum(jnp.abs(v_n) * dt, 1e-30)
-    phi = jnp.clip(overlap / window + 0.5, 0.0, 1.0)
+    window = jnp.abs(v_n) * dt
+    moving = window > 1e-12       # where-guarded division: finite gradients at v_n = 0 or dt = 0
+    phi = jnp.where(moving, jnp.clip(overlap / jnp.where(moving, window, 1.0) + 0.5, 0.0, 1.0),
+                    (overlap > 0).astype(overlap.dtype))
     near = valid & (phi > 0)
     fn_mag = coef.k_n * jnp.maximum(overlap, 0.0) + phi * eta_n * v_n
     fn_pos = jnp.maximum(fn_mag, 0.0)

@@ -26,6 +26,11 @@ from .neighbours import (all_pairs, all_sphere_walls, body_pair_segments, body_w
                          clip_into_box, did_rebuild, make_neighbour_fn, remap_history, wall_candidates)
 from .shapes import Shape
 
+def FLOAT():
+    """The default float dtype: float32, or float64 inside ``jax.enable_x64(True)``."""
+    return jax.dtypes.canonicalize_dtype(np.float64).type
+
+
 PAIR_MODES = ("neighbour_list", "all")
 
 
@@ -72,7 +77,7 @@ class DemParams(NamedTuple):
 
 def make_params(dt, density=900.0, k_n=810.0, k_t=260.0, restitution=0.59, friction_pp=0.64,
                 friction_pw=0.34, gravity=(0.0, 0.0, -9.81)) -> DemParams:
-    f = lambda v: jnp.asarray(v, jnp.float32)
+    f = lambda v: jnp.asarray(v, FLOAT())
     return DemParams(f(dt), f(density), f(k_n), f(k_t), f(restitution), f(friction_pp),
                      f(friction_pw), f(gravity))
 
@@ -119,14 +124,14 @@ def critical_time_step(params: DemParams, static: DemStatic, steps_per_collision
 
 def _mass_props(static: DemStatic, params: DemParams):
     m = params.density * static.shape.volume
-    inertia = m * jnp.asarray(static.shape.inertia_per_mass(), jnp.float32)
+    inertia = m * jnp.asarray(static.shape.inertia_per_mass(), FLOAT())
     return m, inertia
 
 
 def _sphere_frame(static: DemStatic, position, orientation):
     """World centres and arms (from the body centre) of the contact spheres as :class:`V3` of
     (N·S,) components; sphere k belongs to body k // S."""
-    off = jnp.asarray(np.asarray(static.shape.offsets), jnp.float32)
+    off = jnp.asarray(np.asarray(static.shape.offsets), FLOAT())
     R = quat.to_matrix(orientation)
     arms = jnp.einsum("nkj,sj->kns", R, off).reshape(3, static.n_spheres)
     arms = V3.of(arms)
@@ -150,7 +155,7 @@ def _loads(static: DemStatic, params: DemParams, position, orientation, velocity
     S, N = static.shape.n_spheres, static.n_bodies
     NS = N * S
     uniform = len(set(static.shape.radii)) == 1
-    r_tmpl = jnp.asarray(static.shape.radii, jnp.float32)
+    r_tmpl = jnp.asarray(static.shape.radii, FLOAT())
     radii = jnp.tile(r_tmpl, N)
     m, _ = _mass_props(static, params)
     dt = params.dt
@@ -182,7 +187,7 @@ def _loads(static: DemStatic, params: DemParams, position, orientation, velocity
     def contact_velocity(v, w):
         return (v.take(bi) + w.take(bi).cross(lever_i)) - (v.take(bj) + w.take(bj).cross(lever_j))
     if static.shared_damping:
-        counts = jnp.zeros(pair_segment.shape, jnp.float32).at[pair_segment].add(active.astype(jnp.float32))
+        counts = jnp.zeros(pair_segment.shape, FLOAT()).at[pair_segment].add(active.astype(FLOAT()))
         n_share = counts[pair_segment]
     else:
         n_share = jnp.ones_like(overlap)
@@ -214,7 +219,7 @@ def _loads(static: DemStatic, params: DemParams, position, orientation, velocity
         n_c = -N_w                                              # sphere → wall
         lever = arms.take(swc) + n_c * (r_w - 0.5 * ov)
         if static.shared_damping:
-            cnt = jnp.zeros(wall_segment.shape, jnp.float32).at[wall_segment].add(act.astype(jnp.float32))
+            cnt = jnp.zeros(wall_segment.shape, FLOAT()).at[wall_segment].add(act.astype(FLOAT()))
             n_share_w = cnt[wall_segment]
         else:
             n_share_w = jnp.ones_like(ov)
@@ -231,7 +236,7 @@ def _loads(static: DemStatic, params: DemParams, position, orientation, velocity
     def accumulate(parts):
         out = []
         for c in range(3):
-            acc = jnp.zeros((N + 1,), jnp.float32)
+            acc = jnp.zeros((N + 1,), FLOAT())
             for index, vec in parts:
                 acc = acc.at[index].add(vec[c])
             out.append(acc[:N])
@@ -241,7 +246,7 @@ def _loads(static: DemStatic, params: DemParams, position, orientation, velocity
 
 def _wall_gap(static: DemStatic, xs: V3):
     """Distance of each sphere surface to each wall minus the skin, (W, NS)."""
-    r = jnp.tile(jnp.asarray(static.shape.radii, jnp.float32), static.n_bodies)
+    r = jnp.tile(jnp.asarray(static.shape.radii, FLOAT()), static.n_bodies)
     return jnp.stack([sum((xs[k] - w.point[k]) * w.normal[k] for k in range(3) if w.normal[k]) - r
                       for w in static.walls]) - static.skin_length
 
@@ -341,7 +346,7 @@ def _neighbour_fn(static: DemStatic):
 
 
 def _zeros_v3(n: int) -> V3:
-    z = jnp.zeros((n,), jnp.float32)
+    z = jnp.zeros((n,), FLOAT())
     return V3(z, z, z)
 
 
@@ -353,10 +358,10 @@ def init_state(static: DemStatic, params: DemParams, position, orientation=None,
     (a loose initial lattice has almost none; a dense bed needs ~1 per sphere).
     """
     N, S = static.n_bodies, static.shape.n_spheres
-    f = lambda a, shape: (jnp.zeros(shape, jnp.float32) if a is None else jnp.asarray(a, jnp.float32).reshape(shape))
+    f = lambda a, shape: (jnp.zeros(shape, FLOAT()) if a is None else jnp.asarray(a, FLOAT()).reshape(shape))
     position = f(position, (N, 3))
-    orientation = (jnp.tile(jnp.array([1.0, 0, 0, 0], jnp.float32), (N, 1)) if orientation is None
-                   else quat.normalize(jnp.asarray(orientation, jnp.float32).reshape(N, 4)))
+    orientation = (jnp.tile(jnp.array([1.0, 0, 0, 0], FLOAT()), (N, 1)) if orientation is None
+                   else quat.normalize(jnp.asarray(orientation, FLOAT()).reshape(N, 4)))
     velocity, omega = f(velocity, (N, 3)), f(angular_velocity, (N, 3))
     xs, _ = _sphere_frame(static, position, orientation)
     if static.pair_mode == "all":
@@ -369,7 +374,7 @@ def init_state(static: DemStatic, params: DemParams, position, orientation=None,
     widx, wseg = _initial_wall_list(static, xs)
     state = DemState(position, orientation, velocity, omega, jnp.zeros((N, 3)), jnp.zeros((N, 3)),
                      jnp.zeros((N, 3)), idx, _zeros_v3(idx.shape[1]), seg, widx,
-                     _zeros_v3(widx.shape[1]), wseg, nbrs, jnp.float32(0.0), jnp.int32(0), jnp.int32(0))
+                     _zeros_v3(widx.shape[1]), wseg, nbrs, FLOAT()(0.0), jnp.int32(0), jnp.int32(0))
     return refresh_loads(static, params, state)
 
 
@@ -394,7 +399,7 @@ def refresh_loads(static: DemStatic, params: DemParams, state: DemState) -> DemS
     """Recompute ``force``/``torque`` at the current pose without advancing (zero-length step
     semantics: histories unchanged)."""
     m, _ = _mass_props(static, params)
-    p0 = params._replace(dt=jnp.float32(0.0))
+    p0 = params._replace(dt=FLOAT()(0.0))
     fc, tc, _, _, err = _loads(static, p0, state.position, state.orientation, state.velocity,
                                state.angular_velocity, state.pair_idx, state.pair_shear,
                                state.pair_segment, state.wall_idx, state.wall_shear, state.wall_segment,
@@ -426,7 +431,7 @@ def energies(static: DemStatic, params: DemParams, state: DemState) -> dict:
     S, N = static.shape.n_spheres, static.n_bodies
     NS = N * S
     xs, _ = _sphere_frame(static, state.position, state.orientation)
-    radii = jnp.tile(jnp.asarray(static.shape.radii, jnp.float32), N)
+    radii = jnp.tile(jnp.asarray(static.shape.radii, FLOAT()), N)
     i, j = state.pair_idx
     valid = i < NS
     ic, jc = jnp.minimum(i, NS - 1), jnp.minimum(j, NS - 1)

@@ -16,13 +16,14 @@ import numpy as np
 
 from ..dem import quaternion as quat
 from ..dem.contact import damping_ratio
-from ..dem.model import DemStatic, collision_time, energies, init_state, make_dem_step, make_params
+from ..dem.model import FLOAT, DemStatic, collision_time, energies, init_state, make_dem_step, make_params
 from ..dem.shapes import make_shape
 from ..dem.walls import box_walls
 from .registry import Metric, bound, case
 
 SPHERE = make_shape("sphere", 0.010)
 CYL21 = make_shape("cylinder", 0.010, 0.010, "21-sphere")
+LONG3 = make_shape("cylinder", 0.010, 0.030, "3-sphere")
 BOX = (0.2, 0.2, 0.2)
 STEPS_PER_COLLISION = 64   # validation resolution (second-order scheme: e error ≤ 0.4 % at e = 0.1)
 
@@ -48,7 +49,7 @@ def _runner(static: DemStatic, n_steps: int, record: str):
         if record == "pair_gap":      # body 0 vs 1 centre distance minus contact distance (1-sphere)
             return jnp.linalg.norm(s.position[1] - s.position[0]) - 2 * r
         if record == "wall_gap":      # lowest sphere surface above z = 0
-            off = jnp.asarray(np.asarray(static.shape.offsets), jnp.float32)
+            off = jnp.asarray(np.asarray(static.shape.offsets), FLOAT())
             zs = s.position[0, 2] + (quat.rotate(s.orientation[0], off))[:, 2]
             return jnp.min(zs) - r
         if record == "face_gap":      # cylinder faces along z (bodies 0 below 1)
@@ -89,7 +90,7 @@ def _impact_batch(static, restitutions, kind: str, v0: float = 1.0, k_n: float =
     es = np.asarray(restitutions, np.float32)
     base = make_params(dt=1e-5, k_n=k_n, restitution=float(es[0]), gravity=(0, 0, 0))
     n_par = 7 if kind == "face" else 1
-    tcs = np.array([collision_time(base._replace(restitution=jnp.float32(e)), static, n_par,
+    tcs = np.array([collision_time(base._replace(restitution=FLOAT()(e)), static, n_par,
                                    wall=(kind == "wall")) for e in es])
     dts = tcs / STEPS_PER_COLLISION
     n_steps = int(3 * STEPS_PER_COLLISION)
@@ -105,7 +106,7 @@ def _impact_batch(static, restitutions, kind: str, v0: float = 1.0, k_n: float =
         vel = [[0, 0, v0 / 2], [0, 0, -v0 / 2]]
     state = init_state(static, base, pos, velocity=vel)
     params = jax.tree_util.tree_map(lambda a: jnp.broadcast_to(a, (len(es),) + a.shape), base)
-    params = params._replace(restitution=jnp.asarray(es), dt=jnp.asarray(dts, jnp.float32))
+    params = params._replace(restitution=jnp.asarray(es), dt=jnp.asarray(dts, FLOAT()))
     record = {"wall": "wall_gap", "pair": "pair_gap", "face": "face_gap"}[kind]
     final, gaps = jax.vmap(_runner(static, n_steps, record), in_axes=(None, 0))(state, params)
     v = np.asarray(final.velocity)
@@ -176,7 +177,7 @@ def oblique_impact():
         assert math.tan(theta) > 3.5 * mu * (1 + e_eff)
         p = make_params(dt=1e-5, restitution=e, friction_pw=mu, gravity=(0, 0, 0))
         tc = collision_time(p, static, 1, wall=True)
-        p = p._replace(dt=jnp.float32(tc / STEPS_PER_COLLISION))
+        p = p._replace(dt=FLOAT()(tc / STEPS_PER_COLLISION))
         r = SPHERE.radii[0]
         s0 = init_state(static, p, [[0.1, 0.1, r + 0.25 * vn * tc]], velocity=[[vt, 0, -vn]])
         s1, _ = _runner(static, 3 * STEPS_PER_COLLISION, "none")(s0, p)
@@ -231,11 +232,11 @@ def _standing_cylinder(theta: float, mu: float, v_up: float, t_end: float, k_t: 
     static = _static(CYL21, 1, box_walls(BOX, faces=("z-",)))
     p = make_params(dt=1e-5, friction_pw=mu, k_t=k_t, restitution=0.59, gravity=(0, 0, -9.81))
     dt = collision_time(p, static, 7, wall=True) / STEPS_PER_COLLISION
-    p = p._replace(dt=jnp.float32(dt))
+    p = p._replace(dt=FLOAT()(dt))
     # settle on the floor first (vertical gravity), then tilt
     s0 = init_state(static, p, [[0.1, 0.1, 0.005 + 1e-6]])   # just touching; settles in ~20 ms
     s1, _ = _runner(static, int(0.05 / dt), "none")(s0, p)
-    p2 = p._replace(gravity=jnp.asarray(_tilted_gravity(theta), jnp.float32))
+    p2 = p._replace(gravity=jnp.asarray(_tilted_gravity(theta), FLOAT()))
     s1 = s1._replace(velocity=s1.velocity.at[0, 0].set(-v_up))
     n = int(t_end / dt)
     s2, xs = _runner(static, n, "x0")(s1, p2)
@@ -261,19 +262,22 @@ def static_friction():
 
 
 def stopping_height(mu, theta=math.radians(10.0), v_up=0.2, t_end=0.12):
-    """Height gained by a cylinder launched up an incline before friction stops it (θ < atan μ),
-    as a differentiable function of μ (jax.grad-able; used by the calibration examples)."""
-    static = _static(CYL21, 1, box_walls(BOX, faces=("z-",)))
-    base = make_params(dt=1e-5, gravity=(0, 0, -9.81))
-    dt = collision_time(base, static, 7, wall=True) / STEPS_PER_COLLISION
-    p = base._replace(dt=jnp.float32(dt))
-    s0 = init_state(static, p, [[0.1, 0.1, 0.005 + 1e-6]])
+    """Height gained by a cylinder (L = 3D, 3-sphere template, lying on its side with its axis up
+    the incline) launched up an incline before friction stops it (θ < atan μ), as a differentiable
+    function of μ (the rigid-block answer is v²/(2g(sin θ + μ cos θ)) sin θ). The long, lying body
+    slides without rocking, so the stop is a smooth function of μ."""
+    static = _static(LONG3, 1, box_walls(BOX, faces=("z-",)))
+    base = make_params(dt=1e-5, gravity=(0, 0, -9.81), restitution=0.3)
+    dt = collision_time(base, static, 3, wall=True) / STEPS_PER_COLLISION
+    p = base._replace(dt=FLOAT()(dt))
+    q = quat.from_axis_angle(jnp.array([0.0, 1.0, 0.0]), math.pi / 2)[None]
+    s0 = init_state(static, p, [[0.1, 0.1, LONG3.diameter / 2 + 1e-6]], orientation=q)
     settled, _ = _runner(static, int(0.05 / dt), "none")(s0, p)
     run = _runner(static, int(t_end / dt), "none")
 
     def height(mu):
-        pm = p._replace(friction_pw=jnp.asarray(mu, jnp.float32),
-                        gravity=jnp.asarray(_tilted_gravity(theta), jnp.float32))
+        pm = p._replace(friction_pw=jnp.asarray(mu, FLOAT()),
+                        gravity=jnp.asarray(_tilted_gravity(theta), FLOAT()))
         s = settled._replace(velocity=settled.velocity.at[0, 0].set(-v_up))
         s1, _ = run(s, pm)
         return -(s1.position[0, 0] - settled.position[0, 0]) * math.sin(theta)
@@ -288,25 +292,25 @@ def gradients():
     static = _static(SPHERE, 1, box_walls(BOX, faces=("z-",)))
     p = make_params(dt=1e-5, restitution=0.59, gravity=(0, 0, 0))
     tc = collision_time(p, static, 1, wall=True)
-    p = p._replace(dt=jnp.float32(tc / STEPS_PER_COLLISION))
+    p = p._replace(dt=FLOAT()(tc / STEPS_PER_COLLISION))
     run = _runner(static, 3 * STEPS_PER_COLLISION, "none")
 
     def rebound(e, z0=SPHERE.radii[0] + 0.25 * tc):
         s0 = init_state(static, p, [[0.1, 0.1, 0.0]], velocity=[[0, 0, -1.0]])
         s0 = s0._replace(position=s0.position.at[0, 2].set(z0))
-        s1, _ = run(s0, p._replace(restitution=jnp.asarray(e, jnp.float32)))
+        s1, _ = run(s0, p._replace(restitution=jnp.asarray(e, FLOAT())))
         return s1.velocity[0, 2]
     g = float(jax.grad(rebound)(0.59))
     h = 0.02
     fd = float((rebound(0.59 + h) - rebound(0.59 - h)) / (2 * h))
     out["drebound_de_grad_vs_fd"] = Metric(g, fd, 0.02)
-    gz = jax.grad(rebound, argnums=1)(0.59)
+    gz = jax.grad(lambda z: rebound(0.59, z))(SPHERE.radii[0] + 0.25 * tc)
     out["drebound_dz0_finite"] = Metric(float(np.isfinite(float(gz))), 1.0, 0.0)
 
     mu, theta, v_up = 0.6, math.radians(10.0), 0.2
     h0, height = stopping_height(mu, theta, v_up)
     gm = float(jax.grad(height)(mu))
-    hm = 0.05
+    hm = 0.02
     fdm = float((height(mu + hm) - height(mu - hm)) / (2 * hm))
     a = 9.81 * (math.sin(theta) + mu * math.cos(theta))
     h_ref = v_up ** 2 / (2 * a) * math.sin(theta)
@@ -373,7 +377,7 @@ def extreme():
         tol, rel = (0.002, False) if e < 0.05 else (0.005, True)
         out[f"{label}_restitution"] = Metric(float(e_m[0]), e, tol, relative=rel)
     p = make_params(dt=1e-5, gravity=(0, 0, 0))
-    p = p._replace(dt=jnp.float32(collision_time(p, static, 1, wall=True) / STEPS_PER_COLLISION))
+    p = p._replace(dt=FLOAT()(collision_time(p, static, 1, wall=True) / STEPS_PER_COLLISION))
     s0 = init_state(static, p, [[0.1, 0.1, 0.0052]], velocity=[[0, 0, -10.0]])
     try:
         advance(static, p, s0, 3 * STEPS_PER_COLLISION)
@@ -400,7 +404,7 @@ def integrator_order():
         s0 = init_state(static, p, [[0.1, 0.1, 0.1]], orientation=q0, angular_velocity=[[20.0, 5.0, 60.0]])
         s1, _ = _runner(static, n, "none")(s0, p)
         return np.asarray(s1.orientation[0], float)
-    with jax.experimental.enable_x64():
+    with jax.enable_x64(True):
         ref = final_q(8192)
         ns = np.array([64, 128, 256])
         errs = [min(np.linalg.norm(final_q(n) - ref), np.linalg.norm(final_q(n) + ref)) for n in ns]
@@ -424,7 +428,7 @@ def integrator_order():
         return float(s1.position[0, 2]) - z_eq
     wd = w0 * math.sqrt(1 - g * g)
     exact = -A * math.exp(-g * w0 * T2) * (math.cos(wd * T2) + g * w0 / wd * math.sin(wd * T2))
-    with jax.experimental.enable_x64():
+    with jax.enable_x64(True):
         ns = np.array([60, 120, 240])
         errs = [abs(final_z(n) - exact) for n in ns]
     slope = -np.polyfit(np.log(ns), np.log(errs), 1)[0]
