@@ -16,6 +16,10 @@ def _rotation_matrices(q: np.ndarray) -> np.ndarray:
         np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1)], -2)
 
 
+def _cross2(a, b):
+    return a[0] * b[1] - a[1] * b[0]
+
+
 def _convex_hull(p: np.ndarray) -> np.ndarray:
     """Monotone-chain convex hull of 2-D points (counter-clockwise)."""
     p = p[np.lexsort((p[:, 1], p[:, 0]))]
@@ -23,7 +27,7 @@ def _convex_hull(p: np.ndarray) -> np.ndarray:
     def half(pts):
         out = []
         for q in pts:
-            while len(out) >= 2 and np.cross(out[-1] - out[-2], q - out[-2]) <= 0:
+            while len(out) >= 2 and _cross2(out[-1] - out[-2], q - out[-2]) <= 0:
                 out.pop()
             out.append(q)
         return out[:-1]

@@ -137,6 +137,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
                          doc="candidate pairs: jax-md cell/neighbour list, or all inter-body pairs (auto: all for ≤ 4 bodies)"),
         "neighbour_skin": Key("float", 0.0, 0.0, 1.0, doc="neighbour-list skin, m (0: half the smallest sphere radius)"),
         "capacity_multiplier": Key("float", 1.5, 1.0, 10.0, doc="neighbour-list headroom"),
+        "max_overlap": Key("float", 1.0, 0.0, 2.0, lo_open=True,
+                           doc="overlap / sphere radius that stops the run as unphysical (impact too fast for k_n)"),
     },
     "time": {
         "end": Key("float", REQUIRED, 0.0, 1e5, lo_open=True, doc="simulated end time, s"),

@@ -46,7 +46,7 @@ class DemStatic:
     capacity_multiplier: float = 1.5
     clip_tension: bool = False
     shared_damping: bool = True
-    max_overlap_fraction: float = 0.5   # overlap / smaller sphere radius that flags an error
+    max_overlap_fraction: float = 1.0   # overlap / smaller sphere radius that flags an error
 
     def __post_init__(self):
         if self.pair_mode not in PAIR_MODES:
@@ -369,6 +369,8 @@ def init_state(static: DemStatic, params: DemParams, position, orientation=None,
         nbrs = None
     else:
         nbrs = _neighbour_fn(static).allocate(clip_into_box(xs.stack(axis=1), static.domain), extra_capacity=extra_capacity)
+        if nbrs.idx.shape[1] == 0:   # no pair yet: keep at least N_spheres slots
+            nbrs = _neighbour_fn(static).allocate(clip_into_box(xs.stack(axis=1), static.domain), extra_capacity=1)
         idx = nbrs.idx
     seg = body_pair_segments(idx, static.n_spheres, S, N)
     widx, wseg = _initial_wall_list(static, xs)

@@ -1,0 +1,131 @@
+"""Unit tests of the DEM building blocks: geometry, mass properties, pair bookkeeping, sweeps."""
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from ibmdem_jax.dem import quaternion as quat
+from ibmdem_jax.dem.model import DemStatic, collision_time, critical_time_step, init_state, make_params
+from ibmdem_jax.dem.neighbours import remap_history, wall_candidates
+from ibmdem_jax.dem.shapes import make_shape
+from ibmdem_jax.dem.vec3 import V3
+from ibmdem_jax.dem.walls import box_walls
+from ibmdem_jax.validation.dem import BOX, SPHERE, _impact_batch, _runner, _static
+
+
+def test_seed_cylinder_mass_and_inertia():
+    s = make_shape("cylinder", 0.010, 0.010, "21-sphere")
+    m = 900.0 * s.volume
+    assert m == pytest.approx(7.069e-4, rel=1e-3)            # DESIGN derived number
+    assert s.volume == pytest.approx(7.854e-7, rel=1e-3)
+    i = s.inertia_per_mass() * m
+    assert i[2] == pytest.approx(m * 0.01 ** 2 / 8, rel=1e-12)
+    assert i[0] == pytest.approx(m * (3 * 0.01 ** 2 / 4 + 0.01 ** 2) / 12, rel=1e-12)
+    assert i[0] / i[2] == pytest.approx(1.1667, rel=1e-4)     # VALIDATION.md symmetric top
+
+
+def test_21_sphere_clump_touches_cylinder_surface():
+    s = make_shape("cylinder", 0.010, 0.010, "21-sphere")
+    off, r = np.asarray(s.offsets), np.asarray(s.radii)
+    assert s.n_spheres == 21 and np.allclose(r, 0.010 / 6)
+    radial = np.hypot(off[:, 0], off[:, 1]) + r
+    assert radial.max() == pytest.approx(0.005, abs=1e-12)    # outer radius
+    assert (off[:, 2] + r).max() == pytest.approx(0.005, abs=1e-12)   # end faces
+    assert (off[:, 2] - r).min() == pytest.approx(-0.005, abs=1e-12)
+    assert np.all(radial <= 0.005 + 1e-12)                    # nothing sticks out
+    assert s.n_parallel == 7                                  # a flat face: 7 spheres at once
+    np.testing.assert_allclose(off.mean(0), 0.0, atol=1e-15)  # centre of mass at the origin
+
+
+@pytest.mark.parametrize("template,n", [("2-sphere", 2), ("3-sphere", 3)])
+def test_long_cylinder_templates(template, n):
+    s = make_shape("cylinder", 0.010, 0.030, template)
+    off = np.asarray(s.offsets)
+    assert s.n_spheres == n and np.allclose(s.radii, 0.005)
+    assert (off[:, 2] + 0.005).max() == pytest.approx(0.015)
+    assert s.n_parallel == n
+
+
+def test_template_errors():
+    with pytest.raises(ValueError, match="length == diameter"):
+        make_shape("cylinder", 0.01, 0.02, "21-sphere")
+    with pytest.raises(ValueError, match="template must be one of"):
+        make_shape("cylinder", 0.01, 0.01, "7-sphere")
+
+
+def test_quaternion_rotation_matches_axis_angle():
+    q = quat.from_axis_angle(jnp.array([0.0, 0.0, 1.0]), math.pi / 2)
+    np.testing.assert_allclose(quat.rotate(q, jnp.array([1.0, 0, 0])), [0, 1, 0], atol=1e-6)
+    a, b = quat.about_axis(0, 0.3), quat.about_axis(1, -0.7)
+    np.testing.assert_allclose(quat.to_matrix(quat.multiply(a, b)), quat.to_matrix(a) @ quat.to_matrix(b), atol=1e-6)
+
+
+def test_collision_time_matches_design_numbers():
+    st_pair = DemStatic(shape=make_shape("cylinder", 0.01, 0.01), n_bodies=2, domain=BOX, walls=())
+    p = make_params(dt=1e-5)
+    assert collision_time(p, st_pair, 1) == pytest.approx(2.10e-3, rel=0.01)
+    assert collision_time(p, st_pair, 1, wall=True) == pytest.approx(2.98e-3, rel=0.01)
+    dt, tc = critical_time_step(p, st_pair, 20)
+    assert tc == pytest.approx(2.10e-3 / math.sqrt(7), rel=0.01) and dt == pytest.approx(tc / 20)
+
+
+def test_remap_history_keeps_values_of_surviving_pairs():
+    n = 50
+    old = jnp.array([[1, 3, 7, n, n], [2, 9, 8, n, n]])
+    vals = V3(jnp.array([1.0, 2.0, 3.0, 0, 0]), jnp.array([4.0, 5, 6, 0, 0]), jnp.zeros(5))
+    new = jnp.array([[7, 1, 4, n, n, n, n], [8, 2, 5, n, n, n, n]])      # reordered, one new, larger
+    out = remap_history(old, vals, new, n)
+    np.testing.assert_array_equal(out.x, [3.0, 1.0, 0, 0, 0, 0, 0])
+    np.testing.assert_array_equal(out.y, [6.0, 4.0, 0, 0, 0, 0, 0])
+
+
+def test_wall_candidates_compaction():
+    gap = jnp.array([[-1.0, 2.0, -0.5, 3.0], [1.0, -2.0, 0.5, -3.0]])    # (W=2, NS=4)
+    idx, over = wall_candidates(gap, 6)
+    pairs = {(int(s), int(w)) for s, w in idx.T if s < 4}
+    assert pairs == {(0, 0), (2, 0), (1, 1), (3, 1)} and not bool(over)
+    _, over = wall_candidates(gap, 3)
+    assert bool(over)
+
+
+@pytest.fixture(scope="module")
+def wall_static():
+    return _static(SPHERE, 1, box_walls(BOX, faces=("z-",)))
+
+
+def test_vmap_over_restitution_and_friction_equals_loop(wall_static):
+    """A sweep over (e, μ) as one vmap gives the loop's answers and compiles once."""
+    traces = []
+    run = _runner(wall_static, 200, "none")
+    base = make_params(dt=5e-5, gravity=(0, 0, 0))
+
+    def final_v(e, mu):
+        traces.append(1)
+        p = base._replace(restitution=e, friction_pw=mu)
+        s0 = init_state(wall_static, base, [[0.1, 0.1, 0.0055]], velocity=[[0.6, 0, -1.0]])
+        return run(s0, p)[0].velocity[0]
+    es = jnp.array([0.2, 0.5, 0.8, 0.9])
+    mus = jnp.array([0.1, 0.3, 0.5, 0.7])
+    batched = jax.jit(jax.vmap(final_v))(es, mus)
+    n_traces = len(traces)
+    jax.jit(jax.vmap(final_v))(es * 0.99, mus)      # same shapes: no new trace of the sweep
+    looped = np.stack([np.asarray(final_v(e, m)) for e, m in zip(es, mus)])
+    np.testing.assert_allclose(np.asarray(batched), looped, rtol=1e-5, atol=1e-7)
+    assert n_traces == 1
+
+
+def test_restitution_converges_second_order(wall_static):
+    """Error of e against Δt: refining the step 2x cuts the error ~4x."""
+    from ibmdem_jax.validation import dem as V
+    errs = []
+    for spc in (16, 32):
+        old = V.STEPS_PER_COLLISION
+        V.STEPS_PER_COLLISION = spc
+        try:
+            e_m, _, _ = _impact_batch(wall_static, (0.59,), "wall")
+        finally:
+            V.STEPS_PER_COLLISION = old
+        errs.append(abs(e_m[0] / 0.59 - 1))
+    assert 3.0 < errs[0] / errs[1] < 5.5
