@@ -1,0 +1,148 @@
+"""dem-pour: the H0 = 70 mm pour of 10 mm x 10 mm cylinders (21-sphere clumps) vs LIGGGHTS.
+
+Metrics: step_us / ns_per_sphere_step at the seed's dt = 5e-6 s (median of timed chunks, compile
+excluded), time_to_rest_s (wall time of the automatic-dt pour until rms body speed < rest
+velocity, compile excluded; compile_s reported apart), settled_height_mm, and, when LIGGGHTS is
+installed, the same pour in LIGGGHTS (same clump, k_n, k_t, e, mu, dt) with the ratios. Also the
+error of the rebound velocity against dt and wall time (normal sphere-wall impact).
+
+  python benchmarks/dem_pour.py [--json] [--quick] [--scaling] [--no-peer]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import sys
+import tempfile
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ibmdem_jax import scenes, simulation
+from ibmdem_jax.dem.model import collision_time, init_state, make_params
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, os.path.dirname(HERE))
+from benchmarks.peers import liggghts  # noqa: E402
+
+SCENE = os.path.join(os.path.dirname(HERE), "experiments", "pour_h70.toml")
+
+
+def device() -> str:
+    d = jax.devices()[0]
+    return f"{d.platform}:{platform.processor() or platform.machine()} x{os.cpu_count()}"
+
+
+def step_time(sc, dt: float, n: int = 1000, repeats: int = 3) -> tuple[float, float]:
+    """Median wall µs per step over ``repeats`` chunks of ``n`` steps (after one compile chunk)."""
+    params = sc.params._replace(dt=jnp.float32(dt))
+    t0 = time.perf_counter()
+    state = simulation.advance(sc.static, params, sc.state, n)
+    jax.block_until_ready(state.position)
+    compile_s = time.perf_counter() - t0
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        state = simulation.advance(sc.static, params, state, n)
+        jax.block_until_ready(state.position)
+        times.append((time.perf_counter() - t) / n * 1e6)
+    return float(np.median(times)), compile_s
+
+
+def pour_to_rest(sc, rest_velocity: float):
+    tim = sc.config["time"]
+    # compile outside the timed run: one chunk from the same state
+    t0 = time.perf_counter()
+    simulation.advance(sc.static, sc.params, sc.state, min(tim["chunk_steps"], 250))
+    compile_s = time.perf_counter() - t0
+    state, summ = simulation.run(sc.static, sc.params, sc.state, tim["end"], output_interval=0.01,
+                                 chunk_steps=250, stop_at_rest=True, rest_velocity=rest_velocity,
+                                 rest_min_time=tim["rest_min_time"], progress=False)
+    return summ, compile_s
+
+
+def error_vs_dt():
+    """Rebound-velocity error of a sphere–wall impact (e = 0.59) against dt and wall time."""
+    from ibmdem_jax.validation.dem import SPHERE, _runner, _static
+    from ibmdem_jax.dem.walls import box_walls
+    static = _static(SPHERE, 1, box_walls((0.2, 0.2, 0.2), faces=("z-",)))
+    base = make_params(dt=1e-5, restitution=0.59, gravity=(0, 0, 0))
+    tc = collision_time(base, static, 1, wall=True)
+    rows = []
+    for spc in (8, 16, 32, 64, 128):
+        p = base._replace(dt=jnp.float32(tc / spc))
+        run = _runner(static, 3 * spc, "none")
+        s0 = init_state(static, p, [[0.1, 0.1, 0.005 + 0.25 * tc]], velocity=[[0, 0, -1.0]])
+        jax.block_until_ready(run(s0, p)[0].position)
+        t = time.perf_counter()
+        s1, _ = run(s0, p)
+        e = float(s1.velocity[0, 2])
+        wall = time.perf_counter() - t
+        rows.append({"steps_per_collision": spc, "dt_s": tc / spc, "rebound_error_rel": abs(e / 0.59 - 1),
+                     "wall_s": wall})
+    return rows
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--json", action="store_true")
+    ap.add_argument("--quick", action="store_true", help="40 bodies instead of the H0 = 70 mm bed")
+    ap.add_argument("--scaling", action="store_true", help="also 1x, 4x, 16x wider beds")
+    ap.add_argument("--no-peer", action="store_true", help="skip LIGGGHTS")
+    args = ap.parse_args()
+    over = ["particles.count=40"] if args.quick else []
+    sc = scenes.load(SCENE, over)
+    n, ns = sc.static.n_bodies, sc.static.n_spheres
+    rest_v = sc.config["time"]["rest_velocity"]
+    t_start = time.perf_counter()
+    m = {}
+    us, comp = step_time(sc, 5e-6)
+    m["step_us"] = {"value": us, "unit": "us"}
+    m["ns_per_sphere_step"] = {"value": us * 1e3 / ns, "unit": "ns"}
+    m["compile_s"] = {"value": comp, "unit": "s"}
+    summ, comp2 = pour_to_rest(sc, rest_v)
+    m["time_to_rest_s"] = {"value": summ["wall_s"], "unit": "s"}
+    m["sim_time_to_rest_s"] = {"value": summ["sim_time_s"], "unit": "s"}
+    m["auto_dt_s"] = {"value": sc.dt_info["dt"], "unit": "s"}
+    m["auto_dt_step_us"] = {"value": summ["wall_s"] / max(summ["steps"], 1) * 1e6, "unit": "us"}
+    m["settled_height_mm"] = {"value": summ["bed_height"] * 1e3, "unit": "mm"}
+    m["n_bodies"] = {"value": n, "unit": "1"}
+    m["n_spheres"] = {"value": ns, "unit": "1"}
+    for row in error_vs_dt():
+        m[f"rebound_error_rel_spc{row['steps_per_collision']}"] = {"value": row["rebound_error_rel"], "unit": "1"}
+        m[f"rebound_wall_s_spc{row['steps_per_collision']}"] = {"value": row["wall_s"], "unit": "s"}
+    if args.no_peer:
+        print("LIGGGHTS: skipped (--no-peer)", file=sys.stderr)
+    elif liggghts.find_liggghts() is None:
+        print(liggghts.skip_message(), file=sys.stderr)
+    else:
+        with tempfile.TemporaryDirectory() as wd:
+            lg = liggghts.run_pour(wd, n_bodies=n, dt=5e-6, rest_vrms=rest_v,
+                                   rest_min_time=sc.config["time"]["rest_min_time"], timeout_s=1800)
+        m["liggghts_step_us"] = {"value": lg["liggghts_step_us"], "unit": "us"}
+        m["liggghts_time_to_rest_s"] = {"value": lg["liggghts_time_to_rest_s"], "unit": "s"}
+        m["liggghts_sim_time_to_rest_s"] = {"value": lg["liggghts_sim_time_to_rest_s"], "unit": "s"}
+        m["liggghts_settled_height_mm"] = {"value": lg["liggghts_settled_height_mm"], "unit": "mm"}
+        m["speedup_vs_liggghts"] = {"value": lg["liggghts_step_us"] / us, "unit": "x"}
+        m["time_to_rest_speedup_vs_liggghts"] = {"value": lg["liggghts_time_to_rest_s"] / summ["wall_s"], "unit": "x"}
+    if args.scaling:
+        for k in (1, 4, 16):
+            s2 = scenes.load(SCENE, [f"domain.size=[{0.15 * k}, 0.02, 0.3]", f"particles.count={n * k}"])
+            us_k, _ = step_time(s2, 5e-6, n=300, repeats=2)
+            m[f"scaling_step_us_x{k}"] = {"value": us_k, "unit": "us"}
+            m[f"scaling_ns_per_sphere_step_x{k}"] = {"value": us_k * 1e3 / s2.static.n_spheres, "unit": "ns"}
+    out = {"case": "dem-pour", "device": device(), "runtime_s": time.perf_counter() - t_start, "metrics": m}
+    if args.json:
+        print(json.dumps(out))
+    else:
+        for k, v in m.items():
+            print(f"{k:36s} {v['value']:.6g} {v['unit']}")
+
+
+if __name__ == "__main__":
+    main()
