@@ -103,6 +103,10 @@ def _cmd_validate(args) -> int:
     return 0 if ok else 1
 
 
+BENCH_CASES = {"dem-pour": "dem_pour.py", "fluid-step": "fluid_step.py",
+               "taylor-green-error": "taylor_green_error.py"}
+
+
 def _bench_dir() -> pathlib.Path:
     for base in (pathlib.Path.cwd(), pathlib.Path(__file__).resolve().parents[1]):
         if (base / "benchmarks").is_dir():
@@ -112,7 +116,7 @@ def _bench_dir() -> pathlib.Path:
 
 def _cmd_bench(args) -> int:
     bdir = _bench_dir()
-    scripts = {p.stem.replace("_", "-"): p for p in sorted(bdir.glob("*.py")) if not p.stem.startswith("_")}
+    scripts = {name: bdir / f for name, f in BENCH_CASES.items() if (bdir / f).is_file()}
     if args.list or not args.cases:
         for name, p in scripts.items():
             doc = (p.read_text().split('"""')[1].strip().splitlines() or [""])[0] if '"""' in p.read_text() else ""

@@ -14,7 +14,7 @@ import numpy as np
 
 from . import schema
 from .dem import quaternion as quat
-from .dem.model import DemParams, DemStatic, critical_time_step, init_state, make_params
+from .dem.model import MIN_STEPS_STIFFEST, DemParams, DemStatic, collision_time, critical_time_step, init_state, make_params
 from .dem.shapes import Shape, make_shape
 from .dem.walls import box_walls
 from .errors import SceneError
@@ -191,7 +191,7 @@ def build(raw: dict, base_dir=".", text: str = "", name: str = "scene") -> Scene
         dt = dt_auto
     else:
         dt = tim["dt"]
-        limit = tc / 8.0
+        limit = tc / MIN_STEPS_STIFFEST
         if dt > limit:
             raise SceneError(f"time.dt = {dt:g} s is above the DEM stability/accuracy limit t_c/8 = {limit:.4g} s "
                              f"(stiffest collision t_c = {tc:.4g} s with {shape.n_parallel} sphere pairs in "
@@ -200,6 +200,8 @@ def build(raw: dict, base_dir=".", text: str = "", name: str = "scene") -> Scene
     params = params._replace(dt=np.float32(dt))
     check_overlaps(static, pos, ori)
     state = init_state(static, params, pos, ori, vel, ang)
+    tc1 = collision_time(params, static, 1, wall=static.n_bodies < 2)
     dt_info = {"dt": float(dt), "dt_auto": float(dt_auto), "t_collision_min": float(tc),
-               "steps_per_stiffest_collision": float(tc / dt), "mode": "auto" if tim["dt"] == "auto" else "fixed"}
+               "t_collision_single": float(tc1), "steps_per_stiffest_collision": float(tc / dt),
+               "steps_per_single_collision": float(tc1 / dt), "mode": "auto" if tim["dt"] == "auto" else "fixed"}
     return Scene(cfg, text, static, params, state, dt_info, name)

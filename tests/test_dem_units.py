@@ -68,7 +68,8 @@ def test_collision_time_matches_design_numbers():
     assert collision_time(p, st_pair, 1) == pytest.approx(2.10e-3, rel=0.01)
     assert collision_time(p, st_pair, 1, wall=True) == pytest.approx(2.98e-3, rel=0.01)
     dt, tc = critical_time_step(p, st_pair, 20)
-    assert tc == pytest.approx(2.10e-3 / math.sqrt(7), rel=0.01) and dt == pytest.approx(tc / 20)
+    assert tc == pytest.approx(2.10e-3 / math.sqrt(7), rel=0.01)                 # flat face: 7 springs
+    assert dt == pytest.approx(min(collision_time(p, st_pair, 1) / 20, tc / 8))
 
 
 def test_remap_history_keeps_values_of_surviving_pairs():

@@ -114,12 +114,22 @@ def collision_time(params: DemParams, static: DemStatic, n_contacts: int = 1, wa
     return math.pi / (w0 * math.sqrt(1.0 - gamma * gamma))
 
 
+MIN_STEPS_STIFFEST = 8.0
+
+
 def critical_time_step(params: DemParams, static: DemStatic, steps_per_collision: float = 20.0):
-    """Automatic Δt: the stiffest collision (all ``n_parallel`` spheres, particle–particle) resolved
-    by ``steps_per_collision`` steps."""
-    n = static.shape.n_parallel
-    tc = collision_time(params, static, n_contacts=n, wall=static.n_bodies < 2)
-    return tc / steps_per_collision, tc
+    """Automatic Δt and the stiffest collision time.
+
+    Δt = min(t_c,1 / steps_per_collision, t_c,n / 8): a single sphere-pair collision (DESIGN's
+    t_collision: 2.1 ms for the seed's cylinders) gets ``steps_per_collision`` steps, and the rare
+    stiffest one — all ``n_parallel`` spheres of a flat face in contact, n springs in parallel,
+    √n shorter — still gets at least 8 (Verlet is stable to ω₀Δt < 2, i.e. ≈ 1.6 steps; 8 keeps its
+    restitution within a few %). A user's fixed Δt above t_c,n / 8 is refused.
+    """
+    wall = static.n_bodies < 2
+    tc1 = collision_time(params, static, n_contacts=1, wall=wall)
+    tcn = collision_time(params, static, n_contacts=static.shape.n_parallel, wall=wall)
+    return min(tc1 / steps_per_collision, tcn / MIN_STEPS_STIFFEST), tcn
 
 
 def _mass_props(static: DemStatic, params: DemParams):

@@ -345,21 +345,22 @@ def energy_box():
 
 
 @case("dem-resting-bed", "dem",
-      "a poured bed of 24 cylinders at rest does not creep: max body displacement over 0.25 s < 20 µm")
+      "a poured bed of 24 cylinders, once settled, does not creep: max body displacement over the next "
+      "0.5 s < 5 µm")
 def resting_bed():
+    from ..diagnostics import rms_velocity
     from ..scenes import build
     from ..simulation import run
     raw = {"domain": {"size": [0.06, 0.02, 0.2]},
            "particles": {"diameter": 0.01, "density": 900.0, "count": 24, "velocity_jitter": 0.2, "seed": 5},
            "time": {"end": 1.5}}
     sc = build(raw)
-    s, summ = run(sc.static, sc.params, sc.state, 1.5, output_interval=0.02, stop_at_rest=True,
-                  rest_velocity=0.002, rest_min_time=0.2, progress=False)
+    s, _ = run(sc.static, sc.params, sc.state, 0.6, output_interval=0.05, progress=False)
     x0 = np.asarray(s.position)
-    s2, _ = run(sc.static, sc.params, s, float(s.time) + 0.25, output_interval=0.05, progress=False)
+    s2, _ = run(sc.static, sc.params, s, 1.1, output_interval=0.05, progress=False)
     drift = float(np.max(np.linalg.norm(np.asarray(s2.position) - x0, axis=1)))
-    return {"at_rest_before_check": Metric(float(summ["at_rest"]), 1.0, 0.0),
-            "max_drift_m": bound(drift, 2e-5)}
+    return {"rms_velocity_at_0.6s_m_s": bound(float(rms_velocity(s.velocity)), 1e-3),
+            "max_drift_0.6_to_1.1s_m": bound(drift, 5e-6)}
 
 
 @case("dem-extreme", "dem",
