@@ -88,12 +88,12 @@ def test_neighbour_overflow_reallocates_without_losing_history(small_scene):
     sc = small_scene
     from ibmdem_jax.dem.model import init_state
     from ibmdem_jax.dem.model import reallocate
-    mid, _ = simulation.run(sc.static, sc.params, sc.state, 0.03, output_interval=0.01, progress=False)
+    mid, _ = simulation.run(sc.static, sc.params, sc.state, 0.06, output_interval=0.01, progress=False)
     assert np.any(np.asarray(mid.pair_shear.x) != 0)            # contacts with history in flight
     tight = reallocate(sc.static, mid, extra_capacity=0)      # just the current pairs, no headroom
     assert tight.pair_idx.shape[1] < mid.pair_idx.shape[1]
-    a, summ = simulation.run(sc.static, sc.params, tight, 0.08, output_interval=0.01, progress=False)
-    b, _ = simulation.run(sc.static, sc.params, mid, 0.08, output_interval=0.01, progress=False)
+    a, summ = simulation.run(sc.static, sc.params, tight, 0.1, output_interval=0.01, progress=False)
+    b, _ = simulation.run(sc.static, sc.params, mid, 0.1, output_interval=0.01, progress=False)
     assert summ["neighbour_reallocations"] >= 1
     np.testing.assert_allclose(np.asarray(a.position), np.asarray(b.position), atol=1e-5)
 
@@ -106,15 +106,27 @@ def test_cli_run_plot_validate(tmp_path):
     assert cli.main(["run", str(scene), "--out", str(out), "--quiet", "--set", "time.end=0.02"]) == 0
     with h5py.File(out) as f:
         assert f["particles/position"].shape[1:] == (6, 3)
-        assert f["time"][-1] == pytest.approx(0.02, rel=1e-3)
+        assert f["time"][-1] == pytest.approx(0.02, abs=1.5e-4)     # whole steps of dt ≈ 99 µs
         assert "bed_height" in f["diagnostics"] and "time.end=0.02" in f.attrs["scene"]
         assert f["particles/position"].attrs["units"] == "m"
     files = __import__("ibmdem_jax.plots", fromlist=["plot_run"]).plot_run(out, tmp_path / "fig")
     assert all(pathlib.Path(p).stat().st_size > 10_000 for p in files)
     assert cli.main(["run", str(scene), "--out", str(out), "--resume", "--quiet"]) == 0
     with h5py.File(out) as f:
-        assert f["time"][-1] == pytest.approx(0.03, rel=1e-3)
+        assert f["time"][-1] == pytest.approx(0.03, abs=1.5e-4)
         assert np.all(np.diff(f["time"][:]) > 0)
     assert cli.main(["run", str(scene), "--set", "contact.restitution=2"]) == 2
     r = subprocess.run([sys.executable, "-m", "ibmdem_jax.cli", "validate", "--list"], capture_output=True, text=True)
     assert "dem-normal-impact" in r.stdout
+
+
+def test_bodies_leaving_the_domain_are_reported():
+    raw = {"domain": {"size": [0.05, 0.05, 0.05], "gravity": [0.0, 0.0, 0.0]},
+           "particles": {"shape": "sphere", "diameter": 0.01, "density": 900.0, "fill": "list",
+                         "positions": [[0.025, 0.025, 0.04], [0.01, 0.01, 0.01]],
+                         "velocities": [[0.0, 0.0, 2.0], [0.0, 0.0, 0.0]]},
+           "time": {"end": 0.02}}
+    sc = scenes.build(raw)
+    with pytest.warns(UserWarning, match=r"bodies \[0\] left the domain"):
+        _, summ = simulation.run(sc.static, sc.params, sc.state, 0.02, output_interval=0.005, progress=False)
+    assert summ["bodies_outside_domain"] == [0]
