@@ -6,7 +6,6 @@ uses the fixed all-pairs list instead of a neighbour list.
 from __future__ import annotations
 
 import dataclasses
-import math
 import pathlib
 import tomllib
 

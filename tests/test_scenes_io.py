@@ -1,5 +1,4 @@
 """Scene validation, the host loop (reallocation, errors), checkpoints and the command line."""
-import json
 import pathlib
 import subprocess
 import sys
@@ -86,7 +85,6 @@ def test_checkpoint_resume_is_bit_for_bit(small_scene, tmp_path):
 
 def test_neighbour_overflow_reallocates_without_losing_history(small_scene):
     sc = small_scene
-    from ibmdem_jax.dem.model import init_state
     from ibmdem_jax.dem.model import reallocate
     mid, _ = simulation.run(sc.static, sc.params, sc.state, 0.06, output_interval=0.01, progress=False)
     assert np.any(np.asarray(mid.pair_shear.x) != 0)            # contacts with history in flight

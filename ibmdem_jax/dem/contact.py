@@ -23,7 +23,6 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-import jax
 import jax.numpy as jnp
 
 from .._types import Array, Float
@@ -42,13 +41,6 @@ def damping_ratio(restitution):
     e = jnp.clip(restitution, 1e-12, 1.0)
     a = -jnp.log(e) / jnp.pi
     return a / jnp.sqrt(1.0 + a * a)
-
-
-def safe_norm(v, axis: int = -1):
-    """|v| along ``axis`` whose gradient is finite (zero) at v = 0."""
-    s = jnp.sum(v * v, axis=axis)
-    ok = s > 0
-    return jnp.where(ok, jnp.sqrt(jnp.where(ok, s, 1.0)), 0.0)
 
 
 def _rotate_into_plane(xi: V3, n: V3) -> V3:

@@ -8,8 +8,6 @@ from __future__ import annotations
 
 import dataclasses
 
-import jax.numpy as jnp
-import numpy as np
 
 
 @dataclasses.dataclass(frozen=True)
@@ -29,15 +27,3 @@ def box_walls(size, top: bool = False, faces: tuple = ("x-", "x+", "y-", "y+", "
     }
     names = list(faces) + (["z+"] if top and "z+" not in faces else [])
     return tuple(Wall(n, *table[n]) for n in names)
-
-
-def wall_arrays(walls: tuple):
-    pts = np.array([w.point for w in walls], dtype=np.float32).reshape(-1, 3)
-    nrm = np.array([w.normal for w in walls], dtype=np.float32).reshape(-1, 3)
-    return jnp.asarray(pts), jnp.asarray(nrm)
-
-
-def wall_overlap(x_sphere, radius, points, normals):
-    """Overlap δ (n_spheres, n_walls) of each sphere with each wall (positive = penetrating)."""
-    dist = jnp.einsum("swk,wk->sw", x_sphere[:, None, :] - points[None], normals)
-    return radius[:, None] - dist

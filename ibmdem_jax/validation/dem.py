@@ -42,7 +42,6 @@ def clipped_restitution(e: float) -> float:
 def _runner(static: DemStatic, n_steps: int, record: str):
     """Jitted scan of ``n_steps`` returning the final state and a per-step record."""
     step = make_dem_step(static)
-    S = static.shape.n_spheres
     r = float(max(static.shape.radii))
 
     def rec(s):
@@ -133,22 +132,24 @@ def normal_impact():
     out = {}
     for kind, static in (("pair", _static(SPHERE, 2)),
                          ("wall", _static(SPHERE, 1, box_walls(BOX, faces=("z-",))))):
-        e_m, t_m, t_ref = _impact_batch(static, E_SWEEP, kind)
-        for e, em, tm, tr in zip(E_SWEEP, e_m, t_m, t_ref):
-            out[f"{kind}_e{e}_restitution"] = Metric(float(em), e, 0.005)
-            out[f"{kind}_e{e}_contact_time_s"] = Metric(float(tm), float(tr), 0.02)
+        out.update(_impact_metrics(static, kind))
+    return out
+
+
+def _impact_metrics(static, kind: str) -> dict:
+    """Restitution (0.5 %) and contact duration (2 %) metrics of an e-sweep of normal impacts."""
+    e_m, t_m, t_ref = _impact_batch(static, E_SWEEP, kind)
+    out = {}
+    for e, em, tm, tr in zip(E_SWEEP, e_m, t_m, t_ref):
+        out[f"{kind}_e{e}_restitution"] = Metric(float(em), e, 0.005)
+        out[f"{kind}_e{e}_contact_time_s"] = Metric(float(tm), float(tr), 0.02)
     return out
 
 
 @case("dem-cylinder-face-impact", "dem",
       "two 21-sphere cylinders face to face (7 sphere pairs in parallel): e (0.5 %), t_c (2 %)")
 def cylinder_face_impact():
-    e_m, t_m, t_ref = _impact_batch(_static(CYL21, 2), E_SWEEP, "face")
-    out = {}
-    for e, em, tm, tr in zip(E_SWEEP, e_m, t_m, t_ref):
-        out[f"face_e{e}_restitution"] = Metric(float(em), e, 0.005)
-        out[f"face_e{e}_contact_time_s"] = Metric(float(tm), float(tr), 0.02)
-    return out
+    return _impact_metrics(_static(CYL21, 2), "face")
 
 
 @case("dem-clipped-tension", "dem",
@@ -335,7 +336,7 @@ def energy_box():
     e_of = jax.jit(lambda s: sum(energies(sc.static, sc.params, s).values()))
     s = sc.state
     e0 = float(e_of(s))
-    worst, n_chunks, contacts = 0.0, 50, 0
+    worst, n_chunks = 0.0, 50
     steps = int(0.5 / float(sc.params.dt)) // n_chunks
     for _ in range(n_chunks):
         s = advance(sc.static, sc.params, s, steps)
