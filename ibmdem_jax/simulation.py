@@ -53,6 +53,12 @@ def advance(static: DemStatic, params: DemParams, state: DemState, n_steps: int,
     raise errors.SimulationError("neighbour list kept overflowing after reallocation")
 
 
+def _outside(static: DemStatic, state: DemState) -> np.ndarray:
+    """Indices of the bodies whose centre is outside the domain box (host side)."""
+    x = np.asarray(state.position)
+    return np.nonzero(np.any((x < 0) | (x > np.asarray(static.domain)), axis=1))[0]
+
+
 def run(static: DemStatic, params: DemParams, state: DemState, t_end: float, *, writer=None,
         output_interval: float | None = None, checkpoint_interval: float = 0.0, chunk_steps: int = 2000,
         stop_at_rest: bool = False, rest_velocity: float = 0.01, rest_min_time: float = 0.0,
@@ -81,8 +87,7 @@ def run(static: DemStatic, params: DemParams, state: DemState, t_end: float, *, 
         bar.update(n)
         s = int(state.step)
         if not warned_left and int(state.error) & errors.Flag.LEFT_DOMAIN:
-            out = np.nonzero(np.any((np.asarray(state.position) < 0) |
-                                    (np.asarray(state.position) > np.asarray(static.domain)), axis=1))[0]
+            out = _outside(static, state)
             warnings.warn(f"t = {float(state.time):.4g} s: bodies {out[:10].tolist()} left the domain "
                           f"({len(out)} in all); they are kept and reported in the summary")
             warned_left = True
@@ -105,8 +110,7 @@ def run(static: DemStatic, params: DemParams, state: DemState, t_end: float, *, 
     if writer is not None:
         writer.checkpoint(state, params)
     diag = {k: float(v) for k, v in frame_diagnostics(static, params, state).items()}
-    left = np.nonzero(np.any((np.asarray(state.position) < 0) |
-                             (np.asarray(state.position) > np.asarray(static.domain)), axis=1))[0]
+    left = _outside(static, state)
     summary = {"steps": int(state.step) - step0, "sim_time_s": float(state.time), "wall_s": wall,
                "dt": dt, "at_rest": at_rest, "neighbour_reallocations": stats["reallocations"],
                "pair_capacity": int(state.pair_idx.shape[1]), "bodies_outside_domain": left.tolist(), **diag}

@@ -152,12 +152,13 @@ def _sphere_frame(static: DemStatic, position, orientation):
 
 def _loads(static: DemStatic, params: DemParams, position, orientation, velocity, omega,
            pair_idx, pair_shear, pair_segment, wall_idx, wall_shear, wall_segment, error,
-           velocity_mid=None, omega_mid=None):
+           velocity_mid=None, omega_mid=None, frame=None):
     """Contact forces/torques per body (N, 3) and the updated histories.
 
     ``velocity``/``omega`` are the body velocities at the force's time level (dashpots);
     ``velocity_mid``/``omega_mid`` the mid-step ones that increment the tangential springs
-    (default: the same). Histories are :class:`V3` of 1-D arrays: per pair slot, and per wall
+    (default: the same). ``frame`` is the (centres, arms) of :func:`_sphere_frame` when the caller
+    already has them. Histories are :class:`V3` of 1-D arrays: per pair slot, and per wall
     per sphere.
     """
     if velocity_mid is None:
@@ -170,7 +171,7 @@ def _loads(static: DemStatic, params: DemParams, position, orientation, velocity
     m, _ = _mass_props(static, params)
     dt = params.dt
     gamma = damping_ratio(params.restitution)
-    xs, arms = _sphere_frame(static, position, orientation)
+    xs, arms = frame if frame is not None else _sphere_frame(static, position, orientation)
     X = V3.of(position, axis=1)
     v, w = V3.of(velocity, axis=1), V3.of(omega, axis=1)
     vm, wm = V3.of(velocity_mid, axis=1), V3.of(omega_mid, axis=1)
@@ -314,7 +315,8 @@ def make_dem_step(static: DemStatic):
             R = quat.to_matrix(q)
             omega = jnp.einsum("nij,nj->ni", R, L_body / inertia_b)
         with jax.named_scope("dem_neighbours"):
-            xs, _ = _sphere_frame(static, x, q)
+            frame = _sphere_frame(static, x, q)
+            xs = frame[0]
             nbrs, idx, shear, seg, widx, wshear, wseg, error = _pairs_update(static, state, xs)
         with jax.named_scope("dem_contact"):
             # dashpots see the end-of-step velocity predicted with the previous loads; the
@@ -323,7 +325,7 @@ def make_dem_step(static: DemStatic):
             L_pred = jnp.einsum("nij,nj->ni", R, L_body) + 0.5 * dt * state.torque
             omega_pred = rigid_body.omega_from_momentum(q, L_pred, inertia_b)
             fc, tc, shear, wshear, error = _loads(static, params, x, q, v_pred, omega_pred, idx, shear, seg,
-                                                  widx, wshear, wseg, error, v, omega)
+                                                  widx, wshear, wseg, error, v, omega, frame)
         force = fc + m * params.gravity
         torque = tc
         if ext_force is not None:
