@@ -5,7 +5,9 @@
 The frozen H0 = 50 mm packing (``ibmdem_jax.packed_bed.frozen_bed``: the poured cylinders held
 fixed, gas at ``--u`` m/s through the bed box, 0.05 s simulated) at each d_p/Δ: the mean pressure
 drop, the wall time, and |Δp − Δp_ref| / Δp_ref with Δp_ref the finest point's value (and its
-Richardson extrapolation from the two finest points, order 1, reported alongside). This is the bed
+Richardson extrapolation from the two finest points, order 1, reported alongside), and the interior
+pressure gradient against Ergun's at the interior voidage (``interior_over_ergun``, the
+``packed_bed`` module doc: no entrance/exit or loose top layer). This is the bed
 observable a CPU can converge: the fluidized bed's height and dominant frequency need ≥ 4 s per
 point (≈ 40 min at d_p/Δ = 5, hours beyond), see the README. ``--quick``: d_p/Δ = 4, 5, 6, 8.
 Writes benchmarks/out/bed_resolution.{json,png}; prints the JSON envelope.
@@ -42,7 +44,9 @@ def main(argv=None):
     for n in res:
         r = frozen_bed(pk, n, a.u, 0.05)
         pts.append({"dp_over_dx": n, "dp_pa": r["dp_mean_pa"], "wall_s": r["wall_s"], "steps": r["steps"],
-                    "cells": r["cells"]})
+                    "cells": r["cells"], "interior_gradient_pa_m": r["interior_gradient_pa_m"],
+                    "interior_ergun_pa_m": r["interior_ergun_pa_m"], "interior_voidage": r["interior_voidage"],
+                    "interior_over_ergun": r["interior_gradient_pa_m"] / r["interior_ergun_pa_m"]})
         if not a.json:
             print(f"d_p/dx = {n}: {pts[-1]}", file=sys.stderr)
     ref = pts[-1]["dp_pa"]
@@ -59,6 +63,7 @@ def main(argv=None):
         metrics[f"dp_pa_dp{n}"] = {"value": p["dp_pa"], "unit": "Pa"}
         metrics[f"wall_s_dp{n}"] = {"value": p["wall_s"], "unit": "s"}
         metrics[f"error_vs_extrapolated_dp{n}"] = {"value": p["error_vs_extrapolated"], "unit": "1"}
+        metrics[f"interior_over_ergun_dp{n}"] = {"value": p["interior_over_ergun"], "unit": "1"}
     os.makedirs(a.out, exist_ok=True)
     with open(os.path.join(a.out, "bed_resolution.json"), "w") as f:
         json.dump({"u_s": a.u, "ergun_pa": ergun, "extrapolated_dp_pa": extrap, "points": pts}, f, indent=1)

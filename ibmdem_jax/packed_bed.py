@@ -7,6 +7,12 @@ walls, a uniform inlet ramped to u_s over 10 ms, pressure outlet; air at 20 °C;
 scenes (true cylinders, ramp 0.75 cells, time-consistent forcing with Δt_ref = the expected CFL step
 at u_s, ``bed.expected_gas_step``). Δp = ⟨p⟩(first cell layer) − ⟨p⟩(z = 0.2 m), time-averaged
 over the last 30 % of the run, minus the gas's hydrostatic head ρ_f g (0.2 m − z_first).
+
+Interior gradient (``frozen_bed``'s ``interior_*`` keys): the layer-mean pressure, time-averaged over
+the same window, fitted by a straight line over the bed's interior z ∈ [0.2 H, 0.8 H] (H = 2⟨z⟩), minus
+ρ_f g, against Ergun's gradient at that slab's own voidage (the grid's layer solid fraction). It
+leaves out what Ergun's correlation does not describe — the entrance and exit of a five-particle-deep
+bed, the loose top layer — and so is the cleaner of the two comparisons.
 """
 from __future__ import annotations
 
@@ -68,13 +74,24 @@ def settle_time(u_s: float) -> float:
 
 
 def _record_dp(grid, s):
-    return s.fluid.t, pressure_drop(s.fluid.p, grid, Z_TAP)
+    return s.fluid.t, pressure_drop(s.fluid.p, grid, Z_TAP), jnp.mean(s.fluid.p, axis=(0, 1))
+
+
+def interior_gradient(z, p_layer, eps_layer, height: float, u_s: float, lo: float = 0.2, hi: float = 0.8):
+    """(−dp/dz − ρ_f g, Ergun's −dp/dz at the slab's mean voidage, that voidage) over the slab
+    z ∈ [lo H, hi H] of a time-averaged layer-mean pressure ``p_layer`` at layer centres ``z``."""
+    z, p_layer, eps_layer = (np.asarray(a, float) for a in (z, p_layer, eps_layer))
+    m = (z >= lo * height) & (z <= hi * height)
+    grad = -float(np.polyfit(z[m], p_layer[m], 1)[0]) - RHO * 9.81
+    eps = float(eps_layer[m].mean())
+    return grad, float(analysis.ergun_gradient(u_s, eps, D_V, PHI, RHO, MU)), eps
 
 
 def frozen_bed(packing, dp_over_dx: int, u_s: float, t_end: float | None = None, inlet_ramp: float = 0.01,
                alpha_ramp: float = 0.75, relax: bool = True) -> dict:
     """Run the gas through the frozen ``packing`` (``io.read_final_frame``) at d_p/Δ and u_s; returns
-    the mean Δp (Pa), its history, Ergun's Δp over the grid's own layer voidage, step counts, wall s."""
+    the mean Δp (Pa), its history, Ergun's Δp over the grid's own layer voidage, the interior gradient
+    and Ergun's at the interior voidage (module doc), step counts, wall s."""
     t_end = settle_time(u_s) if t_end is None else t_end
     h = D / dp_over_dx
     grid = Grid((round(BOX[0] / h), round(BOX[1] / h), round((BOX[2] + PLENUM) / h)), (h,) * 3,
@@ -92,17 +109,19 @@ def frozen_bed(packing, dp_over_dx: int, u_s: float, t_end: float | None = None,
     b = Bodies(jnp.asarray(pos, jnp.float32), jnp.asarray(q, jnp.float32), z, z)
     state = init_coupled_state(cs, cp, init_state(fs), b)
     batch = jax.tree_util.tree_map(lambda a: a[None], state)
-    state, (t, dp), wall = run_batch(cs, cp, batch, t_end, record=functools.partial(_record_dp, grid))
+    state, (t, dp, p_layer), wall = run_batch(cs, cp, batch, t_end, record=functools.partial(_record_dp, grid))
     state = jax.tree_util.tree_map(lambda a: a[0], state)
-    t, dp = t[0], dp[0]
+    t, dp, p_layer = t[0], dp[0], p_layer[0]
     zc = np.asarray(grid.centres(2))
     head = RHO * 9.81 * (Z_TAP - zc[0])
     late = t >= 0.7 * t[-1]
     eps_z = 1.0 - np.asarray(solid_fraction(ibm, b.position, b.orientation)).mean(axis=(0, 1))
     ergun_layers = float(np.sum(analysis.ergun_gradient(u_s, eps_z[zc > 0], D_V, PHI, RHO, MU)) * h)
+    grad, grad_ergun, eps_in = interior_gradient(zc, p_layer[late].mean(0), eps_z, packing_voidage(packing)[1], u_s)
     return {"dp_over_dx": dp_over_dx, "u_s": u_s, "t_end_s": t_end, "cells": grid.n_cells,
             "steps": int(len(t)), "wall_s": wall, "ergun_layers_pa": ergun_layers,
-            "dp_mean_pa": float(dp[late].mean() - head), "dp_drift_pa": float(dp[late][-1] - dp[late][0]),
+            "dp_mean_pa": float(dp[late].mean() - head), "interior_gradient_pa_m": grad,
+            "interior_ergun_pa_m": grad_ergun, "interior_voidage": eps_in, "dp_drift_pa": float(dp[late][-1] - dp[late][0]),
             "gas_dt_last": float(t[-1] - t[-2]), "u_max": float(jnp.max(jnp.abs(state.fluid.u))),
             "t": t[::10].tolist(), "dp": (dp[::10] - head).tolist()}
 

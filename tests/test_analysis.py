@@ -70,3 +70,15 @@ def test_block_standard_error_of_white_noise():
     se = analysis.block_standard_error(t, x, 1.0)       # 20 blocks of 1000 samples
     assert 0.6 / np.sqrt(t.size) < se < 1.6 / np.sqrt(t.size)
     assert np.isnan(analysis.block_standard_error(t[:500], x[:500], 1.0))
+
+
+def test_interior_gradient_of_a_linear_profile_with_loose_ends():
+    from ibmdem_jax import packed_bed as pb
+    z = np.linspace(0.001, 0.079, 40)
+    eps = np.where((z > 0.01) & (z < 0.04), 0.4, 0.9)          # loose bottom and top layers
+    p = 100.0 - 2000.0 * z - pb.RHO * 9.81 * z                 # 2000 Pa/m of friction + the gas head
+    p[z > 0.045] = 0.0                                          # an exit region the fit must not see
+    grad, ergun, e = pb.interior_gradient(z, p, eps, 0.05, 1.0)
+    np.testing.assert_allclose(grad, 2000.0, rtol=1e-9)
+    np.testing.assert_allclose(e, 0.4)
+    np.testing.assert_allclose(ergun, analysis.ergun_gradient(1.0, 0.4, pb.D_V, pb.PHI, pb.RHO, pb.MU))

@@ -70,6 +70,11 @@ def test_sphere_drag_re100():
 
 
 @pytest.mark.slow
+def test_sphere_drag_re300():
+    assert_passed(ibm._drag300())
+
+
+@pytest.mark.slow
 def test_rotating_sphere_torque():
     assert_passed(ibm._rotating())
 

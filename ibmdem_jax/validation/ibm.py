@@ -116,7 +116,8 @@ def _momentum_balance():
 # ------------------------------------------------------------------ drag
 
 SPHERE_DRAG = {20: dict(dp_over_dx=10, width=9.0, length=13.0, upstream=5.0, t_end=12.0),
-               100: dict(dp_over_dx=12, width=6.0, length=12.0, upstream=4.0, t_end=16.0)}
+               100: dict(dp_over_dx=12, width=6.0, length=12.0, upstream=4.0, t_end=16.0),
+               300: dict(dp_over_dx=12, width=6.0, length=12.0, upstream=4.0, t_end=20.0)}
 
 
 def sphere_drag(re: int, dp_over_dx=None, t_end=None):
@@ -130,13 +131,13 @@ def sphere_drag(re: int, dp_over_dx=None, t_end=None):
     return float(cd[0]), info
 
 
-def _drag_case(re: int, coarse: int = 8):
+def _drag_case(re: int, coarse: int = 8, coarse_tolerance: float = 0.10):
     """C_D at the stated resolution vs Schiller–Naumann, and against the coarser grid d/Δ = 8."""
     cd, _ = sphere_drag(re)
     c8, _ = sphere_drag(re, dp_over_dx=coarse)
     ref = schiller_naumann(re)
     n = SPHERE_DRAG[re]["dp_over_dx"]
-    out = {f"cd_dp{n}": Metric(cd, ref, 0.05), f"cd_dp{coarse}": Metric(c8, ref, 0.10)}
+    out = {f"cd_dp{n}": Metric(cd, ref, 0.05), f"cd_dp{coarse}": Metric(c8, ref, coarse_tolerance)}
     if re >= 100:   # the thin boundary layer: the error must fall with resolution
         out[f"error_ratio_dp{n}_over_dp{coarse}"] = bound(abs(cd - ref) / abs(c8 - ref), 1.0)
     else:           # grid-converged: the remaining gap is confinement + the correlation's own scatter
@@ -154,6 +155,13 @@ def _drag20():
       "Schiller–Naumann (5 %); error smaller than at d/Δ = 8")
 def _drag100():
     return _drag_case(100)
+
+
+@case("ibm-sphere-drag-re300", "ibm", "Fixed sphere, Re = 300 (the bed's particle Re; unsteady wake), "
+      "d/Δ = 12, periodic 6D box: C_D vs Schiller–Naumann (5 %); error falls from d/Δ = 8 (≤ 25 %: the "
+      "boundary layer δ ≈ 0.06 D is half a cell there)")
+def _drag300():
+    return _drag_case(300, coarse_tolerance=0.25)
 
 
 # ------------------------------------------------------------------ rotating sphere
