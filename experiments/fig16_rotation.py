@@ -7,7 +7,9 @@
 
 w_avg,k(t) = mean over particles of |ω_k| (the seed's definition); the time mean after ``--t0``
 is compared between the two runs over the same window [--t0, --t1], with standard errors from
-0.25 s block means. Writes
+0.25 s block means. ``fluid_torque_power_w`` (run with the torque) is the mean over particles and time
+of T_f · ω: > 0 means the gas torque spins the particles up on average (|ω| larger with it), < 0
+that it damps them. Writes
 experiments/out/fig16.{png,json}.
 """
 from __future__ import annotations
@@ -27,7 +29,9 @@ from ibmdem_jax import analysis  # noqa: E402
 
 def load(path):
     with h5py.File(path, "r") as f:
-        return f["time"][:], analysis.mean_abs_omega(f["particles/angular_velocity"][:]), dict(f.attrs)
+        w = f["particles/angular_velocity"][:]
+        power = analysis.fluid_torque_power(f["particles/fluid_torque"][:], w)
+        return f["time"][:], analysis.mean_abs_omega(w), dict(f.attrs), power
 
 
 def main(argv=None):
@@ -45,9 +49,11 @@ def main(argv=None):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     fig, axes = plt.subplots(1, 3, figsize=(12, 3.4), sharey=True)
-    for label, (t, om, attrs) in runs.items():
+    for label, (t, om, attrs, power) in runs.items():
         sel = (t >= a.t0) & (t <= t1 + 1e-9)
         res["runs"][label] = {"mean_abs_omega_rad_s": [float(v) for v in om[sel].mean(0)],
+                              "fluid_torque_power_w": float(power[sel].mean()),
+                              "fluid_torque_power_stderr_w": float(analysis.block_standard_error(t[sel], power[sel], 0.25)),
                               "stderr_rad_s": [float(v) for v in analysis.block_standard_error(t[sel], om[sel], 0.25)],
                               "t_end_s": float(t[-1]), "wall_s": float(attrs.get("summary_wall_s", float("nan"))),
                               "git_commit": str(attrs.get("git_commit", "")),

@@ -86,6 +86,13 @@ def mean_abs_omega(angular_velocity):
     return np.mean(np.abs(np.asarray(angular_velocity)), axis=1)
 
 
+def fluid_torque_power(fluid_torque, angular_velocity):
+    """Mean over the particles of T_f · ω at each frame (W per particle): the rate at which the gas
+    torque puts energy into (> 0) or takes it out of (< 0) the particles' rotation. Its time mean
+    says which way the fluid torque moves mean |ω| (seed Fig. 16); (frames,)."""
+    return np.mean(np.sum(np.asarray(fluid_torque, float) * np.asarray(angular_velocity, float), axis=-1), axis=1)
+
+
 def cell_centre_velocity(u_faces, low_face=(0.0, 0.0, 0.0)):
     """Cell-centre gas velocity (3, nx, ny, nz) from the run file's staggered face velocities
     (``/fields/velocity``: component d stored at the high face of each cell), averaging each cell's

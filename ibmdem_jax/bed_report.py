@@ -63,6 +63,7 @@ def load(path, t0: float) -> dict:
         r = {"attrs": dict(f.attrs), "t": f["time"][:], "x": f["particles/position"][:].astype(float),
              "q": f["particles/orientation"][:].astype(float), "v": f["particles/velocity"][:].astype(float),
              "w": f["particles/angular_velocity"][:].astype(float),
+             "torque": f["particles/fluid_torque"][:].astype(float) if "particles/fluid_torque" in f else None,
              "dp": f["diagnostics/pressure_drop"][:], "H": f["diagnostics/bed_height"][:], "fields": None}
         if "fields" in f:
             g = f["fields"]
@@ -124,6 +125,10 @@ def analyse(path, out_dir="figures", t0: float = 0.3, name: str | None = None) -
         res["tracked"].append(e)
     om = analysis.mean_abs_omega(r["w"])
     res["mean_abs_omega_rad_s"] = [float(c) for c in om[sel].mean(0)]
+    if r["torque"] is not None:
+        pw = analysis.fluid_torque_power(r["torque"], r["w"])
+        res["fluid_torque_power_w"] = float(pw[sel].mean())
+        res["fluid_torque_power_stderr_w"] = float(analysis.block_standard_error(t[sel], pw[sel], 0.25))
     files = []
 
     def save(fig, suffix):

@@ -82,3 +82,11 @@ def test_interior_gradient_of_a_linear_profile_with_loose_ends():
     np.testing.assert_allclose(grad, 2000.0, rtol=1e-9)
     np.testing.assert_allclose(e, 0.4)
     np.testing.assert_allclose(ergun, analysis.ergun_gradient(1.0, 0.4, pb.D_V, pb.PHI, pb.RHO, pb.MU))
+
+
+def test_fluid_torque_power_sign():
+    w = np.zeros((2, 3, 3))
+    w[:, :, 2] = 10.0                                     # every particle spins about z
+    damping = -1e-6 * w                                  # a torque against the spin
+    np.testing.assert_allclose(analysis.fluid_torque_power(damping, w), [-1e-4, -1e-4])
+    np.testing.assert_allclose(analysis.fluid_torque_power(-damping, w), [1e-4, 1e-4])

@@ -167,3 +167,4 @@ def test_plot_of_a_coupled_run(straight_run, tmp_path):
     rep = json.loads((tmp_path / "bed_report.json").read_text())
     assert rep["n_particles"] == 10 and rep["u_s"] == pytest.approx(2.8)
     assert len(rep["gas_profiles"]["uz_m_s"]) == 2 and rep["label"].startswith("d_p/Δ = 5")
+    assert np.isfinite(rep["fluid_torque_power_w"])
