@@ -7,7 +7,8 @@
   mean after ``t0`` against the bed's buoyant weight per area (the gas head ρ_f g (z_tap + plenum)
   subtracted), the Welch spectrum and its dominant frequency; the bed height H = 2⟨z⟩ and its mean;
 - ``_trajectories`` (Fig. 17): the particles whose initial centres are nearest (65, 10, 5),
-  (5, 10, 5), (65, 10, 25) mm, and the dominant frequency of their vertical motion;
+  (5, 10, 5), (65, 10, 25) mm, and the dominant frequencies of their height z(t) and of their
+  vertical velocity v_z(t) (the oscillation; z(t)'s spectrum is dominated by the slow circulation);
 - ``_omega``      (Fig. 16, one run; ``experiments/fig16_rotation.py`` compares two): mean |ω| per axis;
 - ``_snapshots``  (Figs. 9–10): the bed in x–z, particles coloured by v_z;
 - ``_particle_profiles`` (Fig. 15): means over the frames after ``t0`` of v_z and v_x ("radial" is
@@ -122,6 +123,7 @@ def analyse(path, out_dir="figures", t0: float = 0.3, name: str | None = None) -
         e = {"target_mm": [1e3 * c for c in p], "start_mm": [round(float(1e3 * c), 1) for c in x[0, i]], "index": i}
         if spec is not None:
             e["vertical_frequency_hz"] = analysis.spectrum(t[sel], x[sel, i, 2], segment_s=seg)[2]
+            e["vertical_velocity_frequency_hz"] = analysis.spectrum(t[sel], r["v"][sel, i, 2], segment_s=seg)[2]
         res["tracked"].append(e)
     om = analysis.mean_abs_omega(r["w"])
     res["mean_abs_omega_rad_s"] = [float(c) for c in om[sel].mean(0)]
@@ -162,7 +164,7 @@ def analyse(path, out_dir="figures", t0: float = 0.3, name: str | None = None) -
     for e, i in zip(res["tracked"], idx):
         lab = f"start ({e['start_mm'][0]:.0f}, {e['start_mm'][1]:.0f}, {e['start_mm'][2]:.0f}) mm"
         if "vertical_frequency_hz" in e:
-            lab += f", {e['vertical_frequency_hz']:.2f} Hz"
+            lab += f", z: {e['vertical_frequency_hz']:.2f} Hz, v_z: {e['vertical_velocity_frequency_hz']:.2f} Hz"
         ax[0].plot(1e3 * x[:, i, 0], 1e3 * x[:, i, 2], lw=0.6, label=lab)
         ax[1].plot(t, 1e3 * x[:, i, 2], lw=0.6)
     ax[0].set_xlabel("x (mm)"), ax[0].set_ylabel("z (mm)"), ax[0].legend(fontsize=7)

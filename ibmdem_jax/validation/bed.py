@@ -110,7 +110,8 @@ def _resume():
 
 
 @case("bed-spectrum", "bed", "H0 = 50 mm bed at u_s = 2.8 m/s, d/Δ = 5, 4 s (≈ 40 min on 2 cores): dominant "
-      "Δp frequency in 1–4 Hz; the tracked particles' vertical frequency within one bin of it")
+      "Δp frequency in 1–4 Hz; the dominant frequency of the tracked particles' vertical velocity within "
+      "one bin of it")
 def _spectrum():
     from ..bed_report import analyse
     path = bed_run(4.0, ["output.interval=0.002"])
@@ -118,7 +119,7 @@ def _spectrum():
     f, df = rep["dominant_frequency_hz"], rep["frequency_resolution_hz"]
     out = {"dominant_frequency_hz": Metric(f, 2.5, 1.5, relative=False)}
     for k, e in enumerate(rep["tracked"]):
-        out[f"tracked{k}_frequency_offset_hz"] = bound(abs(e["vertical_frequency_hz"] - f), df)
+        out[f"tracked{k}_frequency_offset_hz"] = bound(abs(e["vertical_velocity_frequency_hz"] - f), df)
     return out
 
 
