@@ -116,7 +116,7 @@ def analyse(path, out_dir="figures", t0: float = 0.3, name: str | None = None) -
     if sel.sum() > 16 and seg:
         spec = analysis.spectrum(t[sel], dp[sel], segment_s=seg)
         res["dominant_frequency_hz"] = spec[2]
-        res["frequency_resolution_hz"] = 1.0 / seg
+        res["frequency_resolution_hz"] = float(spec[0][1] - spec[0][0])   # the PSD's bin spacing
     idx = analysis.nearest_particles(x[0], TRACKED)
     res["tracked"] = []
     for p, i in zip(TRACKED, idx):

@@ -119,7 +119,8 @@ def _spectrum():
     f, df = rep["dominant_frequency_hz"], rep["frequency_resolution_hz"]
     out = {"dominant_frequency_hz": Metric(f, 2.5, 1.5, relative=False)}
     for k, e in enumerate(rep["tracked"]):
-        out[f"tracked{k}_frequency_offset_hz"] = bound(abs(e["vertical_velocity_frequency_hz"] - f), df)
+        # one bin: the peaks are bin frequencies, so the offset is a whole number of bins (slack for rounding)
+        out[f"tracked{k}_frequency_offset_hz"] = bound(abs(e["vertical_velocity_frequency_hz"] - f), 1.001 * df)
     return out
 
 
