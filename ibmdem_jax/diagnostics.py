@@ -45,8 +45,12 @@ def pressure_tap_weights(grid, z_tap: float):
     return k0, k0 + 1, float(w1), float(z)
 
 
+def layer_pressure_drop(layer, grid, z_tap: float = 0.2):
+    """Δp between the first layer and z_tap of layer-mean pressures ``layer`` (..., nz), jnp or np."""
+    k0, k1, w1, _ = pressure_tap_weights(grid, z_tap)
+    return layer[..., 0] - ((1.0 - w1) * layer[..., k0] + w1 * layer[..., k1])
+
+
 def pressure_drop(p, grid, z_tap: float = 0.2):
     """Δp between the first cell layer and z_tap (see the module docstring); p: (nx, ny, nz)."""
-    k0, k1, w1, _ = pressure_tap_weights(grid, z_tap)
-    layer = jnp.mean(p, axis=(0, 1))
-    return layer[0] - ((1.0 - w1) * layer[k0] + w1 * layer[k1])
+    return layer_pressure_drop(jnp.mean(p, axis=(0, 1)), grid, z_tap)

@@ -16,7 +16,6 @@ bed, the loose top layer — and so is the cleaner of the two comparisons.
 """
 from __future__ import annotations
 
-import functools
 import pathlib
 import subprocess
 import sys
@@ -28,7 +27,7 @@ import numpy as np
 from . import analysis
 from .bed import expected_gas_step
 from .coupling import Bodies, CoupledParams, CoupledStatic, init_coupled_state
-from .diagnostics import pressure_drop
+from .diagnostics import layer_pressure_drop
 from .fluid import FluidStatic, init_state, make_params
 from .grid import Grid
 from .ibm import Geometry, IbmStatic
@@ -73,8 +72,9 @@ def settle_time(u_s: float) -> float:
     return float(np.clip(0.05 / u_s, 0.05, 1.0))
 
 
-def _record_dp(grid, s):
-    return s.fluid.t, pressure_drop(s.fluid.p, grid, Z_TAP), jnp.mean(s.fluid.p, axis=(0, 1))
+def _record_layers(s):
+    """Per step: time and the layer-mean pressure (nz,); Δp and the interior gradient come from it."""
+    return s.fluid.t, jnp.mean(s.fluid.p, axis=(0, 1))
 
 
 def interior_gradient(z, p_layer, eps_layer, height: float, u_s: float, lo: float = 0.2, hi: float = 0.8):
@@ -109,9 +109,10 @@ def frozen_bed(packing, dp_over_dx: int, u_s: float, t_end: float | None = None,
     b = Bodies(jnp.asarray(pos, jnp.float32), jnp.asarray(q, jnp.float32), z, z)
     state = init_coupled_state(cs, cp, init_state(fs), b)
     batch = jax.tree_util.tree_map(lambda a: a[None], state)
-    state, (t, dp, p_layer), wall = run_batch(cs, cp, batch, t_end, record=functools.partial(_record_dp, grid))
+    state, (t, p_layer), wall = run_batch(cs, cp, batch, t_end, record=_record_layers)
     state = jax.tree_util.tree_map(lambda a: a[0], state)
-    t, dp, p_layer = t[0], dp[0], p_layer[0]
+    t, p_layer = t[0], p_layer[0]
+    dp = layer_pressure_drop(p_layer, grid, Z_TAP)
     zc = np.asarray(grid.centres(2))
     head = RHO * 9.81 * (Z_TAP - zc[0])
     late = t >= 0.7 * t[-1]
