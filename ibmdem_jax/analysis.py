@@ -70,6 +70,34 @@ def spectrum(t, x, segment_s: float | None = None, f_min: float = 0.5):
     return f, p, f_dom
 
 
+def sinusoid_frequency(t, x, f_min: float = 0.5, f_max: float = 10.0, df: float = 0.005):
+    """Dominant frequency of x(t) as the least-squares sinusoid: the f on a ``df`` grid in
+    [f_min, f_max] whose fit x ≈ c₀ + c₁ t + a sin 2πft + b cos 2πft leaves the smallest residual
+    (the generalised Lomb–Scargle periodogram's peak; the maximum-likelihood frequency of one
+    sinusoid in white noise). Unlike a Welch peak, whose bins are 1/segment wide (1.3 Hz for a
+    1.5 s window cut in halves), its precision is set by the noise, not the window, so short windows
+    can be compared; it assumes one dominant period (slugging). Returns (frequency (Hz), the fraction
+    of the detrended variance the sinusoid explains: near 1 for a clean oscillation)."""
+    t = np.asarray(t, float)
+    x = np.asarray(x, float)
+    tc = t - t.mean()
+    base = np.stack([np.ones_like(tc), tc], 1)
+    trend = np.linalg.lstsq(base, x, rcond=None)[0]
+    r0 = x - base @ trend
+    var = float(r0 @ r0)
+    if var <= 0:
+        return float("nan"), float("nan")
+    best = (np.inf, float("nan"))
+    for f in np.arange(f_min, f_max + 0.5 * df, df):
+        w = 2.0 * np.pi * f * tc
+        A = np.concatenate([base, np.sin(w)[:, None], np.cos(w)[:, None]], 1)
+        res = r0 - A @ np.linalg.lstsq(A, r0, rcond=None)[0]
+        ss = float(res @ res)
+        if ss < best[0]:
+            best = (ss, float(f))
+    return best[1], 1.0 - best[0] / var
+
+
 def nearest_particles(position0, points):
     """Index of the particle whose initial centre is nearest to each point (seed Fig. 17)."""
     x = np.asarray(position0, float)

@@ -7,7 +7,9 @@ What is built (the fluidized bed of DESIGN §2):
   extent must be a whole number of cells (else a SceneError suggests sizes);
 - gas: boundary kinds ``(("wall", "wall"), ("wall", "wall"), ("inlet", "outlet"))`` — no-slip
   side walls, a uniform velocity inlet at z = 0 (``boundary.inlet_velocity``), a pressure outlet
-  (p = 0) at the top; ν = μ_f / ρ_f; gravity shared with the DEM (``domain.gravity``);
+  (p = 0) at the top with a damping sponge below it (``boundary.outlet_sponge``, 50 mm, and
+  ``sponge_rate``: see ``FluidStatic``; without it erupting slugs drive gas back in through the open
+  top at > 100 m/s); ν = μ_f / ρ_f; gravity shared with the DEM (``domain.gravity``);
 - IBM: ``IbmStatic.for_fluid`` with the true particle shape (cylinder or sphere), ``fluid.ramp`` and
   ``fluid.fluid_torque``;
 - DEM: the scene's own DEM containers (walls as in ``domain.walls``: the pour scenes are open-top);
@@ -94,7 +96,12 @@ def build_coupled(cfg: dict, dem_static, dem_params, dem_state, dt_info: dict) -
     h = D / flu["cells_per_diameter"]
     grid = _grid(dom["size"], h, flu["plenum"])
     fixed = flu["fixed_dt"] != "auto"
-    fstatic = FluidStatic(grid, BC, fixed_dt=fixed)
+    sponge = bnd["outlet_sponge"]
+    top, tap = dom["size"][2], cfg["output"]["pressure_tap_height"]
+    if sponge > 0 and top - sponge < tap:
+        raise SceneError(f"boundary.outlet_sponge: {sponge} m reaches below output.pressure_tap_height = {tap} m "
+                         f"(allowed: 0 to {top - tap:.4g} m for a {top} m tall box)")
+    fstatic = FluidStatic(grid, BC, fixed_dt=fixed, outlet_sponge=sponge, sponge_rate=bnd["sponge_rate"])
     geom = Geometry(par["shape"], D, L if par["shape"] == "cylinder" else 0.0)
 
     rho, nu = flu["density"], flu["viscosity"] / flu["density"]
@@ -127,5 +134,6 @@ def build_coupled(cfg: dict, dem_static, dem_params, dem_state, dt_info: dict) -
             "substeps": substeps, "dem_dt_cap": dem_dt, "gas_dt_expected": dt_exp, "gas_max_dt": max_dt,
             "gas_dt_mode": "fixed" if fixed else "cfl", "nu": nu, "rho_f": rho, "inlet_velocity": u_s,
             "n_cells": grid.n_cells, "ibm_box": istatic.box, "plenum": flu["plenum"], "inlet_ramp": ramp,
-            "enclosed_fluid_inertia": enclosed, "ibm_relax_dt": relax}
+            "enclosed_fluid_inertia": enclosed, "ibm_relax_dt": relax, "outlet_sponge": sponge,
+            "sponge_rate": bnd["sponge_rate"]}
     return Coupled(static, params, state, info)

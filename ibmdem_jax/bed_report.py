@@ -58,6 +58,57 @@ def weight_and_head(attrs, n_particles: int) -> tuple[float, float]:
     return weight, rho_f * 9.81 * (z_tap + float(attrs.get("coupled_plenum", 0.01)))
 
 
+def _window(t, t0: float, t1: float | None = None):
+    """Frames with t0 <= t <= t1 (the last frame alone if fewer than two)."""
+    sel = (t >= t0) & (t <= (np.inf if t1 is None else t1 + 1e-9))
+    return sel if sel.sum() >= 2 else t >= t[-1]
+
+
+def _window_numbers(t, dp, H, weight: float, head: float, sel) -> tuple[dict, tuple | None]:
+    """Bed height, Δp against the weight and the Δp spectrum over the frames ``sel``: the numbers
+    the seed compares (and the resolution study follows); returns (numbers, Welch spectrum or None)."""
+    window = float(t[sel][-1] - t[sel][0])
+    seg = min(MAX_SEGMENT_S, 0.5 * window) if window > 0 else None
+    res = {"bed_height_mean_m": float(H[sel].mean()), "bed_height_std_m": float(H[sel].std()),
+           "bed_height_stderr_m": float(analysis.block_standard_error(t[sel], H[sel], 0.5)),
+           "dp_mean_minus_head_pa": float(dp[sel].mean() - head),
+           "dp_over_weight": float((dp[sel].mean() - head) / weight), "dp_std_pa": float(dp[sel].std()),
+           "dp_over_weight_stderr": float(analysis.block_standard_error(t[sel], dp[sel], 0.25) / weight),
+           "spectrum_segment_s": seg}
+    spec = None
+    if sel.sum() > 16 and seg:
+        spec = analysis.spectrum(t[sel], dp[sel], segment_s=seg)
+        res["dominant_frequency_hz"] = spec[2]
+        res["frequency_resolution_hz"] = float(spec[0][1] - spec[0][0])   # the PSD's bin spacing
+        # the least-squares sinusoid (no bins), and on each half of the window for its spread
+        f, r2 = analysis.sinusoid_frequency(t[sel], dp[sel])
+        ts, half = t[sel], len(t[sel]) // 2
+        fh = [analysis.sinusoid_frequency(ts[k], dp[sel][k])[0] for k in (slice(0, half), slice(half, None))]
+        res.update(sinusoid_frequency_hz=f, sinusoid_r2=r2, sinusoid_frequency_halves_hz=fh)
+    return res, spec
+
+
+def window_summary(path, t0: float, t1: float | None = None) -> dict:
+    """The window numbers of a coupled run file over [t0, t1] (bed height, Δp / weight, dominant
+    Δp frequency) with its resolution and cost: ``cells_per_diameter``, simulated end time,
+    ``wall_s`` (the run's accumulated wall time, None for a run that did not finish) and
+    ``wall_s_per_sim_s``."""
+    with h5py.File(path, "r") as f:
+        attrs = dict(f.attrs)
+        t, dp, H = f["time"][:], f["diagnostics/pressure_drop"][:], f["diagnostics/bed_height"][:]
+        n = f["particles/position"].shape[1]
+    weight, head = weight_and_head(attrs, n)
+    sel = _window(t, t0, t1)
+    res, _ = _window_numbers(t, dp, H, weight, head, sel)
+    wall = attrs.get("wall_s_total", attrs.get("summary_wall_s"))
+    t_end = float(attrs.get("summary_sim_time_s", t[-1]))
+    res.update({"run": str(path), "cells_per_diameter": int(attrs.get("coupled_cells_per_diameter", 0)),
+                "t0_s": float(t[sel][0]), "t1_s": float(t[sel][-1]), "t_end_s": float(t[-1]),
+                "wall_s": None if wall is None else float(wall),
+                "wall_s_per_sim_s": None if wall is None else float(wall) / t_end})
+    return res
+
+
 def load(path, t0: float) -> dict:
     """The arrays of a coupled run file that the report needs (gas snapshots after t0 only)."""
     with h5py.File(path, "r") as f:
@@ -100,23 +151,12 @@ def analyse(path, out_dir="figures", t0: float = 0.3, name: str | None = None) -
     n = x.shape[1]
     weight, head = weight_and_head(attrs, n)
     label = analysis.run_label(attrs)
-    sel = t >= t0
-    if sel.sum() < 2:
-        sel = t >= t[-1]
-    window = float(t[sel][-1] - t[sel][0])
-    seg = min(MAX_SEGMENT_S, 0.5 * window) if window > 0 else None
+    sel = _window(t, t0)
     res = {"run": str(path), "label": label, "t0_s": t0, "t_end_s": float(t[-1]), "n_particles": int(n),
-           "bed_weight_pa": weight, "gas_head_pa": head, "u_s": u_s,
-           "bed_height_mean_m": float(H[sel].mean()), "bed_height_std_m": float(H[sel].std()),
-           "dp_mean_minus_head_pa": float(dp[sel].mean() - head),
-           "dp_over_weight": float((dp[sel].mean() - head) / weight), "dp_std_pa": float(dp[sel].std()),
-           "dp_over_weight_stderr": float(analysis.block_standard_error(t[sel], dp[sel], 0.25) / weight),
-           "spectrum_segment_s": seg}
-    spec = None
-    if sel.sum() > 16 and seg:
-        spec = analysis.spectrum(t[sel], dp[sel], segment_s=seg)
-        res["dominant_frequency_hz"] = spec[2]
-        res["frequency_resolution_hz"] = float(spec[0][1] - spec[0][0])   # the PSD's bin spacing
+           "bed_weight_pa": weight, "gas_head_pa": head, "u_s": u_s}
+    numbers, spec = _window_numbers(t, dp, H, weight, head, sel)
+    res.update(numbers)
+    seg = res["spectrum_segment_s"]
     idx = analysis.nearest_particles(x[0], TRACKED)
     res["tracked"] = []
     for p, i in zip(TRACKED, idx):

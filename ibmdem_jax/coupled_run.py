@@ -215,8 +215,11 @@ def run_scene(scene, out, *, resume: bool = False, progress: bool = True) -> dic
     state = c.state
     attrs = {f"dem_{k}": v for k, v in scene.dt_info.items()}
     attrs.update({f"coupled_{k}": v for k, v in c.info.items()})
+    wall_before = 0.0
     if resume:
         state = read_checkpoint(out, c.static, c.state)
+        with h5py.File(out, "r") as f:    # wall time of the earlier legs (a leg cut short adds none)
+            wall_before = float(f.attrs.get("wall_s_total", f.attrs.get("summary_wall_s", 0.0)))
         writer = io.RunWriter(out, c.static.dem.n_bodies, resume_at_step=int(state.bodies.step))
     else:
         writer = io.RunWriter(out, c.static.dem.n_bodies, scene.text, attrs=attrs,
@@ -236,5 +239,7 @@ def run_scene(scene, out, *, resume: bool = False, progress: bool = True) -> dic
                          chunk_steps=cfg["time"]["chunk_steps"],
                          z_tap=cfg["output"]["pressure_tap_height"], progress=progress, label=scene.name,
                          fields_every=cfg["output"]["fields_every"])
-    writer.set_attrs(**{f"summary_{k}": v for k, v in summary.items() if not isinstance(v, list)})
+    summary["wall_s_total"] = wall_before + summary["wall_s"]
+    writer.set_attrs(wall_s_total=summary["wall_s_total"],
+                     **{f"summary_{k}": v for k, v in summary.items() if not isinstance(v, list)})
     return summary

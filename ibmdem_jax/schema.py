@@ -187,6 +187,13 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "ramp_time": Key("float", 0.1, 0.0, 100.0,
                          doc="the gas starts at rest and the inlet velocity rises linearly to u_s over this time, s "
                              "(0: impulsive start)"),
+        "outlet_sponge": Key("float", 0.05, 0.0, 100.0,
+                             doc="thickness of the damping layer below the open top, m (0: none): velocity deviations "
+                                 "from each horizontal plane's mean are relaxed away there, so slug eruptions cannot "
+                                 "drive gas back in through the zero-gradient outlet (docs/gas.md); must stay above "
+                                 "output.pressure_tap_height"),
+        "sponge_rate": Key("float", 2000.0, 0.0, 1e8, lo_open=True,
+                           doc="peak relaxation rate of the outlet sponge at the top face, 1/s (quadratic onset)"),
     },
 }
 OPTIONAL_SECTIONS = ("fluid", "boundary")

@@ -30,6 +30,21 @@ def test_spectrum_finds_a_known_frequency_on_an_uneven_clock():
     assert abs(f_dom - 2.3) < 0.3
 
 
+def test_sinusoid_frequency_resolves_a_short_window():
+    # 1.5 s at 500 Hz of an oscillation in noise (power SNR 4.5) on a drift: Welch halves have
+    # 1.33 Hz bins; the least-squares sinusoid must land within 0.05 Hz; pure noise explains little
+    rng = np.random.default_rng(1)
+    t = np.sort(rng.uniform(0.0, 1.5, 750))
+    for f0 in (1.7, 2.3, 3.1):
+        x = 3.0 * np.sin(2 * np.pi * f0 * t + 0.4) + 40.0 * t + rng.normal(0, 1.0, t.size)
+        f, r2 = analysis.sinusoid_frequency(t, x)
+        assert abs(f - f0) < 0.05, (f0, f)
+        assert r2 > 0.7
+    f_w = analysis.spectrum(t, 3.0 * np.sin(2 * np.pi * 2.3 * t), segment_s=0.75)[2]
+    assert abs(f_w - 2.3) > 0.2                       # the Welch bin cannot place it
+    _, r2 = analysis.sinusoid_frequency(t, rng.normal(0, 1.0, t.size))
+    assert r2 < 0.1
+
 def test_profiles_and_nearest():
     pos = np.zeros((2, 3, 3))
     pos[:, :, 0] = [0.01, 0.05, 0.09]

@@ -179,6 +179,44 @@ def test_slip_walls_keep_uniform_flow_uniform():
     np.testing.assert_allclose(np.asarray(s.u[0]), 0.0, atol=1e-6)
 
 
+def test_outlet_sponge_keeps_plane_means_and_damps_deviations():
+    from ibmdem_jax.fluid.boundaries import apply_outlet_sponge
+    st = FluidStatic(Grid((6, 5, 20), (0.1, 0.1, 0.1)), (WALLS, WALLS, ("inlet", "outlet")),
+                     outlet_sponge=0.5, sponge_rate=40.0)
+    u = jnp.asarray(np.random.default_rng(0).normal(size=(3, 6, 5, 20)), jnp.float32)
+    dt = 0.01
+    out = np.asarray(apply_outlet_sponge(u, dt, st))
+    u = np.asarray(u)
+    np.testing.assert_allclose(out.mean(axis=(1, 2)), u.mean(axis=(1, 2)), atol=1e-6)   # plane means kept
+    np.testing.assert_array_equal(out[..., :15], u[..., :15])                            # below the layer
+    dev = lambda a, k: a[:, :, :, k] - a[:, :, :, k].mean(axis=(1, 2), keepdims=True)
+    # the top face of u_z is at s = 1: deviations shrink by exp(-sigma_max dt) there
+    np.testing.assert_allclose(dev(out, 19)[2], np.exp(-0.4) * dev(u, 19)[2], rtol=1e-5, atol=1e-6)
+    # u_x at the top cell centre, s = 0.9: factor exp(-0.81 * 0.4)
+    np.testing.assert_allclose(dev(out, 19)[0], np.exp(-0.81 * 0.4) * dev(u, 19)[0], rtol=1e-5, atol=1e-6)
+    with pytest.raises(ValueError, match="outlet_sponge"):
+        FluidStatic(Grid((6, 5, 20), (0.1, 0.1, 0.1)), (WALLS, WALLS, ("inlet", "outlet")), outlet_sponge=1.5)
+    with pytest.raises(ValueError, match="outlet"):
+        FluidStatic(Grid((6, 20), (0.1, 0.1)), (WALLS, WALLS), outlet_sponge=0.2)
+
+
+def test_outlet_sponge_stops_backflow_of_a_jet():
+    """A 2-D jet (Re 1000) reaching the open outlet sucks gas back in through it (inflow of half the
+    jet speed); with the sponge over the top quarter the outlet face keeps flowing out everywhere."""
+    worst = {}
+    for sponge in (0.0, 0.5):
+        st = FluidStatic(Grid((32, 64), (1 / 32, 1 / 32)), (WALLS, ("inlet", "outlet")), inlet_profile="jet",
+                         jet_width=0.25, outlet_sponge=sponge, sponge_rate=50.0 if sponge else 0.0)
+        p = make_params(st, nu=5e-4, inlet_velocity=0.1, jet_velocity=2.0)
+        step, s, w_min = make_fluid_step(st), init_state(st), np.inf
+        for _ in range(15):
+            s = simulate(step, s, p, 400)
+            w_min = min(w_min, float(np.asarray(s.u[1][:, -1]).min()))
+        worst[sponge] = w_min
+    assert worst[0.0] < -0.5       # backflow without the sponge (the test would be empty otherwise)
+    assert worst[0.5] > 0.0
+
+
 def test_sample_velocity_and_grid_positions():
     g = Grid.from_extent((2.0, 1.0), (8, 4))
     assert g.faces(0)[0] == pytest.approx(0.25) and g.centres(1)[0] == pytest.approx(0.125)

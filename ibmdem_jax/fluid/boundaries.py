@@ -153,3 +153,35 @@ def pad_pressure_high(p, a: int, static: FluidStatic):
     else:
         ghost = _row(p, a, n - 1)
     return assemble([], p, [ghost], a)
+
+
+def sponge_profile(static: FluidStatic, d: int) -> np.ndarray | None:
+    """σ(s)/σ_max = s² at the u_d points along the outlet axis (broadcastable to the cell shape),
+    s the depth fraction into the outlet sponge; None without a sponge."""
+    a = static.outlet_axis
+    if static.outlet_sponge <= 0 or static.sponge_rate <= 0 or a is None:
+        return None
+    g = static.grid
+    n, h = g.shape[a], g.spacing[a]
+    x = (np.arange(n) + (1.0 if d == a else 0.5)) * h          # distance from the low face
+    s = np.clip((x - (n * h - static.outlet_sponge)) / static.outlet_sponge, 0.0, 1.0)
+    shape = [1] * g.ndim
+    shape[a] = n
+    return (s * s).reshape(shape)
+
+
+def apply_outlet_sponge(u, dt, static: FluidStatic):
+    """Relax every component towards its outlet-parallel plane mean inside the outlet sponge,
+    implicitly (u ← u − (1 − e^{−σΔt})(u − ū)): stable at any rate, plane means kept exactly."""
+    a = static.outlet_axis
+    out = []
+    for d in range(static.ndim):
+        prof = sponge_profile(static, d)
+        if prof is None:
+            return u
+        ud = u[d]
+        axes = tuple(b for b in range(static.ndim) if b != a)
+        mean = jnp.mean(ud, axis=axes, keepdims=True)
+        beta = -jnp.expm1(-(static.sponge_rate * dt) * jnp.asarray(prof, ud.dtype))
+        out.append(ud - beta * (ud - mean))
+    return jnp.stack(out)

@@ -41,6 +41,13 @@ class FluidStatic:
     ``jet_width`` at ``params.jet_velocity`` inside a background at ``params.inlet_velocity``).
     pressure_solver: ``fast`` (FFT/DCT + batched tridiagonal, exact) or ``cg`` (Krylov fallback).
     fixed_dt: use ``params.dt`` instead of the CFL-based step (flagged when above the stable limit).
+    outlet_sponge: thickness (m) of a damping layer below the outlet face (0: none), and
+    sponge_rate its peak rate σ_max (1/s): every velocity component is relaxed towards its mean over
+    the outlet-parallel plane, u ← u − (1 − e^{−σ(s) Δt})(u − ū_plane), σ(s) = σ_max s² with s the
+    depth fraction into the layer (0 at its start, 1 at the outlet face). The plane means — and so
+    the mass flux and the mean momentum balance — are untouched; only the deviations that would
+    otherwise reach the zero-gradient outlet are damped (an open outlet lets gas be sucked back in
+    and the inflow grows: see docs/gas.md, "Outlet backflow").
     """
 
     grid: Grid
@@ -51,6 +58,8 @@ class FluidStatic:
     fixed_dt: bool = False
     cg_tol: float = 1e-6
     cg_maxiter: int = 2000
+    outlet_sponge: float = 0.0
+    sponge_rate: float = 0.0
 
     def __post_init__(self):
         bc = tuple(tuple(str(k) for k in pair) for pair in self.bc)
@@ -79,6 +88,16 @@ class FluidStatic:
             raise ValueError(f"pressure_solver {self.pressure_solver!r}; allowed: {PRESSURE_SOLVERS}")
         if not 0.0 < self.jet_width <= 1.0:
             raise ValueError(f"jet_width {self.jet_width} must be in (0, 1]")
+        if self.outlet_sponge < 0 or self.sponge_rate < 0:
+            raise ValueError(f"outlet_sponge {self.outlet_sponge} m and sponge_rate {self.sponge_rate} 1/s must be >= 0")
+        if self.outlet_sponge > 0:
+            a = self.outlet_axis
+            if a is None:
+                raise ValueError("outlet_sponge needs an outlet face")
+            length = self.grid.shape[a] * self.grid.spacing[a]
+            if self.outlet_sponge > 0.5 * length:
+                raise ValueError(f"outlet_sponge {self.outlet_sponge} m exceeds half the outlet axis "
+                                 f"({0.5 * length:.4g} m)")
 
     @property
     def ndim(self) -> int:

@@ -25,7 +25,7 @@ import numpy as np
 
 from ..errors import Flag, SimulationError, describe, raise_flag
 from .advection import advection_face
-from .boundaries import pad_velocity, zero_fixed_faces
+from .boundaries import apply_outlet_sponge, pad_velocity, zero_fixed_faces
 from .containers import FluidParams, FluidState, FluidStatic
 from .diffusion import diffusion_face
 from .pressure import make_poisson_solver
@@ -72,6 +72,8 @@ def make_fluid_stages(static: FluidStatic):
         if force is not None:
             accel = accel + force
         u_star = u + dt * ((1.0 + w) * R - w * state.rhs_prev) + dt * accel
+        if static.outlet_sponge > 0:
+            u_star = apply_outlet_sponge(u_star, dt, static)
         return zero_fixed_faces(u_star, static), R, dt
 
     def correct(state: FluidState, u_star, R, dt, params: FluidParams) -> FluidState:

@@ -50,11 +50,16 @@ def moments(boxes, values):
 
 def share_factor(static: IbmStatic, A, dt):
     """Per-point factor s with f_i = s α_i (u_p,i − û)/Δt: 1/max(A, 1) (the cap shared in proportion
-    to α_i), or with ``relax_dt`` the time-consistent fraction β(min(A, 1))/A."""
+    to α_i), or with ``relax_dt`` the time-consistent fraction β(min(A, 1))/A.
+
+    β = 1 − exp((Δt/Δt_ref) ln(1 − a)) uses the plain log and exp (about half the cost of
+    log1p/expm1 on CPU, and this runs on every grid point of three components each step): the
+    absolute error of β is a few float32 ulps of 1, which matters only where α ~ 1e-4 and the
+    forcing is negligible."""
     if static.relax_dt <= 0:
         return 1.0 / jnp.maximum(A, 1.0)
     a = jnp.clip(A, 0.0, 1.0 - 1e-6)
-    beta = jnp.where(A >= 1.0 - 1e-6, 1.0, -jnp.expm1(dt / static.relax_dt * jnp.log1p(-a)))
+    beta = jnp.where(A >= 1.0 - 1e-6, 1.0, 1.0 - jnp.exp(dt / static.relax_dt * jnp.log(1.0 - a)))
     return beta / jnp.maximum(A, 1e-12)
 
 

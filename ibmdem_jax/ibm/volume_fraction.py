@@ -78,13 +78,16 @@ class IbmStatic:
         return self.grid.spacing[0]
 
     @property
-    def half_box(self) -> int:
-        return int(math.ceil(self.geometry.bounding_radius / self.h + 0.5 * self.ramp + 1e-9))
+    def reach(self) -> float:
+        """Farthest distance, in cells, from the particle centre at which α can be > 0: the shape's
+        bounding radius plus half the ramp (φ ≥ |r| − bounding radius for any pose)."""
+        return self.geometry.bounding_radius / self.h + 0.5 * self.ramp
 
     @property
     def box(self) -> int:
-        """Local-box points per axis."""
-        return 2 * self.half_box + 1
+        """Local-box points per axis: the most grid points within ± ``reach`` of any centre
+        (a box starting at ceil(x/Δ − reach) holds them all)."""
+        return int(math.floor(2.0 * self.reach)) + 1
 
     @property
     def dp_over_dx(self) -> float:
@@ -102,12 +105,12 @@ class Box(NamedTuple):
 def local_box(static: IbmStatic, position: Float[Array, "n 3"], orientation: Float[Array, "n 4"],
               offsets=CENTRE) -> Box:
     """α_i in the local box of every particle, at the points with index offsets ``offsets``."""
-    g, b, hb, h = static.grid, static.box, static.half_box, static.h
+    g, b, h = static.grid, static.box, static.h
     ar = jnp.arange(b)
     ks, rel, valid = [], [], []
     for a in range(3):
         xi = (position[:, a] - g.origin[a]) / h - offsets[a]
-        k = jnp.floor(xi).astype(jnp.int32)[:, None] - hb + ar[None, :]          # (N, b)
+        k = jnp.ceil(xi - static.reach).astype(jnp.int32)[:, None] + ar[None, :]  # (N, b)
         rel.append(g.origin[a] + (k + offsets[a]) * h - position[:, a:a + 1])
         n = g.shape[a]
         if static.periodic[a]:
