@@ -9,7 +9,8 @@ time.end=T``; hours per point at d_p/Δ >= 8 on 2 CPU cores). Over the common wi
 run gives (``bed_report.window_summary``): the mean bed height H̄ = ⟨2⟨z⟩⟩ with its temporal std
 and block standard error (0.5 s blocks), the dominant Δp frequency as the least-squares sinusoid
 (``analysis.sinusoid_frequency``; a Welch peak over 1.5 s has 1.3 Hz bins) with its values on the
-window's two halves, Δp / bed weight, and the
+window's two halves, Δp / bed weight, the gas torque's mean power on the spin ⟨T_f · ω⟩ (seed
+Fig. 16: its sign says whether the fluid torque raises mean |ω|) with its block standard error, and the
 wall time per simulated second (the run file's ``wall_s_total``; for a run cut short, the span of its
 file times, marked ``wall_estimated``). The "error" of each quantity is its difference from the
 finest run's. Writes ``<out>/bed_resolution.json`` and ``bed_resolution.png`` (values against d_p/Δ
@@ -83,7 +84,9 @@ def plot(points: list[dict], fn: pathlib.Path):
     dpw = np.array([p["dp_over_weight"] for p in points])
     dpws = np.array([p["dp_over_weight_stderr"] for p in points])
     wall = np.array([np.nan if p["wall_s_per_sim_s"] is None else p["wall_s_per_sim_s"] for p in points])
-    fig, ax = plt.subplots(1, 4, figsize=(16, 3.6))
+    pw = np.array([1e6 * p.get("fluid_torque_power_w", np.nan) for p in points])
+    pws = np.array([1e6 * p.get("fluid_torque_power_stderr_w", np.nan) for p in points])
+    fig, ax = plt.subplots(1, 5, figsize=(20, 3.6))
     ax[0].errorbar(n, H, yerr=Hs, marker="o", capsize=3)
     ax[0].set_xlabel("d_p/Δ"), ax[0].set_ylabel("mean bed height H̄ (mm)")
     ax[1].errorbar(n, f, yerr=0.5 * df, marker="o", capsize=3, label="least-squares sinusoid")
@@ -92,6 +95,9 @@ def plot(points: list[dict], fn: pathlib.Path):
     ax[2].errorbar(n, dpw, yerr=dpws, marker="o", capsize=3)
     ax[2].axhline(1.0, color="k", ls="--", lw=0.8)
     ax[2].set_xlabel("d_p/Δ"), ax[2].set_ylabel("mean Δp / bed weight")
+    ax[4].errorbar(n, pw, yerr=pws, marker="o", capsize=3)
+    ax[4].axhline(0.0, color="k", ls="--", lw=0.8)
+    ax[4].set_xlabel("d_p/Δ"), ax[4].set_ylabel("⟨T_f · ω⟩ per particle (µW)")
     ref = int(np.argmax(n))
     for y, ys, lab in ((H, Hs, "|H̄ − H̄_finest| (mm)"), (f, 0.5 * df, "|f − f_finest| (Hz)")):
         others = np.arange(len(n)) != ref

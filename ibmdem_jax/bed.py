@@ -7,7 +7,8 @@ What is built (the fluidized bed of DESIGN §2):
   extent must be a whole number of cells (else a SceneError suggests sizes);
 - gas: boundary kinds ``(("wall", "wall"), ("wall", "wall"), ("inlet", "outlet"))`` — no-slip
   side walls, a uniform velocity inlet at z = 0 (``boundary.inlet_velocity``), a pressure outlet
-  (p = 0) at the top with a damping sponge below it (``boundary.outlet_sponge``, 50 mm, and
+  (p = 0) at the top with a damping sponge below it (``boundary.outlet_sponge``: by default the
+  upper half of the gas space above the pressure tap, 50 mm for the seed's box; and
   ``sponge_rate``: see ``FluidStatic``; without it erupting slugs drive gas back in through the open
   top at > 100 m/s); ν = μ_f / ρ_f; gravity shared with the DEM (``domain.gravity``);
 - IBM: ``IbmStatic.for_fluid`` with the true particle shape (cylinder or sphere), ``fluid.ramp`` and
@@ -96,8 +97,8 @@ def build_coupled(cfg: dict, dem_static, dem_params, dem_state, dt_info: dict) -
     h = D / flu["cells_per_diameter"]
     grid = _grid(dom["size"], h, flu["plenum"])
     fixed = flu["fixed_dt"] != "auto"
-    sponge = bnd["outlet_sponge"]
     top, tap = dom["size"][2], cfg["output"]["pressure_tap_height"]
+    sponge = 0.5 * max(top - tap, 0.0) if bnd["outlet_sponge"] == "auto" else bnd["outlet_sponge"]
     if sponge > 0 and top - sponge < tap:
         raise SceneError(f"boundary.outlet_sponge: {sponge} m reaches below output.pressure_tap_height = {tap} m "
                          f"(allowed: 0 to {top - tap:.4g} m for a {top} m tall box)")

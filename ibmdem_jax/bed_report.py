@@ -90,16 +90,25 @@ def _window_numbers(t, dp, H, weight: float, head: float, sel) -> tuple[dict, tu
 
 def window_summary(path, t0: float, t1: float | None = None) -> dict:
     """The window numbers of a coupled run file over [t0, t1] (bed height, Δp / weight, dominant
-    Δp frequency) with its resolution and cost: ``cells_per_diameter``, simulated end time,
+    Δp frequency, mean |ω| per axis and the gas torque's mean power on the spin) with its
+    resolution and cost: ``cells_per_diameter``, simulated end time,
     ``wall_s`` (the run's accumulated wall time, None for a run that did not finish) and
     ``wall_s_per_sim_s``."""
     with h5py.File(path, "r") as f:
         attrs = dict(f.attrs)
         t, dp, H = f["time"][:], f["diagnostics/pressure_drop"][:], f["diagnostics/bed_height"][:]
         n = f["particles/position"].shape[1]
+        sel = _window(t, t0, t1)
+        k = np.nonzero(sel)[0]
+        w = f["particles/angular_velocity"][k[0]:k[-1] + 1]
+        torque = f["particles/fluid_torque"][k[0]:k[-1] + 1] if "particles/fluid_torque" in f else None
     weight, head = weight_and_head(attrs, n)
-    sel = _window(t, t0, t1)
     res, _ = _window_numbers(t, dp, H, weight, head, sel)
+    res["mean_abs_omega_rad_s"] = [float(c) for c in analysis.mean_abs_omega(w).mean(0)]
+    if torque is not None:      # the gas torque's work on the spin (docs/bed.md, Fig. 16)
+        pw = analysis.fluid_torque_power(torque, w)
+        res["fluid_torque_power_w"] = float(pw.mean())
+        res["fluid_torque_power_stderr_w"] = float(analysis.block_standard_error(t[sel], pw, 0.25))
     wall = attrs.get("wall_s_total", attrs.get("summary_wall_s"))
     t_end = float(attrs.get("summary_sim_time_s", t[-1]))
     res.update({"run": str(path), "cells_per_diameter": int(attrs.get("coupled_cells_per_diameter", 0)),

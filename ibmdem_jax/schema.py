@@ -18,7 +18,7 @@ REQUIRED = object()
 
 @dataclasses.dataclass(frozen=True)
 class Key:
-    kind: str                  # float | int | bool | str | choice | vec3 | list | box | any
+    kind: str                  # float | int | bool | str | choice | vec3 | list | box | dt | auto | any
     default: Any = REQUIRED
     lo: float | None = None
     hi: float | None = None
@@ -33,7 +33,8 @@ class Key:
             return self.kind
         lo = "-inf" if self.lo is None else f"{self.lo:g}"
         hi = "inf" if self.hi is None else f"{self.hi:g}"
-        return f"{self.kind} in {'(' if self.lo_open else '['}{lo}, {hi}]"
+        kind = "'auto' or float" if self.kind == "auto" else self.kind
+        return f"{kind} in {'(' if self.lo_open else '['}{lo}, {hi}]"
 
 
 def _num(name, key: Key, v, integer=False):
@@ -83,9 +84,11 @@ def check_value(name: str, key: Key, v):
             if key.choices and x not in key.choices:
                 raise SceneError(f"{name}: {x!r} is not allowed; each entry one of {key.choices}")
         return v
-    if k == "dt":
+    if k in ("dt", "auto"):     # "auto" or a number (dt: a time step)
         if v == "auto":
             return v
+        if isinstance(v, str):
+            raise SceneError(f"{name}: expected {key.range_text()}, got {v!r}")
         return _num(name, dataclasses.replace(key, kind="float"), v)
     return v
 
@@ -187,11 +190,12 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "ramp_time": Key("float", 0.1, 0.0, 100.0,
                          doc="the gas starts at rest and the inlet velocity rises linearly to u_s over this time, s "
                              "(0: impulsive start)"),
-        "outlet_sponge": Key("float", 0.05, 0.0, 100.0,
-                             doc="thickness of the damping layer below the open top, m (0: none): velocity deviations "
-                                 "from each horizontal plane's mean are relaxed away there, so slug eruptions cannot "
-                                 "drive gas back in through the zero-gradient outlet (docs/gas.md); must stay above "
-                                 "output.pressure_tap_height"),
+        "outlet_sponge": Key("auto", "auto", 0.0, 100.0,
+                             doc="thickness of the damping layer below the open top, m (0: none; 'auto': the upper half "
+                                 "of the gas space above output.pressure_tap_height, 50 mm for the seed's box): velocity "
+                                 "deviations from each horizontal plane's mean are relaxed away there, so slug eruptions "
+                                 "cannot drive gas back in through the zero-gradient outlet (docs/gas.md); must stay "
+                                 "above output.pressure_tap_height"),
         "sponge_rate": Key("float", 2000.0, 0.0, 1e8, lo_open=True,
                            doc="peak relaxation rate of the outlet sponge at the top face, 1/s (quadratic onset)"),
     },

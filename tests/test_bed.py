@@ -38,6 +38,8 @@ def test_coupled_scene_builds(tiny_scene):
     assert c.static.fluid.grid.shape == (25, 10, 45)             # + the 10 mm plenum below z = 0
     assert c.static.fluid.grid.origin == pytest.approx((0.0, 0.0, -0.01))
     assert c.static.fluid.bc == (("wall", "wall"), ("wall", "wall"), ("inlet", "outlet"))
+    # outlet sponge "auto": the upper half of the gas above the 50 mm tap in the 80 mm box
+    assert c.static.fluid.outlet_sponge == pytest.approx(0.015) and c.static.fluid.sponge_rate == 2000.0
     assert c.static.ibm.geometry.kind == "cylinder" and c.static.ibm.n_particles == 10
     assert c.static.substeps >= 1
     # the DEM sub-step never exceeds the DEM step cap
@@ -47,6 +49,11 @@ def test_coupled_scene_builds(tiny_scene):
     assert np.allclose(np.asarray(c.state.fluid.u), 0.0)        # gas at rest, inlet ramped
     assert c.static.inlet_ramp == pytest.approx(0.1)
     assert not c.static.enclosed_fluid                            # ρ_p/ρ_f = 747: seed eq. 7 + buoyancy
+
+
+def test_outlet_sponge_below_the_pressure_tap_is_refused():
+    with pytest.raises(SceneError, match="boundary.outlet_sponge: 0.05 m reaches below output.pressure_tap_height"):
+        scenes.build(_raw(boundary__outlet_sponge=0.05))
 
 
 def test_impulsive_start_option():
