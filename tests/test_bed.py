@@ -162,6 +162,15 @@ def test_resume_reproduces_a_straight_run(tiny_scene, straight_run, tmp_path):
         assert np.array_equal(a["fields/velocity"][:], b["fields/velocity"][:])
 
 
+def test_window_summary_and_wall_time_of_a_run(straight_run):
+    from ibmdem_jax.bed_report import window_summary
+    path, summary = straight_run
+    w = window_summary(path, 0.0)
+    assert w["cells_per_diameter"] == 5 and w["t1_s"] == pytest.approx(summary["sim_time_s"], rel=1e-3)
+    assert w["wall_s"] == pytest.approx(summary["wall_s_total"]) and w["wall_s"] > 0   # recorded in the file
+    assert np.isfinite(w["bed_height_mean_m"]) and np.isfinite(w["fluid_torque_power_w"])
+    assert len(w["mean_abs_omega_rad_s"]) == 3
+
 def test_plot_of_a_coupled_run(straight_run, tmp_path):
     from ibmdem_jax.plots import plot_run
     files = plot_run(straight_run[0], tmp_path)
