@@ -88,6 +88,17 @@ def _window_numbers(t, dp, H, weight: float, head: float, sel) -> tuple[dict, tu
     return res, spec
 
 
+def _rotation_numbers(t_sel, w_sel, torque_sel) -> dict:
+    """Mean |ω| per axis and the gas torque's mean power on the spin ⟨T_f · ω⟩ with its 0.25 s
+    block standard error, over the window's frames (Fig. 16; docs/bed.md)."""
+    res = {"mean_abs_omega_rad_s": [float(c) for c in analysis.mean_abs_omega(w_sel).mean(0)]}
+    if torque_sel is not None:
+        pw = analysis.fluid_torque_power(torque_sel, w_sel)
+        res["fluid_torque_power_w"] = float(pw.mean())
+        res["fluid_torque_power_stderr_w"] = float(analysis.block_standard_error(t_sel, pw, 0.25))
+    return res
+
+
 def window_summary(path, t0: float, t1: float | None = None) -> dict:
     """The window numbers of a coupled run file over [t0, t1] (bed height, Δp / weight, dominant
     Δp frequency, mean |ω| per axis and the gas torque's mean power on the spin) with its
@@ -104,11 +115,7 @@ def window_summary(path, t0: float, t1: float | None = None) -> dict:
         torque = f["particles/fluid_torque"][k[0]:k[-1] + 1] if "particles/fluid_torque" in f else None
     weight, head = weight_and_head(attrs, n)
     res, _ = _window_numbers(t, dp, H, weight, head, sel)
-    res["mean_abs_omega_rad_s"] = [float(c) for c in analysis.mean_abs_omega(w).mean(0)]
-    if torque is not None:      # the gas torque's work on the spin (docs/bed.md, Fig. 16)
-        pw = analysis.fluid_torque_power(torque, w)
-        res["fluid_torque_power_w"] = float(pw.mean())
-        res["fluid_torque_power_stderr_w"] = float(analysis.block_standard_error(t[sel], pw, 0.25))
+    res.update(_rotation_numbers(t[sel], w, torque))
     wall = attrs.get("wall_s_total", attrs.get("summary_wall_s"))
     t_end = float(attrs.get("summary_sim_time_s", t[-1]))
     res.update({"run": str(path), "cells_per_diameter": int(attrs.get("coupled_cells_per_diameter", 0)),
@@ -175,11 +182,7 @@ def analyse(path, out_dir="figures", t0: float = 0.3, name: str | None = None) -
             e["vertical_velocity_frequency_hz"] = analysis.spectrum(t[sel], r["v"][sel, i, 2], segment_s=seg)[2]
         res["tracked"].append(e)
     om = analysis.mean_abs_omega(r["w"])
-    res["mean_abs_omega_rad_s"] = [float(c) for c in om[sel].mean(0)]
-    if r["torque"] is not None:
-        pw = analysis.fluid_torque_power(r["torque"], r["w"])
-        res["fluid_torque_power_w"] = float(pw[sel].mean())
-        res["fluid_torque_power_stderr_w"] = float(analysis.block_standard_error(t[sel], pw[sel], 0.25))
+    res.update(_rotation_numbers(t[sel], r["w"][sel], None if r["torque"] is None else r["torque"][sel]))
     files = []
 
     def save(fig, suffix):

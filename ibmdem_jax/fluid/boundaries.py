@@ -172,16 +172,21 @@ def sponge_profile(static: FluidStatic, d: int) -> np.ndarray | None:
 
 def apply_outlet_sponge(u, dt, static: FluidStatic):
     """Relax every component towards its outlet-parallel plane mean inside the outlet sponge,
-    implicitly (u ← u − (1 − e^{−σΔt})(u − ū)): stable at any rate, plane means kept exactly."""
+    implicitly (u ← u − (1 − e^{−σΔt})(u − ū)): stable at any rate, plane means kept exactly.
+    Only the layers inside the sponge are read and written."""
     a = static.outlet_axis
+    n = static.grid.shape[a]
+    axes = tuple(b for b in range(static.ndim) if b != a)
     out = []
     for d in range(static.ndim):
         prof = sponge_profile(static, d)
         if prof is None:
             return u
+        k = int(np.count_nonzero(prof))            # the sponge's layers (the last k along a)
         ud = u[d]
-        axes = tuple(b for b in range(static.ndim) if b != a)
-        mean = jnp.mean(ud, axis=axes, keepdims=True)
-        beta = -jnp.expm1(-(static.sponge_rate * dt) * jnp.asarray(prof, ud.dtype))
-        out.append(ud - beta * (ud - mean))
+        top = lax.slice_in_dim(ud, n - k, n, axis=a)
+        mean = jnp.mean(top, axis=axes, keepdims=True)
+        rate = jnp.asarray(np.take(prof, np.arange(n - k, n), axis=a), ud.dtype)
+        beta = -jnp.expm1(-(static.sponge_rate * dt) * rate)
+        out.append(lax.dynamic_update_slice_in_dim(ud, top - beta * (top - mean), n - k, axis=a))
     return jnp.stack(out)
