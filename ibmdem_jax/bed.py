@@ -39,7 +39,10 @@ static, chosen from the *expected* gas step
 an allowance for the interstitial peak), as substeps = max(1, ceil(Δt_exp / Δt_DEM)) with Δt_DEM the
 DEM step of the scene (``time.dt``, 'auto' = ``dem.model.critical_time_step``); the gas step is
 capped at ``max_dt = substeps × Δt_DEM``, so the DEM sub-step never exceeds Δt_DEM (a faster flow
-only makes it smaller). With a fixed gas step, substeps = ceil(fixed_dt / Δt_DEM).
+only makes it smaller). With a fixed gas step, substeps = ceil(fixed_dt / Δt_DEM). When that gives
+substeps = 1 — the gas step is the shorter one, as in the bed (20 µs against Δt_DEM = 100 µs) — and
+``time.dem_multirate`` is true (default), the DEM is multirate instead (``coupling`` module doc): one
+DEM step per several gas steps, never longer than Δt_DEM, with the gas impulse handed over exactly.
 """
 from __future__ import annotations
 
@@ -128,7 +131,9 @@ def build_coupled(cfg: dict, dem_static, dem_params, dem_state, dt_info: dict) -
     except SimulationError as exc:
         raise SceneError(f"fluid.fixed_dt: {exc}") from None
     enclosed = par["density"] / rho <= ENCLOSED_RATIO
-    static = CoupledStatic(fstatic, istatic, dem_static, substeps, enclosed_fluid=enclosed, inlet_ramp=ramp)
+    multirate = bool(cfg["time"]["dem_multirate"]) and substeps == 1
+    static = CoupledStatic(fstatic, istatic, dem_static, substeps, enclosed_fluid=enclosed, inlet_ramp=ramp,
+                           dem_dt_cap=dem_dt if multirate else 0.0)
     params = CoupledParams(fparams, dem_params)
     state = jax.jit(init_coupled_state, static_argnums=0)(static, params, fstate, dem_state)
     info = {"grid_shape": list(grid.shape), "cell_size": h, "cells_per_diameter": flu["cells_per_diameter"],
@@ -136,5 +141,5 @@ def build_coupled(cfg: dict, dem_static, dem_params, dem_state, dt_info: dict) -
             "gas_dt_mode": "fixed" if fixed else "cfl", "nu": nu, "rho_f": rho, "inlet_velocity": u_s,
             "n_cells": grid.n_cells, "ibm_box": istatic.box, "plenum": flu["plenum"], "inlet_ramp": ramp,
             "enclosed_fluid_inertia": enclosed, "ibm_relax_dt": relax, "outlet_sponge": sponge,
-            "sponge_rate": bnd["sponge_rate"]}
+            "sponge_rate": bnd["sponge_rate"], "dem_multirate": multirate}
     return Coupled(static, params, state, info)

@@ -96,8 +96,10 @@ def _run_coupled(scene, out, args) -> int:
     print(f"{scene.name}: coupled IBM-DEM, {scene.static.n_bodies} bodies x {scene.static.shape.n_spheres} spheres; "
           f"grid {'x'.join(map(str, i['grid_shape']))} cells of {i['cell_size'] * 1e3:.4g} mm "
           f"(d/dx = {i['cells_per_diameter']}); inlet {i['inlet_velocity']:g} m/s; gas dt {i['gas_dt_mode']} "
-          f"(expected {i['gas_dt_expected']:.3g} s, cap {i['gas_max_dt']:.3g} s); {i['substeps']} DEM sub-step(s) "
-          f"per gas step (DEM dt cap {d['dt']:.4g} s)", file=sys.stderr)
+          f"(expected {i['gas_dt_expected']:.3g} s, cap {i['gas_max_dt']:.3g} s); "
+          + ("multirate DEM: one DEM step per several gas steps" if i.get("dem_multirate")
+             else f"{i['substeps']} DEM sub-step(s) per gas step")
+          + f" (DEM dt cap {d['dt']:.4g} s)", file=sys.stderr)
     try:
         summary = coupled_run.run_scene(scene, out, resume=args.resume, progress=not args.quiet)
     except SimulationError as exc:
@@ -105,7 +107,7 @@ def _run_coupled(scene, out, args) -> int:
         return 3
     _report(summary, out, args,
           f"done: t = {summary['sim_time_s']:.4g} s in {summary['gas_steps']} gas steps "
-          f"({summary['substeps']} DEM sub-steps each), {summary['wall_s']:.1f} s wall "
+          f"and {summary['dem_steps']} DEM steps, {summary['wall_s']:.1f} s wall "
           f"({summary['wall_per_gas_step_s'] * 1e3:.1f} ms/gas step); gas dt {summary['gas_dt']:.3g} s; "
           f"pressure drop {summary['pressure_drop']:.1f} Pa; bed height {summary['bed_height'] * 1e3:.2f} mm; "
           f"wrote {out}")

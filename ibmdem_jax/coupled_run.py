@@ -13,7 +13,7 @@ so an overflow never corrupts a run (the same rule as ``simulation.advance``).
 Run file: the DEM layout of :mod:`io` plus ``/particles/{fluid_force, fluid_torque}`` (the loads
 held over the DEM sub-steps of the frame's last gas step, buoyancy included) and
 ``/diagnostics/{pressure_drop, gas_dt, dem_dt, gas_cfl}`` (pressure drop: see
-``diagnostics.pressure_drop``; gas_dt: the last gas step of the frame; dem_dt = gas_dt / substeps).
+``diagnostics.pressure_drop``; gas_dt: the last gas step of the frame; dem_dt = gas_dt / substeps, or with the multirate DEM the frame's mean DEM step).
 With ``output.fields_every`` = n > 0, every n-th frame (and the last) also writes a gas snapshot
 ``/fields/{time, step, velocity, pressure, solid_fraction}`` (``io.RunWriter.append_fields``).
 Checkpoints store the DEM checkpoint of :mod:`io` plus the gas fields and the coupling arrays under
@@ -34,7 +34,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from . import errors, io
-from .coupling import CoupledParams, CoupledState, CoupledStatic, make_coupled_step
+from .coupling import CoupledParams, CoupledState, CoupledStatic, make_coupled_step, make_dem_flush
 from .simulation import replay_on_overflow
 from .diagnostics import frame_diagnostics, pressure_drop, pressure_tap_weights
 from .fluid import FluidState, check_state
@@ -49,6 +49,7 @@ _HARD = ~int(errors.SOFT)
 @functools.lru_cache(maxsize=8)
 def _chunk_fn(static: CoupledStatic):
     step = make_coupled_step(static)
+    flush = make_dem_flush(static)
 
     @jax.jit
     def chunk(state: CoupledState, params: CoupledParams, t_target, max_steps):
@@ -60,7 +61,8 @@ def _chunk_fn(static: CoupledStatic):
         def body(c):
             s, k = c
             return step(s, params), k + 1
-        return jax.lax.while_loop(cond, body, (state, jnp.int32(0)))[0]
+        # a multirate DEM is brought to the gas time: frames and checkpoints are synchronised
+        return flush(jax.lax.while_loop(cond, body, (state, jnp.int32(0)))[0], params)
     return chunk
 
 
@@ -84,20 +86,22 @@ def advance(static: CoupledStatic, params: CoupledParams, state: CoupledState, t
 
 
 def coupled_diagnostics(static: CoupledStatic, params: CoupledParams, state: CoupledState,
-                        z_tap: float) -> dict:
+                        z_tap: float, dem_dt: float | None = None) -> dict:
+    """Frame diagnostics; ``dem_dt``: the mean DEM step over the frame (multirate), else
+    gas_dt / substeps."""
     d = {k: float(v) for k, v in frame_diagnostics(static.dem, params.dem, state.bodies).items()}
     f = state.fluid
     dt = float(f.dt_prev) if int(f.step) > 0 else float("nan")
     d["pressure_drop"] = float(pressure_drop(f.p, static.fluid.grid, z_tap))
     d["gas_dt"] = dt
-    d["dem_dt"] = dt / static.substeps
+    d["dem_dt"] = dt / static.substeps if dem_dt is None else dem_dt
     d["gas_cfl"] = float(stability_numbers(f.u, f.dt_prev, static.fluid, params.fluid)[0]) if int(f.step) else float("nan")
     return d
 
 
 # --- checkpoints ----------------------------------------------------------------------------------
 
-_COUPLED = ("fluid_force", "fluid_torque", "enclosed_p", "enclosed_l")
+_COUPLED = ("fluid_force", "fluid_torque", "enclosed_p", "enclosed_l", "dem_lag", "impulse_f", "impulse_t")
 
 
 def write_checkpoint(path, state: CoupledState, params: CoupledParams):
@@ -117,7 +121,8 @@ def read_checkpoint(path, static: CoupledStatic, template: CoupledState) -> Coup
             raise FileNotFoundError(f"{path}: the checkpoint is a DEM-only one (no gas state)")
         g = f["checkpoint/coupled"]
         fluid = FluidState(**{k: jnp.asarray(g[f"fluid_{k}"][()]) for k in FluidState._fields})
-        rest = {k: jnp.asarray(g[k][()]) for k in _COUPLED}
+        # checkpoints written before the multirate DEM have no lag (chunks end synchronised anyway)
+        rest = {k: jnp.asarray(g[k][()]) if k in g else jnp.zeros_like(getattr(template, k)) for k in _COUPLED}
     return CoupledState(fluid, bodies, **rest)
 
 
@@ -145,6 +150,8 @@ def run(static: CoupledStatic, params: CoupledParams, state: CoupledState, t_end
     interval = output_interval or t_end
     t = float(state.fluid.t)
     step0 = int(state.fluid.step)
+    dem0 = int(state.bodies.step)
+    last_frame = (t, dem0)     # multirate: the frame's mean DEM step from these
     # frame times are multiples of the interval (a hair below, so float32 time lands on them)
     eps = 1e-9 * max(1.0, t_end)
     next_frame = (math.floor(t / interval + 1e-6) + 1) * interval
@@ -176,7 +183,10 @@ def run(static: CoupledStatic, params: CoupledParams, state: CoupledState, t_end
             warnings.warn(f"t = {t:.4g} s: a body left the domain; it is kept and reported in the summary")
             warned_left = True
         if t >= next_frame - eps or t >= t_end - eps:
-            diag = coupled_diagnostics(static, params, state, z_tap)
+            n_dem = int(state.bodies.step) - last_frame[1]
+            mean_dem = (t_new - last_frame[0]) / n_dem if static.dem_dt_cap > 0 and n_dem > 0 else None
+            last_frame = (t_new, int(state.bodies.step))
+            diag = coupled_diagnostics(static, params, state, z_tap, mean_dem)
             if writer is not None:
                 writer.append(state.bodies, diag, {"fluid_force": state.fluid_force,
                                                    "fluid_torque": state.fluid_torque})
@@ -199,7 +209,8 @@ def run(static: CoupledStatic, params: CoupledParams, state: CoupledState, t_end
     x = np.asarray(state.bodies.position)
     left = np.nonzero(np.any((x < 0) | (x > np.asarray(static.dem.domain)), axis=1))[0]
     steps = int(state.fluid.step) - step0
-    summary = {"gas_steps": steps, "dem_steps": steps * static.substeps, "substeps": static.substeps,
+    summary = {"gas_steps": steps, "dem_steps": int(state.bodies.step) - dem0, "substeps": static.substeps,
+               "dem_multirate": static.dem_dt_cap > 0,
                "sim_time_s": float(state.fluid.t), "wall_s": wall,
                "wall_per_gas_step_s": wall / max(steps, 1),
                "neighbour_reallocations": stats["reallocations"],
@@ -232,7 +243,9 @@ def run_scene(scene, out, *, resume: bool = False, progress: bool = True) -> dic
                 "hydrostatic head")
             f["diagnostics/pressure_drop"].attrs["z_tap"] = z
             f["diagnostics/gas_dt"].attrs["definition"] = "the last gas step of the frame"
-            f["diagnostics/dem_dt"].attrs["definition"] = "gas_dt / substeps (DEM sub-step)"
+            f["diagnostics/dem_dt"].attrs["definition"] = (
+                "multirate DEM: the frame's simulated time / its DEM steps (each at most time.dt); "
+                "otherwise gas_dt / substeps (DEM sub-step)")
     state, summary = run(c.static, c.params, state, cfg["time"]["end"], writer=writer,
                          output_interval=cfg["output"]["interval"],
                          checkpoint_interval=cfg["output"]["checkpoint_interval"],

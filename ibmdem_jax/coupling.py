@@ -9,7 +9,8 @@ Physics contract (one gas step Δt, seed eqs. 1–9 with the complete particle e
     uⁿ⁺¹    = projection of u* + Δt f                                     (seed eqs. 3–4)
     F_i     = −ρ_f Σ f_i ΔV + d/dt(ρ_f ∫ α_i u dV) − ρ_f V g              (fluid load, buoyancy)
     T_i     = −ρ_f Σ r × f_i ΔV + d/dt(ρ_f ∫ α_i r × u dV)               (0 if fluid_torque=False)
-    DEM     : ``substeps`` kick–drift–kick steps of Δt/substeps with F_i, T_i held fixed
+    DEM     : ``substeps`` kick–drift–kick steps of Δt/substeps with F_i, T_i held fixed, or
+              (``dem_dt_cap`` > 0, multirate) one step per several gas steps (below)
 
 Together with the DEM's m g this is m dv/dt = F_i + m g + F_c: the seed's eq. 7 is its ρ_f/ρ_p → 0
 limit (the two added terms are O(ρ_f/ρ_p)). The time derivative of the enclosed momentum is a
@@ -19,6 +20,17 @@ explicit scheme stable down to density ratios ~1.5 (measured: validation ``ibm-s
 ``enclosed_fluid=False`` drops the enclosed-momentum term statically (the bed builder does so for
 ρ_p/ρ_f > 100, where it is < 1 % of the weight); ``inlet_ramp`` > 0 raises the inlet velocity
 linearly from 0 over that time (a gentle start-up instead of an impulsive one).
+
+Multirate DEM (``dem_dt_cap`` > 0, ``substeps`` = 1): when the gas step is shorter than the DEM
+needs (the bed: 20 µs gas steps against a 100 µs DEM step), the DEM does not step with every gas
+step. The gas impulse ∫F dt, ∫T dt and the lag τ (gas time since the DEM's last step) accumulate;
+at the start of a gas step whose Δt would take τ past the cap, the DEM first takes one step of
+τ with the mean loads (∫F dt)/τ, (∫T dt)/τ — the momentum the gas gave is handed over exactly —
+and the gas step then sees the poses at its own time. In between, the IBM forces towards poses
+and velocities up to the cap old (v τ ≈ 0.1 mm = 0.06 Δ in the bed at d_p/Δ = 6). The DEM step
+is never longer than the cap (the DEM's stability and collision resolution are those of a DEM
+run at the cap); ``make_dem_flush`` brings the DEM to the gas time (the host loop does so at the
+end of every chunk, so frames and checkpoints hold synchronised states).
 
 ``dem=None`` gives prescribed kinematics: bodies keep their pose and (v, ω) (a fixed or rotating
 particle, the drag study); no contact model or neighbour list is compiled.
@@ -53,10 +65,14 @@ class CoupledStatic:
     substeps: int = 1
     enclosed_fluid: bool = True     # False: drop d/dt ∫ρ_f u dV (the seed's eq. 7; fine for ρ_p/ρ_f ≫ 1)
     inlet_ramp: float = 0.0         # s: inlet velocity × min(t / inlet_ramp, 1) (0: constant)
+    dem_dt_cap: float = 0.0         # s: > 0 = multirate DEM, its steps at most this long (module doc)
 
     def __post_init__(self):
         if self.substeps < 1:
             raise ValueError(f"DEM substeps per gas step must be >= 1, got {self.substeps}")
+        if self.dem_dt_cap < 0 or (self.dem_dt_cap > 0 and self.substeps != 1):
+            raise ValueError(f"dem_dt_cap = {self.dem_dt_cap} must be >= 0, and > 0 only with substeps = 1 "
+                             f"(got {self.substeps})")
         if self.fluid.grid != self.ibm.grid:
             raise ValueError("the IBM and the gas solver must share one grid")
 
@@ -73,6 +89,9 @@ class CoupledState(NamedTuple):
     fluid_torque: Float[Array, "n 3"]
     enclosed_p: Float[Array, "n 3"]   # ρ_f ∫ α_i u dV after the last projection
     enclosed_l: Float[Array, "n 3"]   # ρ_f ∫ α_i r × u dV
+    dem_lag: Float[Array, ""]         # multirate: gas time since the DEM's last step (0 otherwise)
+    impulse_f: Float[Array, "n 3"]    # multirate: ∫ F dt over those gas steps
+    impulse_t: Float[Array, "n 3"]    # multirate: ∫ T dt
 
 
 def init_coupled_state(static: CoupledStatic, params: CoupledParams, fluid: FluidState, bodies):
@@ -80,13 +99,42 @@ def init_coupled_state(static: CoupledStatic, params: CoupledParams, fluid: Flui
     boxes = component_boxes(static.ibm, bodies.position, bodies.orientation)
     P, L = enclosed_momentum(static.ibm, boxes, fluid.u, params.fluid.rho)
     z = jnp.zeros_like(bodies.position)
-    return CoupledState(fluid, bodies, z, z, P, L)
+    return CoupledState(fluid, bodies, z, z, P, L, jnp.zeros((), fluid.t.dtype), z, z)
+
+
+def _dem_advance(static: CoupledStatic, dem_step):
+    """``advance(bodies, dem_params, dt, force, torque)``: ``substeps`` DEM steps of dt/substeps."""
+    def advance(b, dem_params, dt, force, torque):
+        dp = dem_params._replace(dt=(dt / static.substeps).astype(dem_params.dt.dtype))
+        b, _ = jax.lax.scan(lambda bs, _: (dem_step(bs, dp, force, torque), None), b, None,
+                            length=static.substeps)
+        return b
+    return advance
+
+
+def _dem_catch_up(advance, state: CoupledState, dem_params, due):
+    """Multirate: where ``due``, one DEM step of the lag with the mean loads; lag and impulses reset."""
+    def go(s):
+        lag = jnp.where(s.dem_lag > 0, s.dem_lag, 1.0)
+        b = advance(s.bodies, dem_params, lag, s.impulse_f / lag, s.impulse_t / lag)
+        z = jnp.zeros_like(s.impulse_f)
+        return s._replace(bodies=b, dem_lag=jnp.zeros_like(s.dem_lag), impulse_f=z, impulse_t=z)
+    return jax.lax.cond(due, go, lambda s: s, state)
+
+
+def make_dem_flush(static: CoupledStatic):
+    """``flush(state, params) -> state``: bring a multirate DEM to the gas time (identity otherwise)."""
+    if static.dem is None or static.dem_dt_cap <= 0:
+        return lambda state, params: state
+    advance = _dem_advance(static, make_dem_step(static.dem))
+    return lambda state, params: _dem_catch_up(advance, state, params.dem, state.dem_lag > 0)
 
 
 def make_coupled_step(static: CoupledStatic):
     """Build ``step(state, params) -> state`` (pure; jit/vmap/grad-able)."""
     predict, correct = make_fluid_stages(static.fluid)
-    dem_step = make_dem_step(static.dem) if static.dem is not None else None
+    advance = _dem_advance(static, make_dem_step(static.dem)) if static.dem is not None else None
+    multirate = advance is not None and static.dem_dt_cap > 0
     volume = float(static.ibm.geometry.volume)
 
     def step(state: CoupledState, params: CoupledParams) -> CoupledState:
@@ -94,8 +142,11 @@ def make_coupled_step(static: CoupledStatic):
         if static.inlet_ramp > 0:
             ramp = jnp.minimum(state.fluid.t / static.inlet_ramp, 1.0).astype(fp.inlet_velocity.dtype)
             fp = fp._replace(inlet_velocity=fp.inlet_velocity * ramp, jet_velocity=fp.jet_velocity * ramp)
-        b = state.bodies
         u_star, R, dt = predict(state.fluid, fp)
+        if multirate:   # catch the DEM up first if this gas step would take its lag past the cap
+            due = (state.dem_lag > 0) & (state.dem_lag + dt > static.dem_dt_cap * (1.0 + 1e-6))
+            state = _dem_catch_up(advance, state, params.dem, due)
+        b = state.bodies
         with jax.named_scope("ibm"):
             u_hat = u_star - dt * gradient_centre_to_face(state.fluid.p / fp.rho, static.fluid)
             boxes = component_boxes(static.ibm, b.position, b.orientation)
@@ -112,12 +163,11 @@ def make_coupled_step(static: CoupledStatic):
             force = force - fp.rho * volume * fp.gravity
             if not static.ibm.fluid_torque:
                 torque = jnp.zeros_like(torque)
-        if dem_step is not None:
-            dp = params.dem._replace(dt=(dt / static.substeps).astype(params.dem.dt.dtype))
-
-            def sub(bs, _):
-                return dem_step(bs, dp, force, torque), None
-            b, _ = jax.lax.scan(sub, b, None, length=static.substeps)
-        return CoupledState(fluid, b, force, torque, P, L)
+        lag, imp_f, imp_t = state.dem_lag, state.impulse_f, state.impulse_t
+        if multirate:
+            lag, imp_f, imp_t = lag + dt, imp_f + dt * force, imp_t + dt * torque
+        elif advance is not None:
+            b = advance(b, params.dem, dt, force, torque)
+        return CoupledState(fluid, b, force, torque, P, L, lag, imp_f, imp_t)
 
     return step

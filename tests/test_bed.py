@@ -125,7 +125,10 @@ def test_short_coupled_run_writes_the_diagnostics(tiny_scene, straight_run):
         assert f["particles/fluid_force"].shape == (3, 10, 3)
         assert f["particles/fluid_torque"].shape == (3, 10, 3)
         assert np.all(f["diagnostics/gas_dt"][1:] > 0)
-        assert np.allclose(f["diagnostics/dem_dt"][1:], f["diagnostics/gas_dt"][1:] / c.static.substeps)
+        # multirate DEM (the default here: substeps = 1): the frame's mean DEM step, at most the cap
+        assert c.static.dem_dt_cap == pytest.approx(tiny_scene.dt_info["dt"])
+        dem_dt = f["diagnostics/dem_dt"][1:]
+        assert np.all(dem_dt <= c.static.dem_dt_cap * (1 + 1e-5)) and np.all(dem_dt >= f["diagnostics/gas_dt"][1:] * 0.999)
         assert np.any(f["particles/fluid_force"][-1] != 0)
         assert f.attrs["coupled_substeps"] == c.static.substeps
         # gas snapshots every frame: staggered velocity, pressure, solid fraction on the grid
@@ -160,6 +163,27 @@ def test_resume_reproduces_a_straight_run(tiny_scene, straight_run, tmp_path):
         assert np.array_equal(a["checkpoint/coupled/fluid_u"][()], b["checkpoint/coupled/fluid_u"][()])
         assert np.array_equal(a["fields/step"][:], b["fields/step"][:])        # truncated, then appended
         assert np.array_equal(a["fields/velocity"][:], b["fields/velocity"][:])
+
+
+def test_multirate_dem_against_one_dem_step_per_gas_step(tmp_path):
+    """A fixed gas step of 0.24 × the DEM cap: the multirate DEM steps once per 4 gas steps (plus the
+    catch-up at each frame), and the free-falling bodies end where one DEM step per gas step puts
+    them — the impulse is handed over exactly, so velocities agree to 0.5 % of their change."""
+    runs = {}
+    for mr in (True, False):
+        sc = scenes.build(_raw(time__dem_multirate=mr, fluid__fixed_dt=2.4e-5))
+        assert (sc.coupled.static.dem_dt_cap > 0) == mr and sc.coupled.info["dem_multirate"] == mr
+        summary = coupled_run.run_scene(sc, tmp_path / f"{mr}.h5", progress=False)
+        with h5py.File(tmp_path / f"{mr}.h5") as f:
+            runs[mr] = summary, f["particles/position"][:], f["particles/velocity"][:], f["diagnostics/dem_dt"][1:]
+    (s1, x1, v1, d1), (s0, x0, v0, d0) = runs[True], runs[False]
+    assert s1["gas_steps"] == s0["gas_steps"] == 25 and s0["dem_steps"] == 25
+    assert s1["dem_steps"] == 7          # one per 4 gas steps, and a catch-up at the end of each of the 2 frames
+    assert np.all(d1 <= 9.95e-5) and np.allclose(d0, 2.4e-5)
+    change = np.abs(v0[-1] - v0[0]).max()                # ≈ g t = 5.9 mm/s
+    assert change > 5e-3
+    assert np.abs(v1[-1] - v0[-1]).max() < 5e-3 * change
+    assert np.abs(x1[-1] - x0[-1]).max() < 1e-7          # m (Δ = 2 mm)
 
 
 def test_window_summary_and_wall_time_of_a_run(straight_run):
