@@ -11,15 +11,15 @@ state (positions, velocities, contact histories) are put in the scene with
 timed), then timed over the next ``--sim`` simulated seconds (0.01 with ``--quick``; adaptive CFL gas
 step, DEM sub-steps from the collision time). ``wall_s_per_sim_s_dpN`` = wall seconds / simulated
 seconds; the gas step and sub-step counts are reported. The share of gas / IBM / DEM is measured on
-the final state by timing, in turn, the bare gas step, the coupled step without DEM (gas + IBM) and
-the full coupled step (jitted scans, median of 3). The same state with the seed's fixed
+the final state by timing the bare gas step, the DEM step alone (times the DEM steps per gas step:
+< 1 with the multirate DEM) and the full coupled step (jitted scans, median of 3); the IBM is the
+rest. The same state with the seed's fixed
 Δt = 5e-6 s at d_p/Δ = 6 gives ``speedup_vs_fixed_dt_dp6`` = its wall per simulated second / ours.
 Needs ``pour_h50.h5`` (made when missing).
 """
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import pathlib
 import sys
@@ -33,6 +33,7 @@ sys.path.insert(0, str(ROOT))
 
 from ibmdem_jax import coupled_run, io, scenes  # noqa: E402
 from ibmdem_jax.coupling import make_coupled_step  # noqa: E402
+from ibmdem_jax.dem.model import make_dem_step  # noqa: E402
 from ibmdem_jax.fluid import make_fluid_step  # noqa: E402
 from ibmdem_jax.packed_bed import ensure_packing  # noqa: E402
 from benchmarks import report  # noqa: E402
@@ -61,19 +62,24 @@ def _median_time(fn, *args, reps=3):
 
 
 def shares(c, state, inner=10):
-    """(gas, ibm, dem) seconds per gas step on ``state``."""
+    """(gas, ibm, dem, full) seconds per gas step on ``state``: the bare gas step, the DEM step alone
+    (with the fluid loads of ``state``) times the DEM steps per gas step of the full scan, and the
+    IBM as the rest of the full coupled step. (Until 2026-12-15 the IBM was timed as the coupled
+    step with the bodies held fixed, which lets XLA hoist the pose-dependent work out of the scan:
+    that under-counted the IBM and gave the DEM 35-40 % of the step instead of its 13 %.)"""
     gas_step = make_fluid_step(c.static.fluid)
-    no_dem = dataclasses.replace(c.static, dem=None, substeps=1)
-    ibm_step = make_coupled_step(no_dem)
     full_step = make_coupled_step(c.static)
+    dem_step = make_dem_step(c.static.dem)
     scan = lambda f: jax.jit(lambda s, p: jax.lax.scan(lambda x, _: (f(x, p), None), s, None, length=inner)[0])
-    from ibmdem_jax.coupling import Bodies, CoupledParams
-    b = state.bodies
-    fixed = state._replace(bodies=Bodies(b.position, b.orientation, b.velocity, b.angular_velocity))
+    dem_p = c.params.dem._replace(dt=state.fluid.dt_prev.astype(c.params.dem.dt.dtype))
     t_gas = _median_time(scan(gas_step), state.fluid, c.params.fluid) / inner
-    t_ibm = _median_time(scan(ibm_step), fixed, CoupledParams(c.params.fluid, None)) / inner
+    t_dem = _median_time(scan(lambda b, p: dem_step(b, p, state.fluid_force, state.fluid_torque)),
+                         state.bodies, dem_p) / inner
+    end = scan(full_step)(state, c.params)
+    dem_per_gas = float(end.bodies.step - state.bodies.step) / inner
     t_full = _median_time(scan(full_step), state, c.params) / inner
-    return t_gas, max(t_ibm - t_gas, 0.0), max(t_full - t_ibm, 0.0), t_full
+    t_dem *= dem_per_gas
+    return t_gas, max(t_full - t_gas - t_dem, 0.0), t_dem, t_full
 
 
 def measure(n: int, sim: float, fixed_dt: float | None = None, warm: float = 0.01):

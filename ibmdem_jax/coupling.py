@@ -112,14 +112,17 @@ def _dem_advance(static: CoupledStatic, dem_step):
     return advance
 
 
-def _dem_catch_up(advance, state: CoupledState, dem_params, due):
-    """Multirate: where ``due``, one DEM step of the lag with the mean loads; lag and impulses reset."""
-    def go(s):
-        lag = jnp.where(s.dem_lag > 0, s.dem_lag, 1.0)
-        b = advance(s.bodies, dem_params, lag, s.impulse_f / lag, s.impulse_t / lag)
-        z = jnp.zeros_like(s.impulse_f)
-        return s._replace(bodies=b, dem_lag=jnp.zeros_like(s.dem_lag), impulse_f=z, impulse_t=z)
-    return jax.lax.cond(due, go, lambda s: s, state)
+def _dem_catch_up(advance, state: CoupledState, dem_params, due) -> CoupledState:
+    """Multirate: where ``due``, one DEM step of the lag with the mean loads; lag and impulses reset.
+    Only the DEM's part of the state goes through the branch (the gas fields would be copied)."""
+    def go(part):
+        b, lag, imp_f, imp_t = part
+        tau = jnp.where(lag > 0, lag, 1.0)
+        z = jnp.zeros_like(imp_f)
+        return advance(b, dem_params, tau, imp_f / tau, imp_t / tau), jnp.zeros_like(lag), z, z
+    b, lag, imp_f, imp_t = jax.lax.cond(due, go, lambda part: part,
+                                        (state.bodies, state.dem_lag, state.impulse_f, state.impulse_t))
+    return state._replace(bodies=b, dem_lag=lag, impulse_f=imp_f, impulse_t=imp_t)
 
 
 def make_dem_flush(static: CoupledStatic):
