@@ -208,3 +208,25 @@ def test_plot_of_a_coupled_run(straight_run, tmp_path):
     assert rep["n_particles"] == 10 and rep["u_s"] == pytest.approx(2.8)
     assert len(rep["gas_profiles"]["uz_m_s"]) == 2 and rep["label"].startswith("d_p/Δ = 5")
     assert np.isfinite(rep["fluid_torque_power_w"])
+
+
+def test_openfoam_reference_geometry_is_closed_and_outward(tmp_path):
+    """The body-fitted reference (experiments/packed_bed_openfoam.py) meshes true cylinders: each
+    triangulation is closed and outward (divergence theorem: its volume is the inscribed 64-gon
+    prism's, π r² L sin(2π/64)/(2π/64)), and the STL holds every particle of the packing."""
+    import importlib.util
+    path = pathlib.Path(__file__).resolve().parents[1] / "experiments" / "packed_bed_openfoam.py"
+    spec = importlib.util.spec_from_file_location("packed_bed_openfoam", path)
+    foam = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(foam)
+    tri = foam.cylinder_triangles(np.array([0.01, 0.02, 0.03]), [0.3, -0.5, 0.8], 0.01, 0.01, n=64)
+    volume = np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])).sum() / 6.0
+    n = 64
+    assert volume == pytest.approx(np.pi * 0.005 ** 2 * 0.01 * np.sin(2 * np.pi / n) / (2 * np.pi / n), rel=1e-9)
+    edges = np.concatenate([tri[:, [0, 1]], tri[:, [1, 2]], tri[:, [2, 0]]]).round(12)
+    fwd = {tuple(map(tuple, e)) for e in edges}
+    assert all((tuple(e[1]), tuple(e[0])) in fwd for e in edges)      # every edge used once each way
+    packing = {"position": np.array([[0.02, 0.01, 0.005], [0.04, 0.01, 0.005]]),
+               "orientation": np.array([[1.0, 0, 0, 0], [np.cos(0.4), np.sin(0.4), 0, 0]])}
+    foam.write_stl(tmp_path / "p.stl", foam.packing_triangles(packing))
+    assert (tmp_path / "p.stl").read_text().count("facet normal") == 2 * 4 * 64
