@@ -26,6 +26,7 @@ import sys
 import time
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -71,12 +72,15 @@ def shares(c, state, inner=10):
     full_step = make_coupled_step(c.static)
     dem_step = make_dem_step(c.static.dem)
     scan = lambda f: jax.jit(lambda s, p: jax.lax.scan(lambda x, _: (f(x, p), None), s, None, length=inner)[0])
-    dem_p = c.params.dem._replace(dt=state.fluid.dt_prev.astype(c.params.dem.dt.dtype))
+    end = scan(full_step)(state, c.params)
+    dem_per_gas = max(float(end.bodies.step - state.bodies.step) / inner, 1.0 / inner)
+    # the DEM alone at the step length it takes in the coupled scan (multirate: several gas steps;
+    # longer steps rebuild the neighbour list more often per step)
+    dem_dt = float(end.fluid.t - state.fluid.t) / (inner * dem_per_gas)
+    dem_p = c.params.dem._replace(dt=jnp.asarray(dem_dt, c.params.dem.dt.dtype))
     t_gas = _median_time(scan(gas_step), state.fluid, c.params.fluid) / inner
     t_dem = _median_time(scan(lambda b, p: dem_step(b, p, state.fluid_force, state.fluid_torque)),
                          state.bodies, dem_p) / inner
-    end = scan(full_step)(state, c.params)
-    dem_per_gas = float(end.bodies.step - state.bodies.step) / inner
     t_full = _median_time(scan(full_step), state, c.params) / inner
     t_dem *= dem_per_gas
     return t_gas, max(t_full - t_gas - t_dem, 0.0), t_dem, t_full
