@@ -41,7 +41,7 @@ DEM step of the scene (``time.dt``, 'auto' = ``dem.model.critical_time_step``); 
 capped at ``max_dt = substeps × Δt_DEM``, so the DEM sub-step never exceeds Δt_DEM (a faster flow
 only makes it smaller). With a fixed gas step, substeps = ceil(fixed_dt / Δt_DEM). When that gives
 substeps = 1 — the gas step is the shorter one, as in the bed (20 µs against Δt_DEM = 100 µs) — and
-``time.dem_multirate`` is true (default), the DEM is multirate instead (``coupling`` module doc): one
+``time.dem_multirate`` is true (default) and ρ_p/ρ_f > 100, the DEM is multirate instead (``coupling`` module doc): one
 DEM step per several gas steps, never longer than Δt_DEM, with the gas impulse handed over exactly.
 """
 from __future__ import annotations
@@ -131,7 +131,9 @@ def build_coupled(cfg: dict, dem_static, dem_params, dem_state, dt_info: dict) -
     except SimulationError as exc:
         raise SceneError(f"fluid.fixed_dt: {exc}") from None
     enclosed = par["density"] / rho <= ENCLOSED_RATIO
-    multirate = bool(cfg["time"]["dem_multirate"]) and substeps == 1
+    # multirate only for heavy particles: a light one (enclosed-fluid inertia on) is coupled explicitly
+    # through its velocity, which must not lag the gas by several steps
+    multirate = bool(cfg["time"]["dem_multirate"]) and substeps == 1 and not enclosed
     static = CoupledStatic(fstatic, istatic, dem_static, substeps, enclosed_fluid=enclosed, inlet_ramp=ramp,
                            dem_dt_cap=dem_dt if multirate else 0.0)
     params = CoupledParams(fparams, dem_params)

@@ -153,8 +153,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "dem_multirate": Key("bool", True,
                              doc="coupled scenes: when the gas step is shorter than the DEM step (time.dt), the DEM "
                                  "steps once per several gas steps, never longer than time.dt, with the gas load "
-                                 "averaged over them (its impulse is kept exactly; docs/bed.md); false: one DEM step "
-                                 "per gas step"),
+                                 "averaged over them (its impulse is kept exactly; docs/bed.md); only for ρ_p/ρ_f > 100, "
+                                 "lighter particles always step with the gas; false: one DEM step per gas step"),
         "stop_at_rest": Key("bool", False, doc="stop when the rms body speed falls below rest_velocity"),
         "rest_velocity": Key("float", 0.01, 0.0, 100.0, lo_open=True, doc="rest threshold on rms body speed, m/s"),
         "rest_min_time": Key("float", 0.05, 0.0, 1e5, doc="never stop at rest before this time, s"),
