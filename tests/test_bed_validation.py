@@ -1,8 +1,9 @@
 """The fluidized-bed validation cases that pass at CPU resolutions (``ibmdem validate bed-*``).
 
-Run here: bed-ergun-viscous (≈ 1 min), bed-resume (≈ 1 min), bed-weight-balance (≈ 8 min). Not run
+Run here: bed-ergun-viscous (≈ 1 min), bed-resume (≈ 1 min), bed-weight-balance (≈ 9 min: a 2 s bed run). Not run
 here (reported by ``ibmdem validate`` and in the README): bed-ergun-1ms and bed-umf (not met: the
-frozen packing's inertial resistance converges to ≈ 2× Ergun's), bed-spectrum and bed-fluid-torque
+frozen packing's inertial resistance converges to ≈ 2× Ergun's, as a body-fitted solution of the
+same packing does), bed-spectrum and bed-fluid-torque
 (40 min each on 2 cores).
 """
 import pytest

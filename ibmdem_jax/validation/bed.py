@@ -81,11 +81,14 @@ def weight_balance(path, t0: float) -> float:
     return float((dp[t >= t0].mean() - head) / weight)
 
 
-@case("bed-weight-balance", "bed", "H0 = 50 mm bed at u_s = 2.8 m/s, d/Δ = 5, 1 s: time-mean Δp over "
-      "0.3–1 s vs the bed's buoyant weight per area (10 %)")
+@case("bed-weight-balance", "bed", "H0 = 50 mm bed at u_s = 2.8 m/s, d/Δ = 5, 2 s: time-mean Δp over "
+      "0.5–2 s (≈ 4 slug cycles) vs the bed's buoyant weight per area (10 %)")
 def _weight_balance():
-    path = bed_run(1.0)
-    return {"dp_over_weight": Metric(weight_balance(path, 0.3), 1.0, 0.10)}
+    # 0.5–2 s, not 0.3–1 s (until 2026-12-15): two slug cycles after the start-up plug are a sample,
+    # not a time mean — two 1 s d/Δ = 6 runs that differ only in the DEM's step cadence gave 0.887
+    # and 0.987 over 0.3–1 s; the 0.5–2 s windows of the four resolution-study runs (d/Δ = 4–8) 0.93–0.97
+    path = bed_run(2.0)
+    return {"dp_over_weight": Metric(weight_balance(path, 0.5), 1.0, 0.10)}
 
 
 @case("bed-resume", "bed", "H0 = 50 mm bed, d/Δ = 5: 0.01 s resumed from a checkpoint at 0.005 s equals "
