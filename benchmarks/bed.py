@@ -72,7 +72,8 @@ def shares(c, state, inner=10):
     full_step = make_coupled_step(c.static)
     dem_step = make_dem_step(c.static.dem)
     scan = lambda f: jax.jit(lambda s, p: jax.lax.scan(lambda x, _: (f(x, p), None), s, None, length=inner)[0])
-    end = scan(full_step)(state, c.params)
+    full = scan(full_step)             # compiled once: its first call gives the DEM step count
+    end = full(state, c.params)
     dem_per_gas = max(float(end.bodies.step - state.bodies.step) / inner, 1.0 / inner)
     # the DEM alone at the step length it takes in the coupled scan (multirate: several gas steps;
     # longer steps rebuild the neighbour list more often per step)
@@ -81,7 +82,7 @@ def shares(c, state, inner=10):
     t_gas = _median_time(scan(gas_step), state.fluid, c.params.fluid) / inner
     t_dem = _median_time(scan(lambda b, p: dem_step(b, p, state.fluid_force, state.fluid_torque)),
                          state.bodies, dem_p) / inner
-    t_full = _median_time(scan(full_step), state, c.params) / inner
+    t_full = _median_time(full, state, c.params) / inner
     t_dem *= dem_per_gas
     return t_gas, max(t_full - t_gas - t_dem, 0.0), t_dem, t_full
 
