@@ -1,52 +1,150 @@
-"""The host loop: jitted ``lax.scan`` chunks, and between chunks only — output, progress, error
-checks, neighbour-list reallocation, checkpoints and the at-rest stop.
+"""DEM-only runs: the DEM model of the host loop (:mod:`runner`) and its public wrappers.
 
-Nothing host-side happens inside the step. A chunk whose neighbour list overflowed is replayed from
-its starting state with a larger list (histories carried over), so overflow never corrupts a run.
+A chunk is one jitted ``lax.while_loop`` of DEM steps that stops at a target step count (an output
+frame), a step budget or the first hard error; its bounds are runtime values, so one compiled
+chunk serves every chunk length and a resumed run is bit-for-bit the straight one. Frames are
+every ``round(interval / dt)`` steps and at the last step ``ceil(t_end / dt)``. A chunk whose
+neighbour list overflowed is replayed from its starting state with a larger list (histories
+carried over), so overflow never corrupts a run.
 """
 from __future__ import annotations
 
 import functools
-import math
-import sys
-import time
-import warnings
 
 import jax
+import jax.numpy as jnp
 import numpy as np
-from tqdm.auto import tqdm
 
-from . import errors
+from . import errors, runner
 from .diagnostics import frame_diagnostics
-from .dem.model import DemParams, DemStatic, DemState, make_dem_step, reallocate
+from .dem.model import DemParams, DemStatic, DemState, make_dem_step
+from .runner import replay_on_overflow  # noqa: F401  (re-exported: the coupled loop and tests use it)
 
 
 @functools.lru_cache(maxsize=16)
-def _chunk_fn(static: DemStatic, n_steps: int):
+def _chunk(static: DemStatic, batched: bool):
     step = make_dem_step(static)
+    hard = jnp.int32(runner.HARD)
 
-    @jax.jit
-    def chunk(state, params):
-        return jax.lax.scan(lambda s, _: (step(s, params), None), state, None, length=n_steps)[0]
-    return chunk
+    def one(state, params, target, active, max_steps):
+        def cond(c):
+            s, k = c
+            return active & (s.step < target) & (k < max_steps) & ((s.error & hard) == 0)
+
+        def body(c):
+            s, k = c
+            return step(s, params), k + 1
+        return jax.lax.while_loop(cond, body, (state, jnp.int32(0)))[0]
+    return jax.jit(jax.vmap(one, in_axes=(0, 0, 0, 0, None)) if batched else one)
 
 
-def replay_on_overflow(static: DemStatic, run_chunk, state, stats: dict, dem_of=lambda s: s,
-                       with_dem=lambda s, d: d, max_reallocations: int = 8):
-    """Host side: ``run_chunk(state)``; while the DEM part of the result (``dem_of``) flags a
-    neighbour-list overflow, grow the list of the *starting* state to about twice its capacity
-    (histories carried over) and replay the chunk. Returns the first result that did not overflow.
-    ``dem_of`` / ``with_dem`` get and set the DEM state inside a larger (coupled) state."""
-    for _ in range(max_reallocations + 1):
-        new = run_chunk(state)
-        dem = dem_of(state)
-        if int(dem_of(new).error) & errors.Flag.NEIGHBOUR_OVERFLOW and dem.nbrs is not None:
-            cap = int(dem.pair_idx.shape[1])
-            state = with_dem(state, reallocate(static, dem, extra_capacity=max(1, -(-cap // static.n_spheres))))
-            stats["reallocations"] += 1
-            continue
-        return new
-    raise errors.SimulationError("neighbour list kept overflowing after reallocation")
+@functools.lru_cache(maxsize=16)
+def _diag_fn(static: DemStatic, batched: bool):
+    f = lambda p, s: frame_diagnostics(static, p, s)
+    return jax.jit(jax.vmap(f) if batched else f)
+
+
+class _Steps:
+    """Frame schedule in steps: frame k at min(k · round(interval/dt), ceil(t_end/dt)) per member."""
+
+    def __init__(self, dt, t_end: float, interval: float):
+        self.dt = np.atleast_1d(np.asarray(dt, np.float64))
+        self.per_frame = np.maximum(1, np.round(interval / self.dt)).astype(np.int64)
+        self.total = np.ceil(np.round(t_end / self.dt, 6)).astype(np.int64)
+        self.n_frames = int(np.max(-(-self.total // self.per_frame)))
+
+    def target(self, k: int):
+        return np.minimum(k * self.per_frame, self.total).astype(np.int32)
+
+    def time(self, k: int) -> float:
+        return float(np.max(np.minimum(max(k, 0) * self.per_frame, self.total) * self.dt))
+
+    def first_frame(self, state) -> int:
+        s = np.atleast_1d(np.asarray(state.step))
+        k = np.where(s >= self.total, self.n_frames + 1, s // self.per_frame + 1)
+        return int(np.min(k))
+
+    def reached(self, state, target):
+        return np.atleast_1d(np.asarray(state.step)) >= np.asarray(target)
+
+    def at_start(self, state) -> bool:
+        return bool(np.all(np.asarray(state.step) == 0))
+
+
+class DemModel:
+    """The DEM-only model of :func:`runner.run` (``batched``: leading member axis)."""
+
+    def __init__(self, static: DemStatic, batched: bool = False):
+        self.static, self.batched = static, batched
+        self.dem_static = static
+
+    def chunk(self, state, params, target, active, max_steps):
+        act = np.asarray(active, bool) if self.batched else bool(np.asarray(active).reshape(-1)[0])
+        tgt = np.asarray(target, np.int32) if self.batched else np.int32(np.asarray(target).reshape(-1)[0])
+        return _chunk(self.static, self.batched)(state, params, tgt, act, jnp.int32(max_steps))
+
+    def schedule(self, params, state, t_end, interval):
+        return _Steps(params.dt, t_end, interval)
+
+    dem_of = staticmethod(lambda s: s)
+    with_dem = staticmethod(lambda s, d: d)
+
+    def clock(self, state):
+        return state.step
+
+    def time(self, state):
+        return np.atleast_1d(np.asarray(state.time, np.float64))
+
+    def step(self, state):
+        return state.step
+
+    def error_bits(self, state):
+        return state.error
+
+    def frame_marker(self, state):
+        return None
+
+    def describe_error(self, state, b, bits):
+        s = runner.member(state, b) if self.batched else state
+        return (f"stopped at step {int(s.step)} (t = {float(s.time):.6g} s): " + "; ".join(errors.describe(bits & runner.HARD)))
+
+    def outside(self, state, b):
+        x = np.asarray(state.position)
+        x = x[b] if self.batched else x
+        return np.nonzero(np.any((x < 0) | (x > np.asarray(self.static.domain)), axis=-1))[0]
+
+    def diagnostics(self, params, state, last):
+        return {k: np.asarray(v) for k, v in _diag_fn(self.static, self.batched)(params, state).items()}
+
+    def write_frame(self, writer, state, diag):
+        writer.append(state, diag)
+
+    def write_fields(self, writer, state):
+        pass
+
+    def write_checkpoint(self, writer, state, params):
+        writer.checkpoint(state, params)
+
+    def postfix(self, diag, members):
+        h = np.atleast_1d(diag["bed_height"])[members.active if members.active.any() else slice(None)]
+        post = {"H": f"{np.mean(h) * 1e3:.1f}mm", "v": f"{float(np.mean(diag['rms_velocity'])):.3g}"}
+        if self.batched:
+            post["live"] = f"{int(members.active.sum())}/{len(members.active)}"
+        return post
+
+    def summary(self, params, state, stats, wall, members):
+        diag = self.diagnostics(params, state, None)
+        if self.batched:
+            return {"members": len(members.status), "status": list(members.status), "wall_s": wall,
+                    "steps": np.asarray(state.step).tolist(), "sim_time_s": self.time(state).tolist(),
+                    "dt": np.asarray(params.dt, np.float64).tolist(), "neighbour_reallocations": stats["reallocations"],
+                    "pair_capacity": int(state.pair_idx.shape[-1]),
+                    "bodies_outside_domain": [self.outside(state, b).tolist() for b in range(len(members.status))],
+                    "failures": [m for m in members.message if m], **{k: v.tolist() for k, v in diag.items()}}
+        return {"steps": int(state.step) - self._step0, "sim_time_s": float(state.time), "wall_s": wall,
+                "dt": float(params.dt), "at_rest": members.status[0] == "at_rest",
+                "neighbour_reallocations": stats["reallocations"], "pair_capacity": int(state.pair_idx.shape[1]),
+                "bodies_outside_domain": self.outside(state, 0).tolist(), **{k: float(v) for k, v in diag.items()}}
 
 
 def advance(static: DemStatic, params: DemParams, state: DemState, n_steps: int,
@@ -54,10 +152,11 @@ def advance(static: DemStatic, params: DemParams, state: DemState, n_steps: int,
     """Advance ``n_steps`` (one jitted chunk); reallocate and replay on neighbour overflow; raise
     :class:`SimulationError` on a hard error."""
     stats = stats if stats is not None else {"reallocations": 0}
-    chunk = _chunk_fn(static, n_steps)
-    new = replay_on_overflow(static, lambda s: chunk(s, params), state, stats,
+    model = DemModel(static)
+    target = np.int32(int(state.step) + n_steps)
+    new = replay_on_overflow(static, lambda s: model.chunk(s, params, target, True, n_steps), state, stats,
                              max_reallocations=max_reallocations)
-    hard = int(new.error) & ~int(errors.SOFT)
+    hard = int(new.error) & runner.HARD
     if hard:
         raise errors.SimulationError(
             f"stopped between steps {int(state.step)} and {int(new.step)} "
@@ -65,65 +164,16 @@ def advance(static: DemStatic, params: DemParams, state: DemState, n_steps: int,
     return new
 
 
-def _outside(static: DemStatic, state: DemState) -> np.ndarray:
-    """Indices of the bodies whose centre is outside the domain box (host side)."""
-    x = np.asarray(state.position)
-    return np.nonzero(np.any((x < 0) | (x > np.asarray(static.domain)), axis=1))[0]
-
-
 def run(static: DemStatic, params: DemParams, state: DemState, t_end: float, *, writer=None,
         output_interval: float | None = None, checkpoint_interval: float = 0.0, chunk_steps: int = 2000,
         stop_at_rest: bool = False, rest_velocity: float = 0.01, rest_min_time: float = 0.0,
         progress: bool = True, label: str = "run") -> tuple[DemState, dict]:
-    """Run from ``state`` to ``t_end``; returns the final state and a summary."""
-    dt = float(params.dt)
-    total = int(math.ceil(round(t_end / dt, 6)))
-    per_frame = max(1, int(round((output_interval or t_end) / dt)))
-    per_chunk = max(1, min(per_frame, chunk_steps))
-    per_ckpt = int(round(checkpoint_interval / dt)) if checkpoint_interval > 0 else 0
-    step0 = int(state.step)
-    t0 = time.perf_counter()
-    bar = tqdm(total=total, initial=min(step0, total), desc=label, unit="step", file=sys.stderr,
-               disable=not progress, dynamic_ncols=True)
-    warned_left = False
-    stats = {"reallocations": 0}
-    at_rest = False
-    next_frame = (step0 // per_frame + 1) * per_frame
-    next_ckpt = (step0 // per_ckpt + 1) * per_ckpt if per_ckpt else None
-    if writer is not None and step0 == 0:
-        writer.append(state, frame_diagnostics(static, params, state))
-    while int(state.step) < total:
-        s = int(state.step)
-        n = min(per_chunk, total - s, next_frame - s)
-        state = advance(static, params, state, n, stats=stats)
-        bar.update(n)
-        s = int(state.step)
-        if not warned_left and int(state.error) & errors.Flag.LEFT_DOMAIN:
-            out = _outside(static, state)
-            warnings.warn(f"t = {float(state.time):.4g} s: bodies {out[:10].tolist()} left the domain "
-                          f"({len(out)} in all); they are kept and reported in the summary")
-            warned_left = True
-        diag = None
-        if s >= next_frame or s >= total:
-            diag = {k: float(v) for k, v in frame_diagnostics(static, params, state).items()}
-            if writer is not None:
-                writer.append(state, diag)
-            bar.set_postfix(H=f"{diag['bed_height'] * 1e3:.1f}mm", v=f"{diag['rms_velocity']:.3g}")
-            next_frame += per_frame
-            if stop_at_rest and float(state.time) >= rest_min_time and diag["rms_velocity"] < rest_velocity:
-                at_rest = True
-        if writer is not None and next_ckpt is not None and s >= next_ckpt:
-            writer.checkpoint(state, params)
-            next_ckpt += per_ckpt
-        if at_rest:
-            break
-    bar.close()
-    wall = time.perf_counter() - t0
-    if writer is not None:
-        writer.checkpoint(state, params)
-    diag = {k: float(v) for k, v in frame_diagnostics(static, params, state).items()}
-    left = _outside(static, state)
-    summary = {"steps": int(state.step) - step0, "sim_time_s": float(state.time), "wall_s": wall,
-               "dt": dt, "at_rest": at_rest, "neighbour_reallocations": stats["reallocations"],
-               "pair_capacity": int(state.pair_idx.shape[1]), "bodies_outside_domain": left.tolist(), **diag}
+    """Run from ``state`` to ``t_end``; returns the final state and a summary (``runner.run``)."""
+    model = DemModel(static)
+    model._step0 = int(state.step)
+    state, summary, _ = runner.run(model, params, state, t_end, writer=writer, output_interval=output_interval,
+                                   checkpoint_interval=checkpoint_interval, chunk_steps=chunk_steps,
+                                   stop_at_rest=stop_at_rest, rest_velocity=rest_velocity,
+                                   rest_min_time=rest_min_time, progress=progress, label=label)
     return state, summary
+

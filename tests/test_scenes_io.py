@@ -88,7 +88,7 @@ def test_neighbour_overflow_reallocates_without_losing_history(small_scene):
     from ibmdem_jax.dem.model import reallocate
     mid, _ = simulation.run(sc.static, sc.params, sc.state, 0.06, output_interval=0.01, progress=False)
     assert np.any(np.asarray(mid.pair_shear.x) != 0)            # contacts with history in flight
-    tight = reallocate(sc.static, mid, extra_capacity=0)      # just the current pairs, no headroom
+    tight = reallocate(sc.static, mid, multiplier=1.0, floors=False)    # just the current pairs, no headroom
     assert tight.pair_idx.shape[1] < mid.pair_idx.shape[1]
     a, summ = simulation.run(sc.static, sc.params, tight, 0.1, output_interval=0.01, progress=False)
     b, _ = simulation.run(sc.static, sc.params, mid, 0.1, output_interval=0.01, progress=False)

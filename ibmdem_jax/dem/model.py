@@ -17,13 +17,14 @@ import jax.numpy as jnp
 import numpy as np
 
 from .. import errors
+from .._xla import materialize
 from .._types import Array, Float, Int
 from . import quaternion as quat
 from . import rigid_body
 from .contact import ContactCoefficients, damping_ratio, spring_dashpot
 from .vec3 import V3
-from .neighbours import (all_pairs, all_sphere_walls, body_pair_segments, body_wall_segments,
-                         clip_into_box, did_rebuild, make_neighbour_fn, remap_history, wall_candidates)
+from .neighbours import (REBUILD_FRACTION, PairList, all_pairs, all_sphere_walls, batch_any, body_pair_segments,
+                         body_wall_segments, build_lists, capacities_for, pair_keys, remap_sorted, wall_keys)
 from .shapes import Shape
 
 def FLOAT():
@@ -42,7 +43,7 @@ class DemStatic:
     domain: tuple                 # (L_x, L_y, L_z), m; box [0, L]
     walls: tuple                  # of Wall
     pair_mode: str = "neighbour_list"
-    skin: float = 0.0             # neighbour-list skin, m (0 → half the smallest sphere radius)
+    skin: float = 0.0             # Verlet-list skin, m (0 → half the smallest sphere radius)
     capacity_multiplier: float = 1.5
     clip_tension: bool = False
     shared_damping: bool = True
@@ -51,8 +52,9 @@ class DemStatic:
     def __post_init__(self):
         if self.pair_mode not in PAIR_MODES:
             raise ValueError(f"pair_mode must be one of {PAIR_MODES}, got {self.pair_mode!r}")
-        if self.n_spheres >= 65536:
-            raise ValueError("more than 65535 contact spheres are not supported (pair keys are uint32)")
+        if (self.n_bodies * self.shape.n_spheres) ** 2 >= 2 ** 32 - 1:
+            raise ValueError(f"{self.n_bodies} bodies of {self.shape.n_spheres} spheres: more than 65,535 contact "
+                             "spheres are not supported (pair keys are uint32)")
 
     @property
     def n_spheres(self) -> int:
@@ -96,7 +98,7 @@ class DemState(NamedTuple):
     wall_idx: Int[Array, "2 c"]              # (sphere, wall) candidates (padding sphere = n_spheres)
     wall_shear: V3                           # tangential spring per candidate slot, components (c,)
     wall_segment: Int[Array, "c"]            # body–wall id per slot
-    nbrs: Any                                # jax_md NeighborList or None
+    pairs: Any                               # neighbours.PairList (Verlet bookkeeping) or None (all pairs)
     time: Float[Array, ""]
     step: Int[Array, ""]
     error: Int[Array, ""]
@@ -207,6 +209,10 @@ def _loads(static: DemStatic, params: DemParams, position, orientation, velocity
                                         pair_shear, 0.5 * m, n_share, valid, coef, dt, static.clip_tension)
     seg_i, seg_j = jnp.where(valid, bi, N), jnp.where(valid, bj, N)
     t_i, t_j = lever_i.cross(f_pair), lever_j.cross(f_pair)
+    # the per-pair loads computed once into buffers: otherwise XLA fuses the whole contact law into
+    # each scatter-add below, once per force and torque component (_xla.materialize)
+    token = jnp.maximum(i[0], 0)
+    f_pair, t_i, t_j, pair_shear = materialize((f_pair, t_i, t_j, pair_shear), token)
 
     # every load reaches the bodies through 1-D scatter-adds (XLA keeps them separate kernels;
     # reductions fused into a final stack would run as slow scalar code on CPU)
@@ -239,8 +245,9 @@ def _loads(static: DemStatic, params: DemParams, position, orientation, velocity
                                          vm.take(bw) + wm.take(bw).cross(lever), wall_shear, m,
                                          n_share_w, valid_w, coef_w, dt, static.clip_tension)
         seg_w = jnp.where(valid_w, bw, N)
+        f_w, t_w, wall_shear = materialize((f_w, lever.cross(f_w), wall_shear), token)
         f_parts.append((seg_w, f_w))
-        t_parts.append((seg_w, lever.cross(f_w)))
+        t_parts.append((seg_w, t_w))
         deepest = jnp.maximum(deepest, jnp.max(jnp.where(act, ov / r_w, 0.0), initial=0.0))
 
     error = errors.raise_flag(error, deepest > static.max_overlap_fraction, errors.Flag.OVERLAP_TOO_DEEP)
@@ -255,44 +262,40 @@ def _loads(static: DemStatic, params: DemParams, position, orientation, velocity
     return accumulate(f_parts), accumulate(t_parts), pair_shear, wall_shear, error
 
 
-def _wall_gap(static: DemStatic, xs: V3):
-    """Distance of each sphere surface to each wall minus the skin, (W, NS)."""
-    r = jnp.tile(jnp.asarray(static.shape.radii, FLOAT()), static.n_bodies)
-    return jnp.stack([sum((xs[k] - w.point[k]) * w.normal[k] for k in range(3) if w.normal[k]) - r
-                      for w in static.walls]) - static.skin_length
+def _build(static: DemStatic, position, xs, capacities):
+    return build_lists(position, xs, static.shape.radii, static.shape.bounding_radius, static.skin_length,
+                       static.walls, capacities)
 
 
-def _build_wall_list(static: DemStatic, xs: V3, capacity: int):
-    idx, overflow = wall_candidates(_wall_gap(static, xs), capacity)
-    seg = body_wall_segments(idx, static.n_spheres, static.shape.n_spheres, len(static.walls))
-    return idx, seg, overflow
+def _capacities(state: DemState):
+    return (state.pairs.body_pairs.shape[1], state.pair_idx.shape[1], state.wall_idx.shape[1])
 
 
-def _pairs_update(static: DemStatic, state: DemState, xs):
-    """Update the neighbour list (and the wall candidates with it); on a rebuild move the
-    histories to the new slots."""
-    keep = (state.nbrs, state.pair_idx, state.pair_shear, state.pair_segment,
+def _pairs_update(static: DemStatic, state: DemState, position, xs):
+    """Rebuild the Verlet lists when a sphere moved more than ``REBUILD_FRACTION`` × skin since the
+    last build (under ``vmap``: when any member's did, all rebuild; ``neighbours.batch_any``), moving
+    the tangential springs to the new slots; flag an overflow when a list needed more slots than it
+    has (the host then reallocates and replays)."""
+    keep = (state.pairs, state.pair_idx, state.pair_shear, state.pair_segment,
             state.wall_idx, state.wall_shear, state.wall_segment, state.error)
     if static.pair_mode == "all":
         return keep
-    nbrs = state.nbrs.update(clip_into_box(xs.stack(axis=1), static.domain))
-    rebuilt = did_rebuild(state.nbrs, nbrs)
+    ref = state.pairs.reference
+    moved2 = (xs.x - ref[:, 0]) ** 2 + (xs.y - ref[:, 1]) ** 2 + (xs.z - ref[:, 2]) ** 2
+    need = jnp.max(moved2) > (REBUILD_FRACTION * static.skin_length) ** 2
+    N, S, W = static.n_bodies, static.shape.n_spheres, len(static.walls)
 
-    def remap(_):
-        shear = remap_history(state.pair_idx, state.pair_shear, nbrs.idx, static.n_spheres)
-        seg = body_pair_segments(nbrs.idx, static.n_spheres, static.shape.n_spheres, static.n_bodies)
-        if static.walls:
-            widx, wseg, w_over = _build_wall_list(static, xs, state.wall_idx.shape[1])
-            wshear = remap_history(state.wall_idx, state.wall_shear, widx, static.n_spheres)
-        else:
-            widx, wseg, wshear, w_over = state.wall_idx, state.wall_segment, state.wall_shear, False
-        return shear, seg, widx, wshear, wseg, jnp.asarray(w_over)
+    def rebuild(_):
+        b = _build(static, position, xs, _capacities(state))
+        shear = remap_sorted(pair_keys(state.pair_idx, N, S), state.pair_shear, pair_keys(b.pair_idx, N, S))
+        wshear = remap_sorted(wall_keys(state.wall_idx, N * S, S, max(W, 1)), state.wall_shear,
+                              wall_keys(b.wall_idx, N * S, S, max(W, 1)))
+        over = jnp.any(b.needed > jnp.asarray(_capacities(state), jnp.int32))
+        pairs = PairList(xs.stack(axis=1), b.body_pairs, b.needed)
+        error = errors.raise_flag(state.error, over, errors.Flag.NEIGHBOUR_OVERFLOW)
+        return pairs, b.pair_idx, shear, b.pair_segment, b.wall_idx, wshear, b.wall_segment, error
 
-    shear, seg, widx, wshear, wseg, w_over = jax.lax.cond(
-        rebuilt, remap, lambda _: (state.pair_shear, state.pair_segment, state.wall_idx,
-                                   state.wall_shear, state.wall_segment, jnp.asarray(False)), None)
-    error = errors.raise_flag(state.error, nbrs.did_buffer_overflow | w_over, errors.Flag.NEIGHBOUR_OVERFLOW)
-    return nbrs, nbrs.idx, shear, seg, widx, wshear, wseg, error
+    return jax.lax.cond(batch_any(need), rebuild, lambda _: keep, None)
 
 
 def make_dem_step(static: DemStatic):
@@ -317,7 +320,7 @@ def make_dem_step(static: DemStatic):
         with jax.named_scope("dem_neighbours"):
             frame = _sphere_frame(static, x, q)
             xs = frame[0]
-            nbrs, idx, shear, seg, widx, wshear, wseg, error = _pairs_update(static, state, xs)
+            pairs, idx, shear, seg, widx, wshear, wseg, error = _pairs_update(static, state, x, xs)
         with jax.named_scope("dem_contact"):
             # dashpots see the end-of-step velocity predicted with the previous loads; the
             # springs are incremented with the mid-step velocity (both second order)
@@ -342,19 +345,10 @@ def make_dem_step(static: DemStatic):
         hi = jnp.asarray(static.domain) + static.shape.bounding_radius
         outside = jnp.any((x < lo) | (x > hi))
         error = errors.raise_flag(error, outside, errors.Flag.LEFT_DOMAIN)
-        return DemState(x, q, v, omega, force, torque, fc, idx, shear, seg, widx, wshear, wseg, nbrs,
+        return DemState(x, q, v, omega, force, torque, fc, idx, shear, seg, widx, wshear, wseg, pairs,
                         state.time + dt, state.step + 1, error)
 
     return step
-
-
-@functools.lru_cache(maxsize=32)
-def _neighbour_fn(static: DemStatic):
-    if static.pair_mode == "all":
-        return None
-    contact = 2.0 * static.shape.max_sphere_radius
-    return make_neighbour_fn(static.domain, contact, static.skin_length, static.shape.n_spheres,
-                             static.capacity_multiplier)
 
 
 def _zeros_v3(n: int) -> V3:
@@ -362,12 +356,36 @@ def _zeros_v3(n: int) -> V3:
     return V3(z, z, z)
 
 
+@functools.lru_cache(maxsize=64)
+def _build_fn(static: DemStatic, capacities: tuple, batched: bool):
+    def one(position, orientation):
+        xs = _sphere_frame(static, position, orientation)[0]
+        return _build(static, position, xs, capacities), xs.stack(axis=1)
+    return jax.jit(jax.vmap(one) if batched else one)
+
+
+def _lists(static: DemStatic, position, orientation, minimum=(0, 0, 0), multiplier=None, floors=True):
+    """Host side: Verlet lists for the pose (N, 3) — or poses (B, N, 3) of a batch, sharing one
+    capacity — with room for what it needs (and headroom, ``neighbours.capacities_for``)."""
+    N, NS = static.n_bodies, static.n_spheres
+    batched = position.ndim == 3
+    need = lambda caps: np.asarray(_build_fn(static, caps, batched)(position, orientation)[0].needed).reshape(-1, 3).max(axis=0)
+    # stage-1 and wall counts are exact at any capacity; stage 2 is exact once stage 1 is not truncated
+    n_b = int(need((1, 1, 1))[0])
+    needed = need((max(n_b, 1), 1, 1))
+    caps = capacities_for(needed, N, NS, static.capacity_multiplier if multiplier is None else multiplier, minimum,
+                          floors)
+    b, xs = _build_fn(static, caps, batched)(position, orientation)
+    return b, PairList(xs, b.body_pairs, b.needed)
+
+
 def init_state(static: DemStatic, params: DemParams, position, orientation=None, velocity=None,
-               angular_velocity=None, extra_capacity: int = 1) -> DemState:
+               angular_velocity=None) -> DemState:
     """State at t = 0 with the loads of the initial pose evaluated (host side, not jitted).
 
-    The neighbour list gets ``extra_capacity`` × N_spheres free slots on top of the current pairs
-    (a loose initial lattice has almost none; a dense bed needs ~1 per sphere).
+    The Verlet lists get room for what the pose needs × ``capacity_multiplier`` and at least one
+    sphere pair per sphere (a loose initial lattice needs almost none; the bed it settles into needs
+    about half a pair per sphere), see ``neighbours.capacities_for``.
     """
     N, S = static.n_bodies, static.shape.n_spheres
     f = lambda a, shape: (jnp.zeros(shape, FLOAT()) if a is None else jnp.asarray(a, FLOAT()).reshape(shape))
@@ -375,38 +393,28 @@ def init_state(static: DemStatic, params: DemParams, position, orientation=None,
     orientation = (jnp.tile(jnp.array([1.0, 0, 0, 0], FLOAT()), (N, 1)) if orientation is None
                    else quat.normalize(jnp.asarray(orientation, FLOAT()).reshape(N, 4)))
     velocity, omega = f(velocity, (N, 3)), f(angular_velocity, (N, 3))
-    xs, _ = _sphere_frame(static, position, orientation)
     if static.pair_mode == "all":
         idx = jnp.asarray(all_pairs(N, S)) if N > 1 else jnp.full((2, 1), N * S, jnp.int32)
-        nbrs = None
+        seg = body_pair_segments(idx, static.n_spheres, S, N)
+        widx, wseg = _all_wall_list(static)
+        pairs = None
     else:
-        nbrs = _neighbour_fn(static).allocate(clip_into_box(xs.stack(axis=1), static.domain), extra_capacity=extra_capacity)
-        if nbrs.idx.shape[1] == 0:   # no pair yet: keep at least N_spheres slots
-            nbrs = _neighbour_fn(static).allocate(clip_into_box(xs.stack(axis=1), static.domain), extra_capacity=1)
-        idx = nbrs.idx
-    seg = body_pair_segments(idx, static.n_spheres, S, N)
-    widx, wseg = _initial_wall_list(static, xs)
+        b, pairs = _lists(static, position, orientation)
+        idx, seg, widx, wseg = b.pair_idx, b.pair_segment, b.wall_idx, b.wall_segment
     state = DemState(position, orientation, velocity, omega, jnp.zeros((N, 3)), jnp.zeros((N, 3)),
                      jnp.zeros((N, 3)), idx, _zeros_v3(idx.shape[1]), seg, widx,
-                     _zeros_v3(widx.shape[1]), wseg, nbrs, FLOAT()(0.0), jnp.int32(0), jnp.int32(0))
+                     _zeros_v3(widx.shape[1]), wseg, pairs, jnp.asarray(0.0, FLOAT()), jnp.int32(0), jnp.int32(0))
     return refresh_loads(static, params, state)
 
 
-def _initial_wall_list(static: DemStatic, xs, capacity: int | None = None):
-    """All (sphere, wall) combinations for the all-pairs mode; otherwise the candidates near the
-    walls with room for as many again plus N_spheres/2 (host side)."""
+def _all_wall_list(static: DemStatic):
+    """Every (sphere, wall) combination (the all-pairs mode)."""
     NS, W = static.n_spheres, len(static.walls)
     if W == 0:
         idx = jnp.full((2, 1), NS, jnp.int32).at[1].set(0)
         return idx, jnp.zeros((1,), jnp.int32)
-    if static.pair_mode == "all":
-        idx = jnp.asarray(all_sphere_walls(NS, W))
-        return idx, body_wall_segments(idx, NS, static.shape.n_spheres, W)
-    if capacity is None:
-        count = int(jnp.sum(_wall_gap(static, xs) < 0))
-        capacity = max(32, int(static.capacity_multiplier * count) + NS // 2)
-    idx, seg, _ = _build_wall_list(static, xs, capacity)
-    return idx, seg
+    idx = jnp.asarray(all_sphere_walls(NS, W))
+    return idx, body_wall_segments(idx, NS, static.shape.n_spheres, W)
 
 
 def refresh_loads(static: DemStatic, params: DemParams, state: DemState) -> DemState:
@@ -421,18 +429,31 @@ def refresh_loads(static: DemStatic, params: DemParams, state: DemState) -> DemS
     return state._replace(force=fc + m * params.gravity, torque=tc, contact_force=fc, error=err)
 
 
-def reallocate(static: DemStatic, state: DemState, extra_capacity: int) -> DemState:
-    """Host side: larger pair and wall lists for the current pose, histories carried over."""
-    xs, _ = _sphere_frame(static, state.position, state.orientation)
-    nbrs = _neighbour_fn(static).allocate(clip_into_box(xs.stack(axis=1), static.domain), extra_capacity=extra_capacity)
-    shear = remap_history(state.pair_idx, state.pair_shear, nbrs.idx, static.n_spheres)
-    seg = body_pair_segments(nbrs.idx, static.n_spheres, static.shape.n_spheres, static.n_bodies)
-    widx, wseg = _initial_wall_list(static, xs)
-    if widx.shape[1] < 2 * state.wall_idx.shape[1] and static.walls:
-        widx, wseg = _initial_wall_list(static, xs, capacity=2 * state.wall_idx.shape[1])
-    wshear = remap_history(state.wall_idx, state.wall_shear, widx, static.n_spheres)
-    return state._replace(nbrs=nbrs, pair_idx=nbrs.idx, pair_shear=shear, pair_segment=seg,
-                          wall_idx=widx, wall_shear=wshear, wall_segment=wseg,
+def reallocate(static: DemStatic, state: DemState, needed=None, multiplier: float | None = None,
+               floors: bool = True) -> DemState:
+    """Host side: Verlet lists for the current pose with room for ``needed`` (3,) slots (body pairs,
+    sphere pairs, wall slots; default: what the pose needs) × ``multiplier`` (default the static's;
+    1.0 = no headroom beyond ``capacities_for``'s floor), histories carried over. A state with a
+    leading member axis (a sweep) gets the capacities the most demanding member needs.
+    ``floors=False, multiplier=1``: exactly the current need, no headroom (tests)."""
+    N, S, W = static.n_bodies, static.shape.n_spheres, len(static.walls)
+    batched = state.position.ndim == 3
+    mult = static.capacity_multiplier if multiplier is None else multiplier
+    minimum = (0, 0, 0)
+    if needed is not None:
+        minimum = capacities_for(needed, N, static.n_spheres, mult)
+    b, pairs = _lists(static, state.position, state.orientation, minimum=minimum, multiplier=mult, floors=floors)
+    remap = lambda oi, ov, ni, key: remap_sorted(key(oi), ov, key(ni))
+    pk = lambda i: pair_keys(i, N, S)
+    wk = lambda i: wall_keys(i, N * S, S, max(W, 1))
+    if batched:
+        shear = jax.vmap(lambda oi, ov, ni: remap(oi, ov, ni, pk))(state.pair_idx, state.pair_shear, b.pair_idx)
+        wshear = jax.vmap(lambda oi, ov, ni: remap(oi, ov, ni, wk))(state.wall_idx, state.wall_shear, b.wall_idx)
+    else:
+        shear = remap(state.pair_idx, state.pair_shear, b.pair_idx, pk)
+        wshear = remap(state.wall_idx, state.wall_shear, b.wall_idx, wk)
+    return state._replace(pairs=pairs, pair_idx=b.pair_idx, pair_shear=shear, pair_segment=b.pair_segment,
+                          wall_idx=b.wall_idx, wall_shear=wshear, wall_segment=b.wall_segment,
                           error=state.error & ~jnp.int32(int(errors.Flag.NEIGHBOUR_OVERFLOW)))
 
 

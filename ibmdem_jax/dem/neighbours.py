@@ -1,51 +1,263 @@
-"""Candidate sphere pairs between different bodies, and their contact history across rebuilds.
+"""Candidate sphere pairs between different bodies, built from the bodies' poses, and their contact
+history across rebuilds.
 
 Two static modes:
 
-* ``"neighbour_list"`` — ``jax_md.partition.neighbor_list`` (cell list) over the sphere centres in
-  ``OrderedSparse`` format, same-body pairs masked by ``custom_mask_function``. The list is rebuilt
-  inside jit when a sphere moved more than skin/2; capacity overflow is kept as data
-  (``did_buffer_overflow``) and the host reallocates between chunks.
+* ``"neighbour_list"`` — a Verlet list built in two stages that use the clumps' rigidity:
+
+  1. **body pairs within reach**: every pair of bodies whose centres are closer than
+     2 R_b + skin (R_b: the clump's bounding radius, max |offset| + r) — the only body pairs that
+     can have a sphere pair within r_a + r_b + skin;
+  2. **sphere pairs**: for each of those body pairs, the S × S sphere pairs closer than
+     r_a + r_b + skin, compacted into the list.
+
+  Both stages are dense, fixed-shape array passes; compaction is a cumulative count plus a binary
+  search per output slot (:func:`first_true`), with no scatter. The list is rebuilt, inside jit,
+  when a sphere has moved more than ``REBUILD_FRACTION`` × skin since the last build (0.45: every
+  pair within 0.1 skin of touching is then guaranteed to be listed, which covers the dashpot's
+  contact-start window of :func:`contact.spring_dashpot`); the build also records how many slots
+  it needed, so capacity overflow is data (``needed``) and the host reallocates exactly between
+  chunks.
+
+  Measured on the poured H0 = 50 mm bed (110 cylinders × 21 spheres, 2-core CPU, 2026-12-16): a
+  rebuild takes 0.63 ms (0.42 ms per member in a batch of 16), against 14 ms for a
+  ``jax_md.partition`` cell list over the sphere centres, which this replaces. Under ``vmap``,
+  jax-md's internal ``lax.cond`` on "rebuild?" also turned into a select, so a batched step rebuilt
+  every member at every step (7–9× slower per member than a single run, measured). Here the
+  decision is :func:`batch_any`: unbatched it is the member's own, under ``vmap`` it is "any
+  member needs one", so the cond stays a cond and a batch rebuilds together.
+
 * ``"all"`` — every inter-body sphere pair, fixed; for a handful of bodies (validation) this has no
   rebuild cost at all.
 
-Pair history (the tangential spring ξ) is stored aligned with the pair slots. Whenever the slots
-change (rebuild or reallocation) :func:`remap_history` carries ξ over by matching the pair key
-``i·N + j`` (sort + binary search, O(P log P)), so a contact never loses its history.
+Ordering and history. Slots are ordered by the key ((b_i·N + b_j)·S + a)·S + b (body pair, then
+sphere of each body; padding last), so a list is always sorted by key and the tangential spring ξ
+is carried to a new list by one binary search per new slot (:func:`remap_sorted`). Sphere–wall
+slots likewise by (body·W + wall)·S + sphere. Pairs present in two lists keep their relative order,
+so the scatter-adds of the contact loads sum in the same order whenever the list was rebuilt: a
+member of a batch (which may rebuild earlier than it would alone) gets the same loads.
 """
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import numpy as np
 
 import jax
 import jax.numpy as jnp
-from jax_md import partition, space
+from jax.custom_batching import custom_vmap
+
+from .._types import Array, Float, Int
 
 _SENTINEL = np.uint32(0xFFFFFFFF)
+REBUILD_FRACTION = 0.45
 
 
-def _pair_key(idx, n_spheres: int):
+class PairList(NamedTuple):
+    """Verlet-list bookkeeping carried in the DEM state (``neighbour_list`` mode)."""
+    reference: Float[Array, "ns 3"]      # sphere centres at the last build
+    body_pairs: Int[Array, "2 b"]        # body pairs within reach at the last build (padding = n_bodies)
+    needed: Int[Array, "3"]              # slots the last build needed: body pairs, sphere pairs, wall slots
+
+
+# --- batch-shared decisions ------------------------------------------------------------------------
+
+@custom_vmap
+def batch_any(flag):
+    """``flag`` for one run; under ``vmap``, ``any`` over the batch, *unbatched*, so a ``lax.cond``
+    on it stays a cond (every member takes the same branch) instead of becoming a select that runs
+    both branches for every member."""
+    return flag
+
+
+@batch_any.def_vmap
+def _batch_any_rule(axis_size, in_batched, flag):
+    (batched,) = in_batched
+    return (jnp.any(flag) if batched else flag), False
+
+
+# --- compaction --------------------------------------------------------------------------------------
+
+def first_true(flags, capacity: int):
+    """Row-major positions of the first ``capacity`` True entries of ``flags`` (R, C).
+
+    Returns (row, col, valid, count): for slot k < capacity the (row, col) of the k-th True entry
+    (clipped into range where ``valid`` is False, i.e. k >= count), and the total count (which may
+    exceed ``capacity``: overflow). Per-row counts, their cumulative sum, a binary search per slot
+    and a cumulative count over the slot's row: no scatter, O(R + capacity · (log R + C)).
+    """
+    R, C = flags.shape
+    cnt = jnp.sum(flags, axis=1, dtype=jnp.int32)
+    end = jnp.cumsum(cnt)
+    k = jnp.arange(capacity, dtype=jnp.int32)
+    row = jnp.searchsorted(end, k, side="right").astype(jnp.int32)
+    valid = row < R
+    row = jnp.minimum(row, R - 1)
+    m = k - (end[row] - cnt[row])
+    if C == 1:
+        col = jnp.zeros_like(row)
+    else:
+        rank = jnp.cumsum(flags[row].astype(jnp.int32), axis=1)
+        col = jnp.argmax(rank > m[:, None], axis=1).astype(jnp.int32)
+    return row, col, valid, end[-1]
+
+
+def dense_rank(group, valid):
+    """Segment id per slot for slots sorted by ``group``: equal neighbours share an id (0, 1, ...)."""
+    new = jnp.concatenate([jnp.ones((1,), bool), group[1:] != group[:-1]])
+    seg = jnp.cumsum(new.astype(jnp.int32)) - 1
+    return jnp.where(valid, seg, jnp.maximum(seg, 0))
+
+
+# --- keys and history -------------------------------------------------------------------------------
+
+def pair_keys(idx, n_bodies: int, spheres_per_body: int):
+    """Sort key ((b_i·N + b_j)·S + a)·S + b of sphere pairs ``idx`` (2, P); padding → sentinel."""
+    S = spheres_per_body
+    NS = n_bodies * S
+    valid = idx[0] < NS
+    i, j = jnp.minimum(idx[0], NS - 1).astype(jnp.uint32), jnp.minimum(idx[1], NS - 1).astype(jnp.uint32)
+    key = ((i // S) * jnp.uint32(n_bodies) + j // S) * jnp.uint32(S * S) + (i % S) * jnp.uint32(S) + j % S
+    return jnp.where(valid, key, _SENTINEL)
+
+
+def wall_keys(idx, n_spheres: int, spheres_per_body: int, n_walls: int):
+    """Sort key (body·W + wall)·S + sphere of (sphere, wall) slots ``idx`` (2, C)."""
+    S = spheres_per_body
+    valid = idx[0] < n_spheres
+    s = jnp.minimum(idx[0], n_spheres - 1).astype(jnp.uint32)
+    key = ((s // S) * jnp.uint32(n_walls) + idx[1].astype(jnp.uint32)) * jnp.uint32(S) + s % S
+    return jnp.where(valid, key, _SENTINEL)
+
+
+def remap_sorted(old_keys, old_values, new_keys):
+    """Values aligned with the sorted ``old_keys`` moved to the ``new_keys`` slots (zeros where a
+    key is new); a pytree of (P_old,) arrays in, (P_new,) out."""
+    pos = jnp.clip(jnp.searchsorted(old_keys, new_keys), 0, old_keys.shape[0] - 1)
+    match = (old_keys[pos] == new_keys) & (new_keys != _SENTINEL)
+    return jax.tree_util.tree_map(lambda a: jnp.where(match, a[pos], 0.0), old_values)
+
+
+def _generic_key(idx, n_spheres: int):
     valid = idx[0] < n_spheres
     key = idx[0].astype(jnp.uint32) * jnp.uint32(n_spheres) + idx[1].astype(jnp.uint32)
     return jnp.where(valid, key, _SENTINEL)
 
 
 def remap_history(old_idx, old_values, new_idx, n_spheres: int):
-    """Values ``old_values`` (a pytree of (..., P_old) arrays), aligned with the ``old_idx`` slots on the last axis,
-    moved to the ``new_idx`` slots (..., P_new). Pairs absent from the old list get zeros; the two
-    lists may have different capacities.
-    """
-    k_old = _pair_key(old_idx, n_spheres)
+    """History moved between two lists in any order (sort + binary search on the key i·NS + j).
+    ``old_values`` is a pytree of (P_old,) arrays aligned with the ``old_idx`` slots."""
+    k_old = _generic_key(old_idx, n_spheres)
     order = jnp.argsort(k_old)
-    k_sorted = k_old[order]
-    k_new = _pair_key(new_idx, n_spheres)
-    pos = jnp.clip(jnp.searchsorted(k_sorted, k_new), 0, k_sorted.shape[0] - 1)
-    match = (k_sorted[pos] == k_new) & (k_new != _SENTINEL)
-    return jax.tree_util.tree_map(lambda a: jnp.where(match, a[..., order][..., pos], 0.0), old_values)
+    vals = jax.tree_util.tree_map(lambda a: a[..., order], old_values)
+    return remap_sorted(k_old[order], vals, _generic_key(new_idx, n_spheres))
 
 
-def segments_from_keys(key):
-    """Segment id per slot such that slots with equal ``key`` share an id (sentinel keys too)."""
+# --- the build ----------------------------------------------------------------------------------------
+
+def body_pairs_all(n_bodies: int) -> tuple[np.ndarray, np.ndarray]:
+    """Every body pair i < j (lexicographic), the candidates of stage 1."""
+    i, j = np.triu_indices(n_bodies, k=1)
+    return i.astype(np.int32), j.astype(np.int32)
+
+
+class Build(NamedTuple):
+    body_pairs: Int[Array, "2 b"]
+    pair_idx: Int[Array, "2 p"]
+    pair_segment: Int[Array, "p"]
+    wall_idx: Int[Array, "2 c"]
+    wall_segment: Int[Array, "c"]
+    needed: Int[Array, "3"]
+
+
+def build_lists(position, xs, radii, bounding_radius: float, skin: float, walls, capacities):
+    """Stage 1 + 2 (module doc) and the sphere–wall candidates, for one run.
+
+    position (N, 3) body centres; xs: :class:`V3` of the (N·S,) sphere centres (sphere k in body
+    k // S); radii (S,) of the template; walls: tuple of ``Wall``; capacities (body pairs, sphere
+    pairs, wall slots), static. Returns a :class:`Build` whose ``needed`` may exceed a capacity
+    (then the lists are truncated and the caller flags an overflow).
+    """
+    cap_b, cap_s, cap_w = capacities
+    N = position.shape[0]
+    S = len(radii)
+    NS = N * S
+    r = np.asarray(radii, np.float64)
+    X = [position[:, c] for c in range(3)]
+    comps = [c.reshape(N, S) for c in (xs.x, xs.y, xs.z)]
+
+    # stage 1: body pairs within reach
+    if N > 1:
+        iu, ju = body_pairs_all(N)
+        d2 = sum((X[c][iu] - X[c][ju]) ** 2 for c in range(3))
+        near = d2 < (2.0 * bounding_radius + skin) ** 2
+        row, _, vb, n_b = first_true(near[:, None], cap_b)
+        bi = jnp.where(vb, jnp.asarray(iu)[row], N)
+        bj = jnp.where(vb, jnp.asarray(ju)[row], N)
+        # stage 2: sphere pairs of those body pairs
+        bic, bjc = jnp.minimum(bi, N - 1), jnp.minimum(bj, N - 1)
+        dd = sum((comps[c][bic][:, :, None] - comps[c][bjc][:, None, :]) ** 2 for c in range(3))
+        cut = jnp.asarray((r[:, None] + r[None, :] + skin) ** 2, dd.dtype)
+        ok = (dd < cut) & vb[:, None, None]
+        rr, b, v, n_s = first_true(ok.reshape(cap_b * S, S), cap_s)
+        p, a = rr // S, rr % S
+        pair_idx = jnp.stack([jnp.where(v, bi[p] * S + a, NS), jnp.where(v, bj[p] * S + b, NS)])
+        pair_seg = dense_rank(p, v)
+        body_pairs = jnp.stack([bi, bj])
+    else:
+        n_b = n_s = jnp.int32(0)
+        body_pairs = jnp.full((2, cap_b), N, jnp.int32)
+        pair_idx = jnp.full((2, cap_s), NS, jnp.int32)
+        pair_seg = jnp.zeros((cap_s,), jnp.int32)
+
+    # sphere–wall candidates, rows (body, wall), columns the body's spheres
+    W = len(walls)
+    if W:
+        gap = jnp.stack([sum((comps[k] - w.point[k]) * w.normal[k] for k in range(3) if w.normal[k])
+                         for w in walls], axis=1) - jnp.asarray(r, comps[0].dtype) - skin   # (N, W, S)
+        rw, s, vw, n_w = first_true((gap < 0).reshape(N * W, S), cap_w)
+        wall_idx = jnp.stack([jnp.where(vw, (rw // W) * S + s, NS), jnp.where(vw, rw % W, 0)])
+        wall_seg = dense_rank(rw, vw)
+    else:
+        n_w = jnp.int32(0)
+        wall_idx = jnp.full((2, cap_w), NS, jnp.int32).at[1].set(0)
+        wall_seg = jnp.zeros((cap_w,), jnp.int32)
+    needed = jnp.stack([jnp.asarray(n_b, jnp.int32), jnp.asarray(n_s, jnp.int32), jnp.asarray(n_w, jnp.int32)])
+    return Build(body_pairs, pair_idx.astype(jnp.int32), pair_seg, wall_idx.astype(jnp.int32), wall_seg, needed)
+
+
+def capacities_for(needed, n_bodies: int, n_spheres: int, multiplier: float, minimum=(0, 0, 0), floors: bool = True):
+    """Host side: list capacities for the slot counts ``needed`` (3,) with headroom — ×multiplier,
+    and at least 4 body pairs per body (a dense bed has ≈ 3), one sphere pair per sphere and half a
+    wall slot per sphere (a loose initial lattice needs almost none, the bed it settles into this
+    much) — and never below ``minimum``. ``floors=False``: exactly ``needed`` (tests)."""
+    nb, ns, nw = (int(v) for v in np.asarray(needed).reshape(-1, 3).max(axis=0))
+    if not floors:
+        return tuple(max(v, 1) for v in (nb, ns, nw))
+    cb = max(int(np.ceil(multiplier * nb)), min(4 * n_bodies, n_bodies * (n_bodies - 1) // 2), 1)
+    cs = max(int(np.ceil(multiplier * ns)), n_spheres, 1)
+    cw = max(int(np.ceil(multiplier * nw)), n_spheres // 2 + 32)
+    return tuple(max(a, b) for a, b in zip((cb, cs, cw), minimum))
+
+
+# --- fixed lists for the all-pairs mode ----------------------------------------------------------------
+
+def body_pair_segments(idx, n_spheres: int, spheres_per_body: int, n_bodies: int):
+    """Segment id per pair slot of a list in any order: slots of the same two bodies share an id."""
+    valid = idx[0] < n_spheres
+    bi = (idx[0] // spheres_per_body).astype(jnp.uint32)
+    bj = (idx[1] // spheres_per_body).astype(jnp.uint32)
+    return _segments_from_keys(jnp.where(valid, bi * jnp.uint32(n_bodies) + bj, _SENTINEL))
+
+
+def body_wall_segments(idx, n_spheres: int, spheres_per_body: int, n_walls: int):
+    """Segment id per sphere–wall slot of a list in any order: same body and wall share an id."""
+    valid = idx[0] < n_spheres
+    b = (idx[0] // spheres_per_body).astype(jnp.uint32)
+    return _segments_from_keys(jnp.where(valid, b * jnp.uint32(n_walls) + idx[1].astype(jnp.uint32), _SENTINEL))
+
+
+def _segments_from_keys(key):
     order = jnp.argsort(key)
     ks = key[order]
     new = jnp.concatenate([jnp.ones((1,), bool), ks[1:] != ks[:-1]])
@@ -53,33 +265,12 @@ def segments_from_keys(key):
     return jnp.zeros_like(seg_sorted).at[order].set(seg_sorted)
 
 
-def body_pair_segments(idx, n_spheres: int, spheres_per_body: int, n_bodies: int):
-    """Segment id per pair slot: slots of the same two bodies share an id (for contact counts)."""
-    valid = idx[0] < n_spheres
-    bi = (idx[0] // spheres_per_body).astype(jnp.uint32)
-    bj = (idx[1] // spheres_per_body).astype(jnp.uint32)
-    return segments_from_keys(jnp.where(valid, bi * jnp.uint32(n_bodies) + bj, _SENTINEL))
-
-
-def body_wall_segments(idx, n_spheres: int, spheres_per_body: int, n_walls: int):
-    """Segment id per sphere–wall slot: slots of the same body and wall share an id."""
-    valid = idx[0] < n_spheres
-    b = (idx[0] // spheres_per_body).astype(jnp.uint32)
-    return segments_from_keys(jnp.where(valid, b * jnp.uint32(n_walls) + idx[1].astype(jnp.uint32), _SENTINEL))
-
-
 def wall_candidates(gap, capacity: int):
-    """Compact list (2, capacity) of (sphere, wall) with ``gap`` (W, NS) below zero, padded with
-    (NS, 0), and whether it overflowed. ``gap`` is the sphere–wall distance minus radius minus skin."""
+    """Compact list (2, capacity) of (sphere, wall) with ``gap`` (W, NS) below zero, in sphere-major
+    order, padded with (NS, 0), and whether it overflowed."""
     W, NS = gap.shape
-    near = (gap < 0).T.reshape(-1)                         # sphere-major: key = sphere·NS + wall ordered
-    slot = jnp.cumsum(near.astype(jnp.int32)) - 1
-    count = slot[-1] + 1
-    target = jnp.where(near & (slot < capacity), slot, capacity)
-    flat = jnp.arange(NS * W, dtype=jnp.int32)
-    sphere = jnp.full((capacity + 1,), NS, jnp.int32).at[target].set(flat // W)[:capacity]
-    wall = jnp.zeros((capacity + 1,), jnp.int32).at[target].set(flat % W)[:capacity]
-    return jnp.stack([sphere, wall]), count > capacity
+    row, col, valid, count = first_true((gap < 0).T, capacity)
+    return jnp.stack([jnp.where(valid, row, NS), jnp.where(valid, col, 0)]), count > capacity
 
 
 def all_sphere_walls(n_spheres: int, n_walls: int) -> np.ndarray:
@@ -94,35 +285,3 @@ def all_pairs(n_bodies: int, spheres_per_body: int) -> np.ndarray:
     i, j = np.triu_indices(n, k=1)
     keep = (i // spheres_per_body) != (j // spheres_per_body)
     return np.stack([i[keep], j[keep]]).astype(np.int32)
-
-
-def make_neighbour_fn(box, contact_distance: float, skin: float, spheres_per_body: int,
-                      capacity_multiplier: float = 1.5):
-    """jax_md neighbour-list functions over sphere centres, same-body pairs masked.
-
-    ``box`` is the cell-list extent; positions are clipped into it (bodies outside the domain are
-    reported by the step's error flags, not by the list).
-    """
-    displacement, _ = space.free()
-    s = spheres_per_body
-
-    def mask_same_body(idx):
-        n = idx.shape[0]
-        body = jnp.arange(n) // s
-        other = jnp.minimum(idx, n - 1) // s
-        return jnp.where(body[:, None] == other, n, idx)
-
-    return partition.neighbor_list(
-        displacement, jnp.asarray(box), r_cutoff=contact_distance, dr_threshold=skin,
-        capacity_multiplier=capacity_multiplier, format=partition.OrderedSparse,
-        custom_mask_function=mask_same_body)
-
-
-def clip_into_box(x, box):
-    box = jnp.asarray(box)
-    return jnp.clip(x, 0.0, box * (1.0 - 1e-6))
-
-
-def did_rebuild(old, new) -> jax.Array:
-    """True when jax_md rebuilt the list (its reference positions moved)."""
-    return jnp.any(old.reference_position != new.reference_position)

@@ -1,0 +1,173 @@
+"""The one host loop, for DEM-only, coupled (IBM-DEM) and batched (sweep) runs.
+
+The physics lives in a *model* (``simulation.DemModel``, ``coupled_run.CoupledModel``): its jitted
+chunk advances the state until a target (a step count for the DEM, a gas time for the coupled
+step), a step budget, or a hard error — one ``lax.while_loop`` whose bounds are runtime values, so
+it compiles once and a run gives bit-identical states however it is cut into chunks (a resumed
+run equals a straight one). Between chunks, and only there, this loop does the host work: replay
+on neighbour-list overflow, error decoding, output frames and gas snapshots, checkpoints, the
+at-rest stop and the progress bar.
+
+A batch (``model.batched``: every state and params leaf has a leading member axis) runs the same
+loop: the chunk is the single chunk under ``vmap`` (every member with its own step or gas time
+step; ``while_loop`` under ``vmap`` runs until every member is at the target, so members reach
+each frame together), a list overflow in any member reallocates the shared capacity and replays
+the whole batch, and a member that hits a hard error (NaN, too deep an overlap, a gas CFL
+blow-up) is frozen (``active`` false: its chunk no longer steps) and reported with its step and
+cause while the others go on. A single run raises :class:`errors.SimulationError` instead.
+"""
+from __future__ import annotations
+
+import math
+import sys
+import time
+import warnings
+from dataclasses import dataclass, field
+
+import jax
+import numpy as np
+from tqdm.auto import tqdm
+
+from . import errors
+
+HARD = ~int(errors.SOFT)
+
+
+@dataclass
+class Members:
+    """Per-member bookkeeping of a batch (B members; a single run is B = 1)."""
+    active: np.ndarray                  # bool (B,): still stepping
+    status: list = field(default_factory=list)     # "running" | "done" | "at_rest" | "failed"
+    message: list = field(default_factory=list)    # why a member failed ("" otherwise)
+    failed_step: np.ndarray = None      # int (B,), -1 if not failed
+    failed_time: np.ndarray = None
+    left_warned: np.ndarray = None
+
+    @classmethod
+    def fresh(cls, n: int, active=None):
+        a = np.ones(n, bool) if active is None else np.asarray(active, bool).copy()
+        return cls(a, ["running" if x else "padding" for x in a], [""] * n, np.full(n, -1), np.full(n, np.nan),
+                   np.zeros(n, bool))
+
+
+def replay_on_overflow(dem_static, run_chunk, state, stats: dict, dem_of=lambda s: s,
+                       with_dem=lambda s, d: d, max_reallocations: int = 8):
+    """Host side: ``run_chunk(state)``; while the DEM part of the result (``dem_of``) flags a
+    neighbour-list overflow, give the *starting* state lists with room for what the overflowing
+    build needed (``needed`` of the result, × the capacity multiplier; histories carried over) and
+    replay the chunk. Returns the first result that did not overflow. ``dem_of`` / ``with_dem`` get
+    and set the DEM state inside a larger (coupled) state; a batch (leading member axis) is
+    replayed whole when any member overflowed, with the capacity its most demanding member needs."""
+    from .dem.model import reallocate
+    for _ in range(max_reallocations + 1):
+        new = run_chunk(state)
+        dem = dem_of(new)
+        if dem is not None and dem.pairs is not None and np.any(np.asarray(dem.error) & errors.Flag.NEIGHBOUR_OVERFLOW):
+            needed = np.asarray(dem.pairs.needed).reshape(-1, 3).max(axis=0)
+            state = with_dem(state, reallocate(dem_static, dem_of(state), needed=needed))
+            stats["reallocations"] += 1
+            continue
+        return new
+    raise errors.SimulationError("neighbour list kept overflowing after reallocation")
+
+
+def _members(x, batched: bool) -> np.ndarray:
+    a = np.asarray(x)
+    return a if batched else a[None]
+
+
+def run(model, params, state, t_end: float, *, writer=None, output_interval: float | None = None,
+        checkpoint_interval: float = 0.0, chunk_steps: int = 2000, stop_at_rest: bool = False,
+        rest_velocity: float = 0.01, rest_min_time: float = 0.0, progress: bool = True, label: str = "run",
+        fields_every: int = 0, members: Members | None = None, describe_member=None):
+    """Run from ``state`` to ``t_end`` (see the module doc); returns (state, summary, members).
+
+    ``writer``: an ``io.RunWriter`` (every frame is appended; frame 0 when the run starts at t = 0);
+    ``fields_every`` = n > 0: a gas snapshot every n-th frame (coupled models); ``describe_member``:
+    b -> text naming member b's parameters, for the failure reports of a batch.
+    """
+    batched = model.batched
+    sched = model.schedule(params, state, t_end, output_interval or t_end)
+    B = int(np.asarray(model.clock(state)).reshape(-1).shape[0])
+    members = members or Members.fresh(B)
+    stats = {"reallocations": 0}
+    k = sched.first_frame(state)
+    next_ckpt = ((math.floor(sched.time(k - 1) / checkpoint_interval + 1e-6) + 1) * checkpoint_interval
+                 if checkpoint_interval > 0 else None)
+    eps = 1e-9 * max(1.0, t_end)
+    bar = tqdm(total=round(t_end * 1e3, 6), initial=round(min(sched.time(k - 1), t_end) * 1e3, 6), desc=label,
+               unit="ms", file=sys.stderr, disable=not progress, dynamic_ncols=True,
+               bar_format="{l_bar}{bar}| {n:.2f}/{total:.2f} ms [{elapsed}<{remaining}{postfix}]")
+    last = model.frame_marker(state)
+    if writer is not None and sched.at_start(state):
+        diag = model.diagnostics(params, state, None)
+        model.write_frame(writer, state, diag)
+        if fields_every:
+            model.write_fields(writer, state)
+    t0 = time.perf_counter()
+    while members.active.any() and k <= sched.n_frames:
+        target = sched.target(k)
+        state = replay_on_overflow(
+            model.dem_static, lambda s: model.chunk(s, params, target, members.active, chunk_steps), state, stats,
+            model.dem_of, model.with_dem)
+        _check(model, state, members, batched, describe_member)
+        now = model.time(state)
+        live = members.active
+        shown = float(np.min(now[live])) if live.any() else float(np.max(now))
+        bar.update(max(0.0, min(bar.total, round(min(shown, t_end) * 1e3, 6)) - bar.n))
+        if not np.all(sched.reached(state, target)[live]):
+            continue              # the step budget ran out before the frame: another chunk
+        diag = model.diagnostics(params, state, last)
+        last = model.frame_marker(state)
+        if writer is not None:
+            model.write_frame(writer, state, diag)
+            if fields_every and (k % fields_every == 0 or k == sched.n_frames):
+                model.write_fields(writer, state)
+        bar.set_postfix(model.postfix(diag, members))
+        if stop_at_rest:
+            rest = (now >= rest_min_time) & (_members(diag["rms_velocity"], batched) < rest_velocity) & members.active
+            for b in np.nonzero(rest)[0]:
+                members.active[b], members.status[b] = False, "at_rest"
+        tk = sched.time(k)
+        if writer is not None and next_ckpt is not None and tk >= next_ckpt - eps:
+            model.write_checkpoint(writer, state, params)
+            while next_ckpt <= tk + eps:
+                next_ckpt += checkpoint_interval
+        k += 1
+    bar.close()
+    wall = time.perf_counter() - t0
+    for b in range(B):
+        if members.status[b] == "running":
+            members.status[b] = "done"
+    if writer is not None:
+        model.write_checkpoint(writer, state, params)
+    summary = model.summary(params, state, stats, wall, members)
+    return state, summary, members
+
+
+def _check(model, state, members: Members, batched: bool, describe_member) -> None:
+    """Decode the error bits after a chunk: freeze members with a hard error (raise for a single
+    run), warn once per member about bodies that left the domain."""
+    bits = _members(model.error_bits(state), batched)
+    step = _members(model.step(state), batched)
+    now = model.time(state)
+    for b in np.nonzero(members.active & ((bits & HARD) != 0))[0]:
+        text = model.describe_error(state, b, int(bits[b]))
+        if not batched:
+            raise errors.SimulationError(text)
+        who = describe_member(b) if describe_member else f"member {b}"
+        members.active[b] = False
+        members.status[b], members.message[b] = "failed", f"{who}: {text}"
+        members.failed_step[b], members.failed_time[b] = int(step[b]), float(now[b])
+        warnings.warn(f"sweep {who} failed and is frozen (the others go on): {text}")
+    for b in np.nonzero((bits & int(errors.Flag.LEFT_DOMAIN)) != 0)[0]:
+        if not members.left_warned[b]:
+            members.left_warned[b] = True
+            who = f" ({describe_member(b) if describe_member else f'member {b}'})" if batched else ""
+            warnings.warn(f"t = {float(now[b]):.4g} s{who}: bodies {model.outside(state, b)[:10].tolist()} left the "
+                          "domain; they are kept and reported in the summary")
+
+
+def member(tree, b: int):
+    """Member ``b`` of a batched pytree (host side)."""
+    return jax.tree_util.tree_map(lambda a: a[b], tree)
