@@ -12,11 +12,15 @@ import pathlib
 import subprocess
 import sys
 
+import numpy as np
+
 EPILOG = """examples:
   ibmdem run experiments/pour_h50.toml --out pour.h5          pour the H0 = 50 mm bed
   ibmdem run experiments/pour_h50.toml --set particles.count=60 --set time.end=0.5
   ibmdem run experiments/pour_h50.toml --out pour.h5 --resume  continue from pour.h5's checkpoint
   ibmdem run experiments/bed_h50_cpu.toml --out bed.h5        coupled IBM-DEM bed (needs pour_h50.h5)
+  ibmdem run experiments/sweep_pour_mu.toml --out sweep.h5    a sweep: 4 friction values x 2 seeds in one batch
+  ibmdem run experiments/pour_h50.toml --sweep contact.friction_pp=0.2:0.9:8 --seeds 4   the same from flags
   ibmdem plot pour.h5 --out figures                           packing views + height/energy history
   ibmdem plot run.h5 --t0 0.3                                 + for a bed: the seed's Figs. 9-13, 15-17 and a JSON
   ibmdem validate --list                                      the validation cases
@@ -33,10 +37,16 @@ def _cmd_run(args) -> int:
     if not args.scene:
         print("ibmdem run: a SCENE.toml is required (or --keys)", file=sys.stderr)
         return 2
-    from . import io, scenes, simulation
+    from . import io, scenes, simulation, sweep
     from .errors import SceneError, SimulationError
     try:
-        scene = scenes.load(args.scene, args.set)
+        raw, text = scenes.read(args.scene, args.set)
+        raw = sweep.from_flags(raw, args.sweep, args.seeds)
+        if raw.get("sweep"):
+            spec = sweep.parse(raw["sweep"], scenes.schema.validate(raw))
+            return _run_sweep(raw, spec, text, args)
+        scene = scenes.build(raw, base_dir=pathlib.Path(args.scene).parent, text=text,
+                             name=pathlib.Path(args.scene).stem)
     except SceneError as exc:
         print(f"scene error: {exc}", file=sys.stderr)
         return 2
@@ -75,6 +85,35 @@ def _cmd_run(args) -> int:
           f"bed height {summary['bed_height'] * 1e3:.2f} mm; rms speed {summary['rms_velocity']:.3g} m/s"
           f"{' (at rest)' if summary['at_rest'] else ''}; wrote {out}")
     return 0
+
+
+def _run_sweep(raw, spec, text, args) -> int:
+    """A scene with a sweep: every member in one batch (``sweep.run``); exit 0 when every member
+    finished, 4 when some failed (they are reported and frozen), 3 when all failed."""
+    from . import sweep
+    from .errors import SceneError
+    scene_path = pathlib.Path(args.scene)
+    cfg_out = (raw.get("output") or {}).get("file")
+    out = pathlib.Path(args.out or cfg_out or scene_path.with_suffix(".h5").name)
+    print(f"{scene_path.stem}: sweep of {spec.size} members ({' x '.join(map(str, spec.shape)) or '1'} points of "
+          f"{', '.join(spec.names) or 'the scene'}, {spec.options['seeds']} seed(s) each, mode {spec.options['mode']})",
+          file=sys.stderr)
+    try:
+        summary = sweep.run(raw, spec, out, base_dir=scene_path.parent, text=text, name=scene_path.stem,
+                            resume=args.resume, progress=not args.quiet)
+    except (SceneError, FileNotFoundError) as exc:
+        print(f"scene error: {exc}", file=sys.stderr)
+        return 2
+    failed = [b for b, st in enumerate(summary["status"]) if st == "failed"]
+    for msg in summary["failures"]:
+        print(f"failed: {msg}", file=sys.stderr)
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        H = np.asarray(summary["bed_height"]) * 1e3
+        print(f"done: {spec.size} members in {summary['wall_s']:.1f} s wall ({summary['devices']} device(s)); "
+              f"bed height {np.nanmin(H):.2f}-{np.nanmax(H):.2f} mm; {len(failed)} failed; wrote {out}")
+    return 0 if not failed else (3 if len(failed) == spec.size else 4)
 
 
 def _report(summary: dict, out, args, text: str) -> None:
@@ -194,6 +233,11 @@ def main(argv=None) -> int:
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.add_argument("--json", action="store_true", help="print the summary as JSON")
     r.add_argument("--keys", action="store_true", help="list all scene keys with defaults and ranges")
+    r.add_argument("--sweep", action="append", default=[], metavar="SECTION.KEY=START:STOP:N|V1,V2,...",
+                   help="sweep a parameter over a range or a list (repeatable: the full grid); the members run "
+                        "as one batch and --out gets a member axis (docs/sweeps.md)")
+    r.add_argument("--seeds", type=int, default=None, metavar="N",
+                   help="replicas per sweep point with perturbed initial states (seed 0: the scene as written)")
     r.set_defaults(fn=_cmd_run)
     v = sub.add_parser("validate", help="run validation cases against published/analytic references")
     v.add_argument("cases", nargs="*")

@@ -1,6 +1,5 @@
-"""The host loop of a coupled (IBM-DEM) scene: jitted chunks of the coupled step, and between chunks
-only — DEM neighbour-list reallocation (replay), gas and DEM error checks, output frames,
-checkpoints and the progress bar.
+"""Coupled (IBM-DEM) runs: the coupled model of the host loop (:mod:`runner`), checkpoints, and
+``ibmdem run`` for a scene with ``[fluid]``.
 
 A chunk is a jitted ``lax.while_loop`` of coupled steps that runs until the gas time reaches the
 next output time, ``max_steps`` steps are done, or any hard error bit (gas or DEM; the DEM's
@@ -8,7 +7,9 @@ neighbour overflow included) is set. A while loop rather than a fixed-length sca
 step is adaptive: the number of steps to the next frame is not known in advance, and a while loop
 compiles once for every chunk length. A chunk that overflowed the DEM neighbour list is replayed from
 its starting state with a larger list (``dem.model.reallocate``; contact histories carried over),
-so an overflow never corrupts a run (the same rule as ``simulation.advance``).
+so an overflow never corrupts a run (the same rule as DEM-only runs). Batched (sweep) states run
+the same chunk under ``vmap``: every member keeps its own adaptive gas step and the while loop
+runs until all members reach the frame time.
 
 Run file: the DEM layout of :mod:`io` plus ``/particles/{fluid_force, fluid_torque}`` (the loads
 held over the DEM sub-steps of the frame's last gas step, buoyancy included) and
@@ -23,21 +24,16 @@ from __future__ import annotations
 
 import functools
 import math
-import sys
-import time
-import warnings
 
 import h5py
 import jax
 import jax.numpy as jnp
 import numpy as np
-from tqdm.auto import tqdm
 
-from . import errors, io
+from . import errors, io, runner
 from .coupling import CoupledParams, CoupledState, CoupledStatic, make_coupled_step, make_dem_flush
-from .simulation import replay_on_overflow
 from .diagnostics import frame_diagnostics, pressure_drop, pressure_tap_weights
-from .fluid import FluidState, check_state
+from .fluid import FluidState
 from .fluid.timestep import stability_numbers
 from .ibm.volume_fraction import solid_fraction
 
@@ -47,56 +43,73 @@ _HARD = ~int(errors.SOFT)
 
 
 @functools.lru_cache(maxsize=8)
-def _chunk_fn(static: CoupledStatic):
+def _chunk_fn(static: CoupledStatic, batched: bool = False):
     step = make_coupled_step(static)
     flush = make_dem_flush(static)
 
-    @jax.jit
-    def chunk(state: CoupledState, params: CoupledParams, t_target, max_steps):
+    def one(state: CoupledState, params: CoupledParams, t_target, active, max_steps):
         def cond(c):
             s, k = c
             hard = ((s.fluid.error | s.bodies.error) & _HARD) != 0
-            return (s.fluid.t < t_target) & (k < max_steps) & ~hard
+            return active & (s.fluid.t < t_target) & (k < max_steps) & ~hard
 
         def body(c):
             s, k = c
             return step(s, params), k + 1
         # a multirate DEM is brought to the gas time: frames and checkpoints are synchronised
         return flush(jax.lax.while_loop(cond, body, (state, jnp.int32(0)))[0], params)
-    return chunk
+    return jax.jit(jax.vmap(one, in_axes=(0, 0, None, 0, None)) if batched else one)
 
 
-def advance(static: CoupledStatic, params: CoupledParams, state: CoupledState, t_target: float,
-            max_steps: int, stats: dict, max_reallocations: int = 8) -> CoupledState:
-    """One chunk towards ``t_target``; reallocate and replay on DEM neighbour overflow; raise
-    :class:`SimulationError` on a hard gas or DEM error."""
-    dtype = state.fluid.t.dtype
-    chunk = _chunk_fn(static)
-    new = replay_on_overflow(
-        static.dem, lambda s: chunk(s, params, jnp.asarray(t_target, dtype), jnp.int32(max_steps)), state,
-        stats, dem_of=lambda s: s.bodies, with_dem=lambda s, d: s._replace(bodies=d),
-        max_reallocations=max_reallocations)
-    check_state(new.fluid)
-    hard = int(new.bodies.error) & _HARD
-    if hard:
-        raise errors.SimulationError(
-            f"DEM stopped between gas steps {int(state.fluid.step)} and {int(new.fluid.step)} "
-            f"(t = {float(state.fluid.t):.6g}–{float(new.fluid.t):.6g} s): " + "; ".join(errors.describe(hard)))
-    return new
+@functools.lru_cache(maxsize=8)
+def _diag_fn(static: CoupledStatic, z_tap: float, batched: bool):
+    def one(params: CoupledParams, state: CoupledState):
+        d = frame_diagnostics(static.dem, params.dem, state.bodies)
+        f = state.fluid
+        started = f.step > 0
+        d["pressure_drop"] = pressure_drop(f.p, static.fluid.grid, z_tap)
+        d["gas_dt"] = jnp.where(started, f.dt_prev, jnp.nan)
+        d["gas_cfl"] = jnp.where(started, stability_numbers(f.u, f.dt_prev, static.fluid, params.fluid)[0], jnp.nan)
+        return d
+    return jax.jit(jax.vmap(one) if batched else one)
 
 
 def coupled_diagnostics(static: CoupledStatic, params: CoupledParams, state: CoupledState,
-                        z_tap: float, dem_dt: float | None = None) -> dict:
-    """Frame diagnostics; ``dem_dt``: the mean DEM step over the frame (multirate), else
-    gas_dt / substeps."""
-    d = {k: float(v) for k, v in frame_diagnostics(static.dem, params.dem, state.bodies).items()}
-    f = state.fluid
-    dt = float(f.dt_prev) if int(f.step) > 0 else float("nan")
-    d["pressure_drop"] = float(pressure_drop(f.p, static.fluid.grid, z_tap))
-    d["gas_dt"] = dt
-    d["dem_dt"] = dt / static.substeps if dem_dt is None else dem_dt
-    d["gas_cfl"] = float(stability_numbers(f.u, f.dt_prev, static.fluid, params.fluid)[0]) if int(f.step) else float("nan")
-    return d
+                        z_tap: float, dem_dt=None, batched: bool = False) -> dict:
+    """Frame diagnostics (floats; arrays over the members of a batch); ``dem_dt``: the mean DEM
+    step over the frame (multirate), else gas_dt / substeps."""
+    d = {k: np.asarray(v, np.float64) for k, v in _diag_fn(static, float(z_tap), batched)(params, state).items()}
+    d["dem_dt"] = d["gas_dt"] / static.substeps if dem_dt is None else np.asarray(dem_dt, np.float64)
+    return d if batched else {k: float(v) for k, v in d.items()}
+
+
+class _Times:
+    """Frame schedule in gas time: frame k at min(k · interval, t_end) (a hair below, so a float32
+    gas time lands on it)."""
+
+    def __init__(self, t_end: float, interval: float, dtype):
+        self.t_end, self.interval, self.dtype = t_end, interval, dtype
+        self.eps = 1e-9 * max(1.0, t_end)
+        self.n_frames = max(1, math.ceil(t_end / interval - 1e-6))
+
+    def time(self, k: int) -> float:
+        return min(max(k, 0) * self.interval, self.t_end)
+
+    def target(self, k: int):
+        # the loop stops at t >= tt in the state's precision: compare with that very value here
+        return np.asarray(self.time(k) - self.eps, dtype=self.dtype)
+
+    def first_frame(self, state) -> int:
+        t = float(np.min(np.asarray(state.fluid.t)))
+        if t >= self.t_end - self.eps:
+            return self.n_frames + 1
+        return math.floor(t / self.interval + 1e-6) + 1
+
+    def reached(self, state, target):
+        return np.atleast_1d(np.asarray(state.fluid.t)) >= target
+
+    def at_start(self, state) -> bool:
+        return bool(np.all(np.asarray(state.fluid.step) == 0))
 
 
 # --- checkpoints ----------------------------------------------------------------------------------
@@ -129,15 +142,101 @@ def read_checkpoint(path, static: CoupledStatic, template: CoupledState) -> Coup
 # --- the run ----------------------------------------------------------------------------------------
 
 @functools.lru_cache(maxsize=8)
-def _solid_fraction_fn(static: CoupledStatic):
-    return jax.jit(lambda b: solid_fraction(static.ibm, b.position, b.orientation))
+def _solid_fraction_fn(static: CoupledStatic, batched: bool = False):
+    f = lambda b: solid_fraction(static.ibm, b.position, b.orientation)
+    return jax.jit(jax.vmap(f) if batched else f)
 
 
-def write_fields(writer, static: CoupledStatic, state: CoupledState):
-    """A gas snapshot of ``state`` into the run file (``io.RunWriter.append_fields``)."""
-    f = state.fluid
-    writer.append_fields(int(state.bodies.step), float(f.t), static.fluid.grid, f.u, f.p,
-                         _solid_fraction_fn(static)(state.bodies))
+class CoupledModel:
+    """The coupled model of :func:`runner.run` (``batched``: leading member axis)."""
+
+    def __init__(self, static: CoupledStatic, z_tap: float = 0.2, batched: bool = False):
+        self.static, self.z_tap, self.batched = static, float(z_tap), batched
+        self.dem_static = static.dem
+
+    def chunk(self, state, params, target, active, max_steps):
+        act = np.asarray(active, bool) if self.batched else bool(np.asarray(active).reshape(-1)[0])
+        return _chunk_fn(self.static, self.batched)(state, params, jnp.asarray(target), act, jnp.int32(max_steps))
+
+    def schedule(self, params, state, t_end, interval):
+        return _Times(t_end, interval, np.asarray(state.fluid.t).dtype)
+
+    dem_of = staticmethod(lambda s: s.bodies)
+    with_dem = staticmethod(lambda s, d: s._replace(bodies=d))
+
+    def clock(self, state):
+        return state.fluid.t
+
+    def time(self, state):
+        return np.atleast_1d(np.asarray(state.fluid.t, np.float64))
+
+    def step(self, state):
+        return state.fluid.step
+
+    def error_bits(self, state):
+        return np.asarray(state.fluid.error) | np.asarray(state.bodies.error)
+
+    def frame_marker(self, state):
+        return self.time(state), np.atleast_1d(np.asarray(state.bodies.step))
+
+    def describe_error(self, state, b, bits):
+        s = runner.member(state, b) if self.batched else state
+        fbits, dbits = int(s.fluid.error) & _HARD, int(s.bodies.error) & _HARD
+        if fbits:
+            return f"gas solver stopped at step {int(s.fluid.error_step)}: " + "; ".join(errors.describe(fbits))
+        return (f"DEM stopped at gas step {int(s.fluid.step)} (t = {float(s.fluid.t):.6g} s): "
+                + "; ".join(errors.describe(dbits)))
+
+    def outside(self, state, b):
+        x = np.asarray(state.bodies.position)
+        x = x[b] if self.batched else x
+        return np.nonzero(np.any((x < 0) | (x > np.asarray(self.static.dem.domain)), axis=-1))[0]
+
+    def diagnostics(self, params, state, last):
+        dem_dt = None
+        if last is not None and self.static.dem_dt_cap > 0:
+            t, n = self.frame_marker(state)
+            steps = n - last[1]
+            dem_dt = np.where(steps > 0, (t - last[0]) / np.maximum(steps, 1), np.nan)
+            dem_dt = dem_dt if self.batched else float(dem_dt[0])
+        return coupled_diagnostics(self.static, params, state, self.z_tap, dem_dt, self.batched)
+
+    def write_frame(self, writer, state, diag):
+        writer.append(state.bodies, diag, {"fluid_force": state.fluid_force, "fluid_torque": state.fluid_torque})
+
+    def write_fields(self, writer, state):
+        f = state.fluid
+        sf = _solid_fraction_fn(self.static, self.batched)(state.bodies)
+        writer.append_fields(np.asarray(state.bodies.step), np.asarray(f.t, np.float64), self.static.fluid.grid,
+                             f.u, f.p, sf)
+
+    def write_checkpoint(self, writer, state, params):
+        write_checkpoint(writer.path, state, params)
+        writer.mark_checkpoint()
+
+    def postfix(self, diag, members):
+        m = lambda k: float(np.nanmean(np.atleast_1d(diag[k])))
+        post = {"dp": f"{m('pressure_drop'):.1f}Pa", "H": f"{m('bed_height') * 1e3:.1f}mm", "dt": f"{m('gas_dt'):.2e}s"}
+        if self.batched:
+            post["live"] = f"{int(members.active.sum())}/{len(members.active)}"
+        return post
+
+    def summary(self, params, state, stats, wall, members):
+        diag = coupled_diagnostics(self.static, params, state, self.z_tap, None, self.batched)
+        steps = np.asarray(state.fluid.step) - self._step0
+        common = {"substeps": self.static.substeps, "dem_multirate": self.static.dem_dt_cap > 0, "wall_s": wall,
+                  "neighbour_reallocations": stats["reallocations"],
+                  "pressure_tap_height": pressure_tap_weights(self.static.fluid.grid, self.z_tap)[3]}
+        if self.batched:
+            return {"members": len(members.status), "status": list(members.status), **common,
+                    "gas_steps": steps.tolist(), "dem_steps": (np.asarray(state.bodies.step) - self._dem0).tolist(),
+                    "sim_time_s": self.time(state).tolist(),
+                    "wall_per_gas_step_s": wall / max(int(np.max(steps)), 1),
+                    "bodies_outside_domain": [self.outside(state, b).tolist() for b in range(len(members.status))],
+                    "failures": [m for m in members.message if m], **{k: v.tolist() for k, v in diag.items()}}
+        return {"gas_steps": int(steps), "dem_steps": int(state.bodies.step) - int(self._dem0), **common,
+                "sim_time_s": float(state.fluid.t), "wall_per_gas_step_s": wall / max(int(steps), 1),
+                "bodies_outside_domain": self.outside(state, 0).tolist(), **diag}
 
 
 def run(static: CoupledStatic, params: CoupledParams, state: CoupledState, t_end: float, *, writer=None,
@@ -147,75 +246,11 @@ def run(static: CoupledStatic, params: CoupledParams, state: CoupledState, t_end
     """Run from ``state`` to gas time ``t_end``; returns the final state and a summary. With a
     ``writer``, every output frame is appended, and every ``fields_every``-th frame (counting from
     t = 0) also writes a gas snapshot."""
-    interval = output_interval or t_end
-    t = float(state.fluid.t)
-    step0 = int(state.fluid.step)
-    dem0 = int(state.bodies.step)
-    last_frame = (t, dem0)     # multirate: the frame's mean DEM step from these
-    # frame times are multiples of the interval (a hair below, so float32 time lands on them)
-    eps = 1e-9 * max(1.0, t_end)
-    next_frame = (math.floor(t / interval + 1e-6) + 1) * interval
-    next_ckpt = ((math.floor(t / checkpoint_interval + 1e-6) + 1) * checkpoint_interval
-                 if checkpoint_interval > 0 else None)
-    stats = {"reallocations": 0}
-    bar = tqdm(total=round(t_end * 1e3, 6), initial=round(min(t, t_end) * 1e3, 6), desc=label, unit="ms",
-               file=sys.stderr, disable=not progress, dynamic_ncols=True,
-               bar_format="{l_bar}{bar}| {n:.2f}/{total:.2f} ms [{elapsed}<{remaining}{postfix}]")
-    if writer is not None and step0 == 0:
-        writer.append(state.bodies, coupled_diagnostics(static, params, state, z_tap),
-                      {"fluid_force": state.fluid_force, "fluid_torque": state.fluid_torque})
-        if fields_every:
-            write_fields(writer, static, state)
-    warned_left = False
-    t0 = time.perf_counter()
-    while t < t_end - eps:   # t: host view of the gas time (snapped onto reached frame times)
-        target = min(next_frame, t_end)
-        # the loop stops at t >= tt in the state's precision: compare with that very value here
-        tt = float(np.asarray(target - eps, dtype=np.asarray(state.fluid.t).dtype))
-        state = advance(static, params, state, tt, chunk_steps, stats)
-        t_new = float(state.fluid.t)
-        # advance the bar to the reached time (never past its total: float32 time can overshoot t_end)
-        bar.update(max(0.0, min(bar.total, round(min(t_new, t_end) * 1e3, 6)) - bar.n))
-        t = t_new
-        if t >= tt:           # frame (or end) reached: snap the host's view onto the target
-            t = max(t, target)
-        if not warned_left and int(state.bodies.error) & errors.Flag.LEFT_DOMAIN:
-            warnings.warn(f"t = {t:.4g} s: a body left the domain; it is kept and reported in the summary")
-            warned_left = True
-        if t >= next_frame - eps or t >= t_end - eps:
-            n_dem = int(state.bodies.step) - last_frame[1]
-            mean_dem = (t_new - last_frame[0]) / n_dem if static.dem_dt_cap > 0 and n_dem > 0 else None
-            last_frame = (t_new, int(state.bodies.step))
-            diag = coupled_diagnostics(static, params, state, z_tap, mean_dem)
-            if writer is not None:
-                writer.append(state.bodies, diag, {"fluid_force": state.fluid_force,
-                                                   "fluid_torque": state.fluid_torque})
-                frame = round(min(t, t_end) / interval)
-                if fields_every and (frame % fields_every == 0 or t >= t_end - eps):
-                    write_fields(writer, static, state)
-            bar.set_postfix(dp=f"{diag['pressure_drop']:.1f}Pa", H=f"{diag['bed_height'] * 1e3:.1f}mm",
-                            dt=f"{diag['gas_dt']:.2e}s")
-            while next_frame <= t + eps:
-                next_frame += interval
-        if writer is not None and next_ckpt is not None and t >= next_ckpt - eps:
-            write_checkpoint(writer.path, state, params)
-            while next_ckpt <= t + eps:
-                next_ckpt += checkpoint_interval
-    bar.close()
-    wall = time.perf_counter() - t0
-    if writer is not None:
-        write_checkpoint(writer.path, state, params)
-    diag = coupled_diagnostics(static, params, state, z_tap)
-    x = np.asarray(state.bodies.position)
-    left = np.nonzero(np.any((x < 0) | (x > np.asarray(static.dem.domain)), axis=1))[0]
-    steps = int(state.fluid.step) - step0
-    summary = {"gas_steps": steps, "dem_steps": int(state.bodies.step) - dem0, "substeps": static.substeps,
-               "dem_multirate": static.dem_dt_cap > 0,
-               "sim_time_s": float(state.fluid.t), "wall_s": wall,
-               "wall_per_gas_step_s": wall / max(steps, 1),
-               "neighbour_reallocations": stats["reallocations"],
-               "pressure_tap_height": pressure_tap_weights(static.fluid.grid, z_tap)[3],
-               "bodies_outside_domain": left.tolist(), **diag}
+    model = CoupledModel(static, z_tap)
+    model._step0, model._dem0 = np.asarray(state.fluid.step), np.asarray(state.bodies.step)
+    state, summary, _ = runner.run(model, params, state, t_end, writer=writer, output_interval=output_interval,
+                                   checkpoint_interval=checkpoint_interval, chunk_steps=chunk_steps,
+                                   progress=progress, label=label, fields_every=fields_every)
     return state, summary
 
 

@@ -2,7 +2,9 @@
 
 Bed height: H = 2⟨z⟩, twice the mean height of the body centres of mass. For a bed of uniform
 solid fraction resting on z = 0 this is its surface height; unlike a "highest particle" rule it is
-smooth in the particle positions, so d H / d μ exists for calibration.
+smooth in the particle positions, so d H / d μ exists for calibration. Surface height: the mean
+centre height of the highest 20 % of the bodies (the top layer; it sees the heap's shape, which
+2⟨z⟩ averages away).
 
 Pressure drop (coupled scenes): Δp = ⟨p⟩(first cell layer, at the bottom of the plenum: z = −plenum + Δ/2)
 − ⟨p⟩(z_tap), the mean over
@@ -20,8 +22,20 @@ from .dem import rigid_body
 from .dem.model import DemParams, DemStatic, DemState, _mass_props
 
 
+SURFACE_FRACTION = 0.2
+
+
 def bed_height(position) -> jnp.ndarray:
     return 2.0 * jnp.mean(position[:, 2])
+
+
+def surface_height(position) -> jnp.ndarray:
+    """Height of the bed's surface layer: the mean centre height of the highest
+    ``SURFACE_FRACTION`` (20 %) of the bodies, at least one. Piecewise smooth in the positions (the
+    gradient of a sort is a permutation), unlike the single highest body."""
+    z = position[:, 2]
+    k = max(1, int(round(SURFACE_FRACTION * z.shape[0])))
+    return jnp.mean(jnp.sort(z)[-k:])
 
 
 def rms_velocity(velocity) -> jnp.ndarray:
@@ -32,7 +46,8 @@ def frame_diagnostics(static: DemStatic, params: DemParams, state: DemState) -> 
     m, inertia = _mass_props(static, params)
     tr, rot = rigid_body.kinetic_energy(m, jnp.broadcast_to(inertia, state.position.shape),
                                         state.orientation, state.velocity, state.angular_velocity)
-    return {"bed_height": bed_height(state.position), "kinetic_energy": jnp.sum(tr),
+    return {"bed_height": bed_height(state.position), "surface_height": surface_height(state.position),
+            "kinetic_energy": jnp.sum(tr),
             "rotational_energy": jnp.sum(rot), "rms_velocity": rms_velocity(state.velocity)}
 
 

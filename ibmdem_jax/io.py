@@ -5,7 +5,7 @@ Layout (SI units; a ``units`` attribute on every dataset)::
     /time                               (frames,)
     /particles/{position, velocity, angular_velocity, contact_force}   (frames, N, 3)
     /particles/orientation              (frames, N, 4)   unit quaternion (w, x, y, z), body → lab
-    /diagnostics/{bed_height, kinetic_energy, rotational_energy, rms_velocity}   (frames,)
+    /diagnostics/{bed_height, surface_height, kinetic_energy, rotational_energy, rms_velocity}   (frames,)
     /checkpoint/...                     the full state at the last checkpoint (contact history too)
     root attributes: scene (the scene text), version, git_commit, created, dt, dt_auto, ...
 
@@ -31,7 +31,8 @@ from .dem.vec3 import V3
 PARTICLE_FIELDS = {"position": ("position", "m"), "orientation": ("orientation", "1"),
                    "velocity": ("velocity", "m/s"), "angular_velocity": ("angular_velocity", "rad/s"),
                    "contact_force": ("contact_force", "N")}
-DIAGNOSTICS = {"bed_height": "m", "kinetic_energy": "J", "rotational_energy": "J", "rms_velocity": "m/s"}
+DIAGNOSTICS = {"bed_height": "m", "surface_height": "m", "kinetic_energy": "J", "rotational_energy": "J",
+               "rms_velocity": "m/s"}
 _STATE_ARRAYS = ("position", "orientation", "velocity", "angular_velocity", "force", "torque",
                  "contact_force", "pair_idx", "pair_shear", "pair_segment", "wall_idx", "wall_shear",
                  "wall_segment", "time", "step", "error")
@@ -113,6 +114,7 @@ class RunWriter:
             for name, unit in {**DIAGNOSTICS, **(extra_diagnostics or {})}.items():
                 frames(d, name, (), "f8", unit)
             d["bed_height"].attrs["definition"] = "2 x mean height of the body centres of mass"
+            d["surface_height"].attrs["definition"] = "mean centre height of the highest 20 % of the bodies"
 
     @property
     def _axis(self) -> int:

@@ -64,7 +64,11 @@ def plot_packing(ax, pos, quat, diameter, length, kind, axes=(0, 2), colour_by=N
 
 def plot_run(path, out_dir="figures", t0: float | None = None) -> list[str]:
     """Packing views and the history of a run; for a coupled (bed) run also the bed report
-    (:mod:`ibmdem_jax.bed_report`, averaging after ``t0``: default 0.3 s or a third of the run)."""
+    (:mod:`ibmdem_jax.bed_report`, averaging after ``t0``: default 0.3 s or a third of the run). A sweep
+    file (member axis) gets the sweep figures instead (:func:`sweep_report.plot`)."""
+    from . import sweep_report
+    if sweep_report.is_sweep(path):
+        return sweep_report.plot(path, out_dir, t0)
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt

@@ -36,7 +36,9 @@ class Scene:
     coupled: object = None     # bed.Coupled for a scene with [fluid], else None (DEM-only)
 
 
-def load(path, overrides=None) -> Scene:
+def read(path, overrides=None) -> tuple[dict, str]:
+    """A scene file's raw table (``--set`` overrides applied) and its text (overrides appended as
+    comments)."""
     path = pathlib.Path(path)
     if not path.is_file():
         raise SceneError(f"scene file not found: {path}")
@@ -46,10 +48,16 @@ def load(path, overrides=None) -> Scene:
     except tomllib.TOMLDecodeError as exc:
         raise SceneError(f"{path}: not valid TOML: {exc}") from None
     raw = schema.apply_overrides(raw, overrides)
-    scene = build(raw, base_dir=path.parent, text=text, name=path.stem)
     if overrides:
-        scene.text += "\n# --set overrides\n" + "\n".join(f"# {o}" for o in overrides) + "\n"
-    return scene
+        text += "\n# --set overrides\n" + "\n".join(f"# {o}" for o in overrides) + "\n"
+    return raw, text
+
+
+def load(path, overrides=None) -> Scene:
+    """The scene of a file (a ``[sweep]`` section, if any, is ignored: ``sweep.run`` runs it)."""
+    raw, text = read(path, overrides)
+    path = pathlib.Path(path)
+    return build(raw, base_dir=path.parent, text=text, name=path.stem)
 
 
 def random_quaternions(n: int, rng: np.random.Generator) -> np.ndarray:

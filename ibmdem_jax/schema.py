@@ -206,6 +206,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
     },
 }
 OPTIONAL_SECTIONS = ("fluid", "boundary")
+# sections validated by their own modules: [sweep] (ibmdem_jax.sweep: keys are parameter names)
+EXTRA_SECTIONS = ("sweep",)
 
 
 def validate(raw: dict) -> dict:
@@ -213,8 +215,8 @@ def validate(raw: dict) -> dict:
     if not isinstance(raw, dict):
         raise SceneError("scene: expected a TOML table")
     for sec in raw:
-        if sec not in SCHEMA:
-            raise SceneError(f"unknown section [{sec}]; allowed sections: {', '.join(SCHEMA)}")
+        if sec not in SCHEMA and sec not in EXTRA_SECTIONS:
+            raise SceneError(f"unknown section [{sec}]; allowed sections: {', '.join(list(SCHEMA) + list(EXTRA_SECTIONS))}")
     if "boundary" in raw and "fluid" not in raw:
         raise SceneError("[boundary] needs a [fluid] section (a scene without [fluid] is DEM-only)")
     out = {}
@@ -264,4 +266,11 @@ def describe() -> str:
         for k, spec in keys.items():
             d = "required" if spec.default is REQUIRED else f"default {spec.default!r}"
             lines.append(f"  {k:26s} {spec.range_text()}; {d}. {spec.doc}")
+    from .sweep import SECTION_KEYS, SWEEPABLE
+    lines.append("[sweep] (optional: run the scene as a batch of members, docs/sweeps.md)")
+    for k, spec in SECTION_KEYS.items():
+        d = "required" if spec.default is REQUIRED else f"default {spec.default!r}"
+        lines.append(f"  {k:26s} {spec.range_text()}; {d}. {spec.doc}")
+    for k, doc in SWEEPABLE.items():
+        lines.append(f"  {k:26s} [v1, v2, ...] or {{start, stop, num[, log]}}: {doc}")
     return "\n".join(lines)

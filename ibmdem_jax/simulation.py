@@ -2,8 +2,8 @@
 
 A chunk is one jitted ``lax.while_loop`` of DEM steps that stops at a target step count (an output
 frame), a step budget or the first hard error; its bounds are runtime values, so one compiled
-chunk serves every chunk length and a resumed run is bit-for-bit the straight one. Frames are
-every ``round(interval / dt)`` steps and at the last step ``ceil(t_end / dt)``. A chunk whose
+chunk serves every chunk length and a resumed run is bit-for-bit the straight one. Frame k is at
+the first step at or after k · interval, the last at ``ceil(t_end / dt)``. A chunk whose
 neighbour list overflowed is replayed from its starting state with a larger list (histories
 carried over), so overflow never corrupts a run.
 """
@@ -45,24 +45,33 @@ def _diag_fn(static: DemStatic, batched: bool):
 
 
 class _Steps:
-    """Frame schedule in steps: frame k at min(k · round(interval/dt), ceil(t_end/dt)) per member."""
+    """Frame schedule in steps: frame k at the first step at or after k · interval (per member:
+    ceil(k · interval / dt)), the last frame (k = ceil(t_end / interval)) at the end, ceil(t_end / dt)
+    — so a run ended early and resumed has its frames where a straight run has them."""
 
     def __init__(self, dt, t_end: float, interval: float):
         self.dt = np.atleast_1d(np.asarray(dt, np.float64))
-        self.per_frame = np.maximum(1, np.round(interval / self.dt)).astype(np.int64)
+        self.interval = interval
         self.total = np.ceil(np.round(t_end / self.dt, 6)).astype(np.int64)
-        self.n_frames = int(np.max(-(-self.total // self.per_frame)))
+        self.n_frames = max(1, int(np.ceil(t_end / interval - 1e-6)))
+
+    def _steps(self, k: int):
+        if k >= self.n_frames:
+            return self.total
+        return np.minimum(np.ceil(np.round(max(k, 0) * self.interval / self.dt, 6)), self.total).astype(np.int64)
 
     def target(self, k: int):
-        return np.minimum(k * self.per_frame, self.total).astype(np.int32)
+        return self._steps(k).astype(np.int32)
 
     def time(self, k: int) -> float:
-        return float(np.max(np.minimum(max(k, 0) * self.per_frame, self.total) * self.dt))
+        return float(np.max(self._steps(max(k, 0)) * self.dt))
 
     def first_frame(self, state) -> int:
-        s = np.atleast_1d(np.asarray(state.step))
-        k = np.where(s >= self.total, self.n_frames + 1, s // self.per_frame + 1)
-        return int(np.min(k))
+        s = np.min(np.atleast_1d(np.asarray(state.step)))
+        k = 1
+        while k <= self.n_frames and np.all(self._steps(k) <= s):
+            k += 1
+        return k
 
     def reached(self, state, target):
         return np.atleast_1d(np.asarray(state.step)) >= np.asarray(target)

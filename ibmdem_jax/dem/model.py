@@ -407,6 +407,30 @@ def init_state(static: DemStatic, params: DemParams, position, orientation=None,
     return refresh_loads(static, params, state)
 
 
+def init_batch(static: DemStatic, params: DemParams, position, orientation, velocity=None,
+               angular_velocity=None) -> DemState:
+    """A batch of initial states (every argument with a leading member axis B; params too): one
+    Verlet-list capacity for all members (what the most demanding one needs), loads evaluated."""
+    B = position.shape[0]
+    N, S = static.n_bodies, static.shape.n_spheres
+    f = lambda a, w: jnp.zeros((B, N, w), FLOAT()) if a is None else jnp.asarray(a, FLOAT()).reshape(B, N, w)
+    position, velocity, omega = f(position, 3), f(velocity, 3), f(angular_velocity, 3)
+    orientation = quat.normalize(f(orientation, 4))
+    if static.pair_mode == "all":
+        one = init_state(static, jax.tree_util.tree_map(lambda a: a[0], params), position[0], orientation[0])
+        tile = lambda a: jnp.broadcast_to(jnp.asarray(a), (B,) + jnp.shape(a))
+        state = jax.tree_util.tree_map(tile, one)._replace(position=position, orientation=orientation,
+                                                            velocity=velocity, angular_velocity=omega)
+    else:
+        b, pairs = _lists(static, position, orientation)
+        z3 = jnp.zeros((B, N, 3), FLOAT())
+        zv = lambda n: V3(*(jnp.zeros((B, n), FLOAT()),) * 3)
+        state = DemState(position, orientation, velocity, omega, z3, z3, z3, b.pair_idx, zv(b.pair_idx.shape[-1]),
+                         b.pair_segment, b.wall_idx, zv(b.wall_idx.shape[-1]), b.wall_segment, pairs,
+                         jnp.zeros((B,), FLOAT()), jnp.zeros((B,), jnp.int32), jnp.zeros((B,), jnp.int32))
+    return jax.jit(jax.vmap(lambda p, s: refresh_loads(static, p, s)))(params, state)
+
+
 def _all_wall_list(static: DemStatic):
     """Every (sphere, wall) combination (the all-pairs mode)."""
     NS, W = static.n_spheres, len(static.walls)

@@ -1,0 +1,487 @@
+"""Sweeps: one compiled simulation over many parameter values and seeds (``[sweep]`` in a scene,
+or ``ibmdem run SCENE --sweep key=start:stop:n --seeds N``).
+
+Every member of a sweep is the scene with some array-leaf parameters changed (``SWEEPABLE``) and,
+for ``seeds`` > 1, a perturbed initial state. The members share the static containers (grid,
+template, capacities, compiled code paths); their states and params get a leading member axis and
+run in the one host loop (:mod:`runner`) as one ``vmap``-ed chunk, sharded over all visible devices
+(``jax.sharding.NamedSharding`` on the member axis; a batch that does not divide the device count
+is padded with inactive copies, never written). The run file gets a leading member axis on every
+per-run dataset and a ``/members`` table (``io.RunWriter``; docs/sweeps.md).
+
+Section keys (``[sweep]``)::
+
+    contact.friction_pp = [0.2, 0.4, 0.6, 0.9]            # values: a list ...
+    contact.restitution = {start = 0.3, stop = 0.9, num = 4}   # ... or a range (log = true: geometric)
+    mode = "grid"        # grid: the full product | zip: lists of one length, element-wise |
+                         # lhs: a Latin hypercube of `points` points inside each range's [start, stop]
+    points = 16          # lhs only
+    seeds = 4            # replicas per point
+    seed_mode = "velocity"   # velocity: + uniform ±seed_velocity per component | position: + uniform
+                             # ±seed_position | fill: a new lattice fill (particles.seed + s)
+    seed_velocity = 0.05     # m/s
+    seed_position = 1e-4     # m
+    lhs_seed = 0
+
+Seed 0 of each point is the scene as written (so a sweep with seeds = 1 equals single runs of the
+scene at each point); seed s ≥ 1 perturbs it with ``numpy.random.default_rng([seed_base, s])``.
+
+Statics shared by all members: what fixes array shapes or compiled code (grid, template, body
+count, capacities, fluid torque on/off, the multirate DEM switch). For coupled sweeps the static
+time-step choices — DEM sub-steps per gas step, the gas step cap, the multirate DEM cap, the IBM
+relaxation reference step — are those of the scene built at the members' smallest DEM step, so
+every member's DEM step stays within its own limit; a member therefore equals a single run of the
+scene at its values only where those statics agree (always for DEM-only sweeps, whose DEM step is
+a per-member parameter).
+"""
+from __future__ import annotations
+
+import copy
+import dataclasses
+import itertools
+import pathlib
+import sys
+
+import h5py
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import io, runner, schema
+from .errors import SceneError
+
+SWEEPABLE = {
+    "contact.restitution": "coefficient of restitution e",
+    "contact.friction_pp": "particle–particle friction μ_pp",
+    "contact.friction_pw": "particle–wall friction μ_pw",
+    "contact.k_n": "normal stiffness (the automatic DEM step follows per member)",
+    "contact.k_t": "tangential stiffness",
+    "particles.density": "particle density (mass, the automatic DEM step follows per member)",
+    "fluid.viscosity": "gas dynamic viscosity (coupled scenes)",
+    "fluid.density": "gas density (coupled scenes)",
+    "boundary.inlet_velocity": "superficial inlet velocity u_s (coupled scenes)",
+}
+REFUSED_WHY = {
+    "fluid.cells_per_diameter": "it sets the grid's shape",
+    "domain.size": "it sets the grid's and the box's shape",
+    "particles.count": "it sets the number of bodies (array shapes)",
+    "particles.shape": "it selects the contact template and the IBM shape (static)",
+    "particles.template": "it sets the spheres per body (array shapes)",
+    "particles.diameter": "it sets the template and the grid spacing (static)",
+    "particles.length": "it sets the template (static)",
+    "fluid.fluid_torque": "it compiles the fluid torque in or out (a static choice)",
+    "fluid.cfl": "the gas step rule is static",
+    "fluid.fixed_dt": "the gas step rule is static",
+    "time.dt": "the DEM step follows each member's parameters (dt = 'auto') or is the scene's",
+}
+SECTION_KEYS = {
+    "mode": schema.Key("choice", "grid", choices=("grid", "zip", "lhs"),
+                       doc="grid: full product of the value lists; zip: element-wise; lhs: Latin hypercube"),
+    "points": schema.Key("int", None, 1, 100000, doc="number of Latin-hypercube points (mode = 'lhs')"),
+    "seeds": schema.Key("int", 1, 1, 100000, doc="replicas per point (seed 0 = the scene as written)"),
+    "seed_mode": schema.Key("choice", "velocity", choices=("velocity", "position", "fill"),
+                            doc="how replicas are perturbed"),
+    "seed_velocity": schema.Key("float", 0.05, 0.0, 100.0, lo_open=True, doc="m/s, uniform ± per component"),
+    "seed_position": schema.Key("float", 1e-4, 0.0, 0.01, lo_open=True, doc="m, uniform ± per component"),
+    "lhs_seed": schema.Key("int", 0, 0, 2 ** 31 - 1, doc="random seed of the Latin hypercube"),
+}
+RANGE_KEYS = ("start", "stop", "num", "log")
+
+
+@dataclasses.dataclass
+class SweepSpec:
+    """A validated ``[sweep]``: the members' parameter values and seeds."""
+    names: list            # swept parameters ("contact.friction_pp", ...)
+    values: np.ndarray     # (M, len(names)) float64
+    seeds: np.ndarray      # (M,) int: replica index (0 = unperturbed)
+    point: np.ndarray      # (M,) int: parameter point index
+    options: dict          # mode, seeds, seed_mode, seed_velocity, seed_position, lhs_seed, points
+    shape: tuple           # grid: values per parameter; else (points,)
+
+    @property
+    def size(self) -> int:
+        return len(self.seeds)
+
+    def describe(self, b: int) -> str:
+        vals = ", ".join(f"{n}={v:.6g}" for n, v in zip(self.names, self.values[b]))
+        return f"member {b} ({vals}{', ' if vals else ''}seed {int(self.seeds[b])})"
+
+
+def _flatten(table: dict, prefix="") -> dict:
+    out = {}
+    for k, v in table.items():
+        name = f"{prefix}{k}"
+        leaf = "." in name and name.split(".", 1)[0] in schema.SCHEMA     # section.key: a value table
+        if isinstance(v, dict) and not leaf and k not in SECTION_KEYS:
+            out.update(_flatten(v, name + "."))
+        else:
+            out[name] = v
+    return out
+
+
+def _param_key(name: str) -> schema.Key:
+    sec, key = name.split(".", 1)
+    return schema.SCHEMA[sec][key]
+
+
+def _values(name: str, v, lhs: bool):
+    """A parameter's values (list) or, for lhs, its (lo, hi) range; each checked against the key's
+    allowed range."""
+    spec = _param_key(name)
+    if isinstance(v, list):
+        if not v:
+            raise SceneError(f"sweep.{name}: an empty list of values")
+        if lhs:
+            raise SceneError(f"sweep.{name}: mode = 'lhs' needs a range {{start = ..., stop = ...}}, got a list")
+        return [schema.check_value(f"sweep.{name}", spec, x) for x in v]
+    if isinstance(v, dict):
+        bad = set(v) - set(RANGE_KEYS)
+        if bad:
+            raise SceneError(f"sweep.{name}: unknown range key(s) {sorted(bad)}; allowed: {', '.join(RANGE_KEYS)}")
+        for k in ("start", "stop"):
+            if k not in v:
+                raise SceneError(f"sweep.{name}: a range needs '{k}'")
+        lo, hi = (schema.check_value(f"sweep.{name}.{k}", spec, v[k]) for k in ("start", "stop"))
+        log = v.get("log", False)
+        if not isinstance(log, bool):
+            raise SceneError(f"sweep.{name}.log: expected true or false, got {log!r}")
+        if log and (lo <= 0 or hi <= 0):
+            raise SceneError(f"sweep.{name}: log = true needs start and stop > 0")
+        if lhs:
+            return (lo, hi, log)
+        num = v.get("num")
+        if isinstance(num, bool) or not isinstance(num, int) or num < 1:
+            raise SceneError(f"sweep.{name}.num: expected an int >= 1, got {num!r}")
+        vals = np.geomspace(lo, hi, num) if log else np.linspace(lo, hi, num)
+        return [float(x) for x in vals]
+    raise SceneError(f"sweep.{name}: expected a list of values or a range {{start, stop, num}}, got {v!r}")
+
+
+def parse(raw_sweep: dict | None, cfg: dict) -> SweepSpec | None:
+    """Validate a ``[sweep]`` table against the validated scene ``cfg``; None when there is none."""
+    if not raw_sweep:
+        return None
+    if not isinstance(raw_sweep, dict):
+        raise SceneError("[sweep] must be a table")
+    flat = _flatten(raw_sweep)
+    opts = {}
+    for k, spec in SECTION_KEYS.items():
+        opts[k] = schema.check_value(f"sweep.{k}", spec, flat.pop(k)) if k in flat else spec.default
+    coupled = cfg.get("fluid") is not None
+    for name in flat:
+        if name in SWEEPABLE:
+            if name.split(".")[0] in ("fluid", "boundary") and not coupled:
+                raise SceneError(f"sweep.{name}: the scene is DEM-only (no [fluid]); sweepable here: "
+                                 + ", ".join(n for n in SWEEPABLE if n.startswith(("contact", "particles"))))
+            continue
+        sec, _, key = name.partition(".")
+        if sec in schema.SCHEMA and key in schema.SCHEMA[sec]:
+            why = REFUSED_WHY.get(name, "it fixes array shapes or a compiled code path (static)")
+            raise SceneError(f"sweep.{name} cannot be swept: {why}; sweepable: {', '.join(SWEEPABLE)}")
+        raise SceneError(f"unknown key sweep.{name}; sweepable parameters: {', '.join(SWEEPABLE)}; "
+                         f"options: {', '.join(SECTION_KEYS)}")
+    names = list(flat)
+    mode = opts["mode"]
+    lists = [_values(n, flat[n], mode == "lhs") for n in names]
+    if mode == "grid":
+        pts = list(itertools.product(*lists)) if names else [()]
+        shape = tuple(len(v) for v in lists)
+    elif mode == "zip":
+        lens = {len(v) for v in lists}
+        if len(lens) > 1:
+            raise SceneError(f"sweep: mode = 'zip' needs value lists of one length, got {dict(zip(names, map(len, lists)))}")
+        pts = list(zip(*lists)) if names else [()]
+        shape = (len(pts),)
+    else:
+        if opts["points"] is None:
+            raise SceneError("sweep.points is required for mode = 'lhs' (number of Latin-hypercube points)")
+        if not names:
+            raise SceneError("sweep: mode = 'lhs' needs at least one parameter range")
+        from scipy.stats import qmc
+        u = qmc.LatinHypercube(d=len(names), seed=opts["lhs_seed"]).random(opts["points"])
+        cols = []
+        for j, (lo, hi, log) in enumerate(lists):
+            cols.append(np.exp(np.log(lo) + u[:, j] * (np.log(hi) - np.log(lo))) if log else lo + u[:, j] * (hi - lo))
+        pts = [tuple(float(c[i]) for c in cols) for i in range(opts["points"])]
+        shape = (len(pts),)
+    S = opts["seeds"]
+    values = np.asarray([p for p in pts for _ in range(S)], np.float64).reshape(len(pts) * S, len(names))
+    seeds = np.tile(np.arange(S), len(pts))
+    point = np.repeat(np.arange(len(pts)), S)
+    if opts["seed_mode"] == "fill" and cfg["particles"]["fill"] != "lattice" and S > 1:
+        raise SceneError("sweep.seed_mode = 'fill' needs particles.fill = 'lattice' (a file or list packing is one "
+                         "fixed packing: use seed_mode = 'velocity' or 'position')")
+    return SweepSpec(names, values, seeds, point, opts, shape)
+
+
+def from_flags(raw: dict, sweep_flags: list[str], seeds: int | None) -> dict:
+    """Merge ``--sweep key=start:stop:num`` / ``key=v1,v2,...`` and ``--seeds N`` into ``raw``'s [sweep]."""
+    sw = raw.setdefault("sweep", {}) if (sweep_flags or seeds) else raw.get("sweep")
+    for item in sweep_flags or []:
+        if "=" not in item:
+            raise SceneError(f"--sweep expects key=start:stop:num or key=v1,v2,..., got {item!r}")
+        name, text = (t.strip() for t in item.split("=", 1))
+        try:
+            if ":" in text:
+                a, b, n = text.split(":")
+                val = {"start": float(a), "stop": float(b), "num": int(n)}
+            else:
+                val = [float(x) for x in text.split(",") if x.strip()]
+        except ValueError:
+            raise SceneError(f"--sweep {name}: could not read {text!r} (start:stop:num or v1,v2,...)") from None
+        sec, _, key = name.partition(".")
+        sw.setdefault(sec, {})[key] = val if key else val
+    if seeds:
+        sw["seeds"] = seeds
+    return raw
+
+
+# --- building the batch --------------------------------------------------------------------------------
+
+def _member_raw(raw: dict, names, vals) -> dict:
+    r = copy.deepcopy({k: v for k, v in raw.items() if k != "sweep"})
+    for n, v in zip(names, vals):
+        sec, key = n.split(".", 1)
+        r.setdefault(sec, {})[key] = float(v)
+    return r
+
+
+def _stack(trees):
+    return jax.tree_util.tree_map(lambda *a: jnp.stack([jnp.asarray(x) for x in a]), *trees)
+
+
+def _perturb(spec: SweepSpec, b: int, base_seed: int, pos, vel, scene_static):
+    """Initial bodies of member b: seed 0 unchanged, else velocity or position noise."""
+    s = int(spec.seeds[b])
+    if s == 0 or spec.options["seed_mode"] == "fill":
+        return pos, vel
+    rng = np.random.default_rng([base_seed, s])
+    if spec.options["seed_mode"] == "velocity":
+        return pos, vel + rng.uniform(-1, 1, vel.shape) * spec.options["seed_velocity"]
+    return pos + rng.uniform(-1, 1, pos.shape) * spec.options["seed_position"], vel
+
+
+@dataclasses.dataclass
+class Batch:
+    """The batched containers of a sweep (``coupled`` is None for a DEM-only scene)."""
+    scene: object          # the base scene (scenes.Scene), built at the smallest member DEM step
+    spec: SweepSpec
+    static: object         # DemStatic or CoupledStatic
+    params: object         # batched, leading axis B (padded)
+    state: object
+    active: np.ndarray     # (B,) False for padding
+    dt: np.ndarray         # (M,) DEM step of each member
+
+
+def build(raw: dict, spec: SweepSpec, base_dir=".", text: str = "", name: str = "sweep") -> Batch:
+    """The batched containers: members from ``spec``, padded to a multiple of the device count."""
+    from . import scenes
+    from .dem.model import init_batch
+    fill = spec.options["seed_mode"] == "fill"
+    seed0 = int(schema.validate({k: v for k, v in raw.items() if k != "sweep"})["particles"]["seed"])
+    built = {}
+
+    def scene_of(b):
+        key = (int(spec.point[b]), int(spec.seeds[b]) if fill else 0)
+        if key not in built:
+            r = _member_raw(raw, spec.names, spec.values[b])
+            if fill:
+                r.setdefault("particles", {})["seed"] = seed0 + int(spec.seeds[b])
+            built[key] = scenes.build(r, base_dir=base_dir, text=text, name=name)
+        return built[key]
+    members = [scene_of(b) for b in range(spec.size)]
+    dts = np.asarray([m.dt_info["dt"] for m in members])
+    base_raw = _member_raw(raw, [], [])
+    coupled = members[0].coupled is not None
+    if coupled and dts.min() < members[0].dt_info["dt"] * (1 - 1e-9):
+        base_raw.setdefault("time", {})["dt"] = float(dts.min())      # the statics at the smallest DEM step
+    base = scenes.build(base_raw, base_dir=base_dir, text=text, name=name)
+    if coupled:
+        ratio = {bool(m.coupled.static.enclosed_fluid) for m in members}
+        if len(ratio) > 1:
+            raise SceneError("sweep: the members' particles.density / fluid.density cross ρ_p/ρ_f = 100, where the "
+                             "coupled model switches the enclosed-fluid inertia on or off (a static choice); "
+                             "split the sweep there")
+    ndev = jax.device_count()
+    M = spec.size
+    B = -(-M // ndev) * ndev
+    pos, ori, vel, ang = [], [], [], []
+    dstatic = base.static
+    for b in range(B):
+        st = (members[b] if b < M else members[0]).state
+        p, v = np.asarray(st.position, np.float64), np.asarray(st.velocity, np.float64)
+        if b < M:
+            p, v = _perturb(spec, b, seed0, p, v, dstatic)
+        pos.append(p), ori.append(np.asarray(st.orientation)), vel.append(v), ang.append(np.asarray(st.angular_velocity))
+    if spec.options["seed_mode"] == "position" and spec.options["seeds"] > 1:
+        for b in range(M):
+            try:
+                scenes.check_overlaps(dstatic, pos[b], ori[b], tol=scenes.FILE_OVERLAP * dstatic.shape.min_sphere_radius)
+            except SceneError as exc:
+                raise SceneError(f"sweep.seed_position = {spec.options['seed_position']:g} m: {spec.describe(b)}: "
+                                 f"{exc}; use a smaller value") from None
+    pad = lambda xs: [xs[min(b, M - 1)] if b < M else xs[0] for b in range(B)]
+    dem_params = _stack(pad([m.params for m in members]))
+    dem_state = init_batch(dstatic, dem_params, np.stack(pos), np.stack(ori), np.stack(vel), np.stack(ang))
+    active = np.arange(B) < M
+    if not coupled:
+        return Batch(base, spec, dstatic, dem_params, dem_state, active, dts)
+    from .coupling import CoupledParams, init_coupled_state
+    c = base.coupled
+    fparams = _stack(pad([c.params.fluid._replace(nu=m.coupled.params.fluid.nu, rho=m.coupled.params.fluid.rho,
+                                                  inlet_velocity=m.coupled.params.fluid.inlet_velocity)
+                          for m in members]))
+    params = CoupledParams(fparams, dem_params)
+    fstate = jax.tree_util.tree_map(lambda a: jnp.broadcast_to(jnp.asarray(a), (B,) + jnp.shape(a)), c.state.fluid)
+    state = jax.jit(jax.vmap(lambda p, f, d: init_coupled_state(c.static, p, f, d)))(params, fstate, dem_state)
+    return Batch(base, spec, c.static, params, state, active, dts)
+
+
+def shard(tree):
+    """Put a batched pytree's member axis across all devices (NamedSharding); no-op on one device."""
+    devs = jax.devices()
+    if len(devs) == 1:
+        return tree
+    mesh = jax.sharding.Mesh(np.asarray(devs), ("members",))
+    spec = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("members"))
+    return jax.tree_util.tree_map(lambda a: jax.device_put(a, spec), tree)
+
+
+# --- the run ----------------------------------------------------------------------------------------------
+
+class _Sliced:
+    """The run file sees the first M members only (the padding is never written)."""
+
+    def __init__(self, writer: io.RunWriter, m: int):
+        self.w, self.m = writer, m
+        self.path = writer.path
+
+    def _cut(self, tree):
+        return jax.tree_util.tree_map(lambda a: np.asarray(a)[:self.m], tree)
+
+    def append(self, state, diag, particles=None):
+        self.w.append(self._cut(state._replace(pairs=None)), self._cut(diag), self._cut(particles))
+
+    def append_fields(self, step, time, grid, velocity, pressure, solid_fraction):
+        self.w.append_fields(*self._cut((step, time)), grid, *self._cut((velocity, pressure, solid_fraction)))
+
+    def checkpoint(self, state, params):
+        self.w.checkpoint(state, params)
+
+    def mark_checkpoint(self, **attrs):
+        self.w.mark_checkpoint(**attrs)
+
+
+def write_members(path, spec: SweepSpec, members: runner.Members, dt):
+    """The ``/members`` table: one dataset per swept parameter, seed, point, status, message, dt."""
+    M = spec.size
+    with h5py.File(path, "a") as f:
+        g = f.require_group("members")
+        for k in list(g):
+            del g[k]
+        for j, n in enumerate(spec.names):
+            g.create_dataset(n, data=spec.values[:, j])
+        g.create_dataset("seed", data=spec.seeds)
+        g.create_dataset("point", data=spec.point)
+        g.create_dataset("dem_dt", data=np.asarray(dt[:M], np.float64))
+        g.create_dataset("status", data=np.asarray(members.status[:M], dtype="S16"))
+        g.create_dataset("message", data=np.asarray(members.message[:M], dtype=h5py.string_dtype()))
+        g.create_dataset("failed_step", data=members.failed_step[:M])
+        g.attrs["parameters"] = np.asarray(spec.names, dtype=h5py.string_dtype())
+        g.attrs["mode"] = spec.options["mode"]
+        g.attrs["seeds"] = spec.options["seeds"]
+        g.attrs["grid_shape"] = np.asarray(spec.shape)
+        g.attrs["seed_mode"] = spec.options["seed_mode"]
+        g.attrs["seed_velocity"] = spec.options["seed_velocity"]
+        g.attrs["seed_position"] = spec.options["seed_position"]
+
+
+def read_members(path, n: int) -> runner.Members:
+    with h5py.File(path, "r") as f:
+        g = f["members"]
+        m = runner.Members.fresh(n)
+        M = g["seed"].shape[0]
+        st = [s.decode() for s in g["status"][:]]
+        msg = [s.decode() if isinstance(s, bytes) else str(s) for s in g["message"][:]]
+        for b in range(M):
+            m.status[b], m.message[b] = st[b], msg[b]
+            m.active[b] = st[b] in ("running", "done")   # frozen (failed, at rest) members stay frozen
+            m.status[b] = "running" if m.active[b] else st[b]
+            m.failed_step[b] = g["failed_step"][b]
+        for b in range(M, n):
+            m.active[b], m.status[b] = False, "padding"
+    return m
+
+
+def run(raw: dict, spec: SweepSpec, out, *, base_dir=".", text="", name="sweep", resume=False,
+        progress=True) -> dict:
+    """``ibmdem run`` of a scene with a sweep: build the batch, run it, write ``out``; the summary."""
+    from .coupled_run import EXTRA_DIAGNOSTICS, EXTRA_PARTICLES, CoupledModel
+    from .simulation import DemModel
+    import time as _time
+    t_build = _time.perf_counter()
+    batch = build(raw, spec, base_dir=base_dir, text=text, name=name)
+    sc = batch.scene
+    cfg = sc.config
+    coupled = sc.coupled is not None
+    B, M = len(batch.active), spec.size
+    if coupled:
+        model = CoupledModel(batch.static, cfg["output"]["pressure_tap_height"], batched=True)
+    else:
+        model = DemModel(batch.static, batched=True)
+    state, params = batch.state, batch.params
+    members = runner.Members.fresh(B, batch.active)
+    out = pathlib.Path(out)
+    attrs = {f"dem_{k}": v for k, v in sc.dt_info.items()}
+    if coupled:
+        attrs.update({f"coupled_{k}": v for k, v in sc.coupled.info.items()})
+    if resume:
+        if not out.is_file():
+            raise FileNotFoundError(f"--resume: {out} does not exist")
+        state = _read_checkpoint(out, batch, coupled)
+        members = read_members(out, B)
+        writer = io.RunWriter(out, batch.static.dem.n_bodies if coupled else batch.static.n_bodies, resume=True)
+        print(f"resuming sweep {out} ({M} members) at t = {float(np.min(model.time(state)[:M])):.6g} s", file=sys.stderr)
+    else:
+        n_bodies = batch.static.dem.n_bodies if coupled else batch.static.n_bodies
+        writer = io.RunWriter(out, n_bodies, text, attrs=attrs, members=M,
+                              extra_particles=EXTRA_PARTICLES if coupled else None,
+                              extra_diagnostics=EXTRA_DIAGNOSTICS if coupled else None)
+        write_members(out, spec, members, batch.dt)
+    build_s = _time.perf_counter() - t_build
+    state, params = shard(state), shard(params)
+    model._step0 = np.asarray(model.step(state))
+    if coupled:
+        model._dem0 = np.asarray(state.bodies.step)
+    sliced = _Sliced(writer, M)
+
+    tim = cfg["time"]
+    write_checkpoint = model.write_checkpoint
+
+    def checkpoint(_sliced, s, p):      # the whole (padded) batch, and the member table with it
+        write_checkpoint(writer, s, p)
+        write_members(out, spec, members, batch.dt)
+    model.write_checkpoint = checkpoint
+    state, summary, members = runner.run(
+        model, params, state, tim["end"], writer=sliced, output_interval=cfg["output"]["interval"],
+        checkpoint_interval=cfg["output"]["checkpoint_interval"], chunk_steps=tim["chunk_steps"],
+        stop_at_rest=tim["stop_at_rest"], rest_velocity=tim["rest_velocity"], rest_min_time=tim["rest_min_time"],
+        progress=progress, label=f"{name} ×{M}", fields_every=cfg["output"]["fields_every"] if coupled else 0,
+        members=members, describe_member=spec.describe)
+    write_members(out, spec, members, batch.dt)
+    cut = lambda v: v[:M] if isinstance(v, list) and len(v) == B else v
+    summary = {k: cut(v) for k, v in summary.items()}
+    summary.update(members=M, padded_to=B, devices=jax.device_count(), build_s=build_s,
+                   parameters=spec.names, file=str(out))
+    writer.set_attrs(**{f"summary_{k}": v for k, v in summary.items()
+                        if isinstance(v, (int, float, str, bool)) and not isinstance(v, list)})
+    return summary
+
+
+def _read_checkpoint(path, batch: Batch, coupled: bool):
+    if coupled:
+        from .coupled_run import read_checkpoint
+        return read_checkpoint(path, batch.static, batch.state)
+    st, _ = io.read_checkpoint(path, batch.static)
+    return st
+

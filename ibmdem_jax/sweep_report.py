@@ -1,0 +1,228 @@
+"""Sweep run files: per-member observables, per-point means with their seed spread, sensitivity
+(slope against seed noise), and the figures of ``ibmdem plot SWEEP.h5``.
+
+Observables per member:
+
+* every run: the last frame's ``bed_height`` (2⟨z⟩) and ``surface_height`` (the top 20 % of the
+  centres), for a pour the settled heights;
+* coupled runs, over the window [t0, end]: ``bed_height_mean`` (time mean of 2⟨z⟩),
+  ``dp_std`` (standard deviation of the pressure drop), ``dominant_frequency`` (of the Δp
+  fluctuations, Welch; ``bed_report``) and ``mean_abs_omega`` (mean |ω| over particles, frames and
+  the three axes; seed Fig. 16).
+
+Sensitivity (``sensitivity``): the least-squares fit observable = a + Σ_j b_j p_j over all members
+(with the other swept parameters as covariates), b_j's standard error, the seed noise σ (the pooled
+standard deviation of the members around their point's mean) and two ratios: ``span_over_noise``
+= |b_j| × (the swept range of p_j) / σ — how many seed-σ the observable moves across the range —
+and ``t`` = b_j / stderr(b_j). An observable identifies p_j when span_over_noise is well above 1.
+"""
+from __future__ import annotations
+
+import json
+import pathlib
+
+import h5py
+import numpy as np
+
+from . import analysis, bed_report
+
+
+def finite(x):
+    """``x`` with every non-finite float replaced by None (strict JSON)."""
+    if isinstance(x, dict):
+        return {k: finite(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [finite(v) for v in x]
+    if isinstance(x, (float, np.floating)):
+        return float(x) if np.isfinite(x) else None
+    if isinstance(x, np.integer):
+        return int(x)
+    return x
+
+
+def is_sweep(path) -> bool:
+    with h5py.File(path, "r") as f:
+        return "members" in f and "members" in f.attrs
+
+
+def members_table(path) -> dict:
+    """The /members datasets (parameter values, seed, point, status) as arrays."""
+    with h5py.File(path, "r") as f:
+        g = f["members"]
+        names = [n.decode() if isinstance(n, bytes) else str(n) for n in g.attrs["parameters"]]
+        out = {"parameters": names, "values": np.stack([g[n][:] for n in names], 1) if names else np.zeros((g["seed"].shape[0], 0)),
+               "seed": g["seed"][:], "point": g["point"][:],
+               "status": [s.decode() for s in g["status"][:]], "grid_shape": tuple(g.attrs["grid_shape"]),
+               "mode": str(g.attrs["mode"])}
+    return out
+
+
+def member_observables(path, t0: float | None = None) -> dict:
+    """{name: (M,) array} of the observables of the module doc (NaN for members that failed)."""
+    with h5py.File(path, "r") as f:
+        t = f["time"][:]
+        dg = f["diagnostics"]
+        out = {"bed_height": dg["bed_height"][:, -1]}
+        if "surface_height" in dg:
+            out["surface_height"] = dg["surface_height"][:, -1]
+        coupled = "pressure_drop" in dg
+        if coupled:
+            attrs = dict(f.attrs)
+            n = f["particles/position"].shape[2]
+            weight, head = bed_report.weight_and_head(attrs, n)
+            T = t[0, -1]
+            t0 = (0.3 if T > 0.6 else T / 3.0) if t0 is None else t0
+            H, dp = dg["bed_height"][:], dg["pressure_drop"][:]
+            keys = ("bed_height_mean", "dp_std", "dominant_frequency", "mean_abs_omega", "dp_over_weight")
+            for k in keys:
+                out[k] = np.full(H.shape[0], np.nan)
+            for b in range(H.shape[0]):
+                sel = bed_report._window(t[b], t0)
+                nums, _ = bed_report._window_numbers(t[b], dp[b], H[b], weight, head, sel)
+                k = np.nonzero(sel)[0]
+                w = f["particles/angular_velocity"][b, k[0]:k[-1] + 1]
+                out["bed_height_mean"][b] = nums["bed_height_mean_m"]
+                out["dp_std"][b] = nums["dp_std_pa"]
+                out["dp_over_weight"][b] = nums["dp_over_weight"]
+                out["dominant_frequency"][b] = nums.get("dominant_frequency_hz", np.nan)
+                out["mean_abs_omega"][b] = float(np.mean(analysis.mean_abs_omega(w)))
+            out["window_s"] = np.asarray([t0, float(T)])
+    status = members_table(path)["status"]
+    bad = np.asarray([s == "failed" for s in status])
+    for k, v in out.items():
+        if k != "window_s":
+            v[bad] = np.nan
+    return out
+
+
+def point_means(table: dict, obs: np.ndarray) -> dict:
+    """Per sweep point: parameter values, mean, standard deviation over the seeds, count, stderr."""
+    pts = np.unique(table["point"])
+    rows = {"values": [], "mean": [], "std": [], "n": [], "stderr": []}
+    for p in pts:
+        sel = (table["point"] == p) & np.isfinite(obs)
+        v = obs[sel]
+        rows["values"].append(table["values"][table["point"] == p][0])
+        rows["mean"].append(float(np.mean(v)) if len(v) else np.nan)
+        rows["std"].append(float(np.std(v, ddof=1)) if len(v) > 1 else np.nan)
+        rows["n"].append(int(len(v)))
+        rows["stderr"].append(float(np.std(v, ddof=1) / np.sqrt(len(v))) if len(v) > 1 else np.nan)
+    return {k: np.asarray(v) for k, v in rows.items()}
+
+
+def sensitivity(table: dict, obs: np.ndarray) -> list[dict]:
+    """Per swept parameter: slope, its standard error, seed noise, span/noise and t (module doc)."""
+    X, ok = table["values"], np.isfinite(obs)
+    if X.shape[1] == 0 or ok.sum() < X.shape[1] + 2:
+        return []
+    A = np.concatenate([np.ones((ok.sum(), 1)), X[ok]], 1)
+    coef, *_ = np.linalg.lstsq(A, obs[ok], rcond=None)
+    resid = obs[ok] - A @ coef
+    dof = max(ok.sum() - A.shape[1], 1)
+    cov = np.linalg.pinv(A.T @ A) * float(resid @ resid) / dof
+    # seed noise: pooled within-point standard deviation
+    ss, n_dof = 0.0, 0
+    for p in np.unique(table["point"][ok]):
+        v = obs[ok][table["point"][ok] == p]
+        if len(v) > 1:
+            ss += float(np.sum((v - v.mean()) ** 2))
+            n_dof += len(v) - 1
+    noise = np.sqrt(ss / n_dof) if n_dof else np.nan
+    out = []
+    for j, name in enumerate(table["parameters"]):
+        b, se = float(coef[j + 1]), float(np.sqrt(max(cov[j + 1, j + 1], 0.0)))
+        span = float(np.ptp(X[:, j]))
+        out.append({"parameter": name, "slope": b, "slope_stderr": se, "seed_noise": float(noise),
+                    "span": span, "span_over_noise": abs(b) * span / noise if noise > 0 else np.inf,
+                    "t": b / se if se > 0 else np.inf, "seed_noise_dof": n_dof})
+    return out
+
+
+UNITS = {"bed_height": ("settled bed height 2⟨z⟩", "mm", 1e3), "surface_height": ("surface height (top 20 %)", "mm", 1e3),
+         "bed_height_mean": ("time-mean bed height", "mm", 1e3), "dp_std": ("Δp standard deviation", "Pa", 1.0),
+         "dominant_frequency": ("dominant Δp frequency", "Hz", 1.0), "mean_abs_omega": ("mean |ω|", "rad/s", 1.0),
+         "dp_over_weight": ("mean Δp / bed weight", "1", 1.0)}
+
+
+def report(path, t0: float | None = None) -> dict:
+    """Everything ``ibmdem plot`` shows, as numbers (also written as sweep_report.json)."""
+    table = members_table(path)
+    obs = member_observables(path, t0)
+    res = {"run": str(path), "parameters": table["parameters"], "members": len(table["seed"]),
+           "seeds": int(np.max(table["seed"]) + 1), "status": table["status"], "observables": {}}
+    if "window_s" in obs:
+        res["window_s"] = obs.pop("window_s").tolist()
+    for k, v in obs.items():
+        pm = point_means(table, v)
+        res["observables"][k] = {"unit": UNITS.get(k, (k, "", 1.0))[1], "scale": UNITS.get(k, (k, "", 1.0))[2],
+                                 "members": v.tolist(), "points": {a: b.tolist() for a, b in pm.items()},
+                                 "sensitivity": sensitivity(table, v)}
+    return res
+
+
+def plot(path, out_dir="figures", t0: float | None = None) -> list[str]:
+    """Each observable against the swept parameter(s) with seed-spread error bars (mean ± std over
+    the seeds of each point), a heat map for 2-D grids, and the report JSON."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    out = pathlib.Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    rep = report(path, t0)
+    table = members_table(path)
+    names, files = table["parameters"], []
+    keys = list(rep["observables"])
+    if not names:
+        names = ["member"]
+    n = len(keys)
+    fig, axes = plt.subplots(1, n, figsize=(4.2 * n, 3.6), squeeze=False)
+    x_name = names[0]
+    for ax, k in zip(axes[0], keys):
+        o = rep["observables"][k]
+        label, unit, scale = UNITS.get(k, (k, "", 1.0))
+        pts = o["points"]
+        vals = np.asarray(pts["values"])
+        xv = vals[:, 0] if vals.size else np.arange(len(pts["mean"]))
+        groups = [()] if vals.shape[1] <= 1 else sorted({tuple(r[1:]) for r in vals})
+        for g in groups:
+            sel = np.ones(len(xv), bool) if not g else np.all(np.isclose(vals[:, 1:], g), 1)
+            tag = "" if not g else ", ".join(f"{nm}={v:.3g}" for nm, v in zip(names[1:], g))
+            ax.errorbar(xv[sel], np.asarray(pts["mean"])[sel] * scale, yerr=np.nan_to_num(np.asarray(pts["std"])[sel]) * scale,
+                        marker="o", capsize=3, label=tag or None)
+        mem = np.asarray(o["members"]) * scale
+        mx = table["values"][:, 0] if table["values"].size else np.arange(len(mem))
+        ax.plot(mx, mem, ".", color="0.6", ms=3, zorder=0)
+        ax.set_xlabel(x_name)
+        ax.set_ylabel(f"{label} ({unit})")
+        ax.set_title(f"{label}: {rep['seeds']} seed(s) per point", fontsize=9)
+        if len(groups) > 1:
+            ax.legend(fontsize=7)
+    fig.tight_layout()
+    p = out / "sweep_observables.png"
+    fig.savefig(p, dpi=120)
+    plt.close(fig)
+    files.append(str(p))
+    gs = table["grid_shape"]
+    if table["mode"] == "grid" and len(names) == 2 and len(gs) == 2 and min(gs) > 1:
+        fig, axes = plt.subplots(1, n, figsize=(4.2 * n, 3.6), squeeze=False)
+        for ax, k in zip(axes[0], keys):
+            o = rep["observables"][k]
+            label, unit, scale = UNITS.get(k, (k, "", 1.0))
+            vals = np.asarray(o["points"]["values"])
+            a, b = np.unique(vals[:, 0]), np.unique(vals[:, 1])
+            Z = np.full((len(b), len(a)), np.nan)
+            for (va, vb), m in zip(vals, o["points"]["mean"]):
+                Z[np.searchsorted(b, vb), np.searchsorted(a, va)] = m * scale
+            im = ax.pcolormesh(a, b, Z, shading="nearest", cmap="viridis")
+            fig.colorbar(im, ax=ax, label=f"{label} ({unit})")
+            ax.set_xlabel(names[0])
+            ax.set_ylabel(names[1])
+        fig.tight_layout()
+        p = out / "sweep_heatmap.png"
+        fig.savefig(p, dpi=120)
+        plt.close(fig)
+        files.append(str(p))
+    p = out / "sweep_report.json"
+    p.write_text(json.dumps(finite(rep), indent=1))
+    files.append(str(p))
+    return files

@@ -1,0 +1,179 @@
+"""Sweeps: [sweep] validation, members against single runs, frozen failing members, resume, sharding,
+the member axis of the run file and its plot."""
+import copy
+import json
+import os
+import pathlib
+import subprocess
+import sys
+
+import h5py
+import numpy as np
+import pytest
+
+from ibmdem_jax import cli, io, scenes, simulation, sweep
+from ibmdem_jax.errors import SceneError
+
+SMALL = {"domain": {"size": [0.06, 0.02, 0.12]},
+         "particles": {"diameter": 0.01, "density": 900.0, "count": 12, "velocity_jitter": 0.3, "seed": 2},
+         "time": {"end": 0.06}, "output": {"interval": 0.02, "checkpoint_interval": 0.0}}
+MU = [0.2, 0.5, 0.9]
+
+
+def _raw(sweep_table=None, **over):
+    raw = copy.deepcopy(SMALL)
+    for path, val in over.items():
+        sec, key = path.split("__")
+        raw.setdefault(sec, {})[key] = val
+    if sweep_table is not None:
+        raw["sweep"] = sweep_table
+    return raw
+
+
+def _spec(raw):
+    return sweep.parse(raw["sweep"], scenes.schema.validate(raw))
+
+
+@pytest.mark.parametrize("table,msg", [
+    ({"contact": {"colour": [1, 2]}}, "unknown key sweep.contact.colour"),
+    ({"fluid": {"cells_per_diameter": [4, 5]}}, r"sweep.fluid.cells_per_diameter cannot be swept: it sets the grid's shape"),
+    ({"particles": {"count": [10, 20]}}, "sweep.particles.count cannot be swept"),
+    ({"contact": {"restitution": [0.5, 1.5]}}, r"sweep.contact.restitution: 1.5 is outside the allowed range float in \(0, 1\]"),
+    ({"contact": {"friction_pp": {"start": 0.1, "stop": 0.9}}}, r"sweep.contact.friction_pp.num: expected an int >= 1"),
+    ({"contact": {"friction_pp": {"start": 0.1, "stop": 0.9, "num": 3, "step": 2}}}, r"unknown range key\(s\) \['step'\]"),
+    ({"mode": "lhs", "contact": {"friction_pp": {"start": 0.1, "stop": 0.9}}}, "sweep.points is required"),
+    ({"mode": "zip", "contact": {"friction_pp": [0.1, 0.2], "restitution": [0.5]}}, "lists of one length"),
+    ({"boundary": {"inlet_velocity": [1.0, 2.0]}}, "the scene is DEM-only"),
+    ({"seeds": 0}, r"sweep.seeds: 0 is outside the allowed range int in \[1, 100000\]"),
+    ({"seed_mode": "colour"}, "sweep.seed_mode: 'colour' is not allowed"),
+    ({"contact": {"friction_pp": "0.2:0.9"}}, "sweep.contact.friction_pp: expected a list of values or a range"),
+])
+def test_bad_sweep_entries_name_the_key(table, msg):
+    with pytest.raises(SceneError, match=msg):
+        _spec(_raw(table))
+
+
+def test_member_tables_grid_zip_lhs_and_flags():
+    s = _spec(_raw({"contact": {"friction_pp": [0.2, 0.4], "restitution": {"start": 0.3, "stop": 0.9, "num": 3}},
+                    "seeds": 2}))
+    assert s.size == 12 and s.shape == (2, 3) and list(s.seeds[:4]) == [0, 1, 0, 1]
+    assert np.allclose(s.values[::2, 1], [0.3, 0.6, 0.9, 0.3, 0.6, 0.9])
+    s = _spec(_raw({"mode": "zip", "contact": {"friction_pp": [0.2, 0.4], "restitution": [0.5, 0.6]}}))
+    assert s.size == 2 and np.allclose(s.values, [[0.2, 0.5], [0.4, 0.6]])
+    s = _spec(_raw({"mode": "lhs", "points": 8, "contact": {"friction_pp": {"start": 0.1, "stop": 0.9}}}))
+    v = np.sort(s.values[:, 0])       # one point in each eighth of the range (Latin hypercube)
+    assert np.all((v >= 0.1 + 0.1 * np.arange(8)) & (v <= 0.2 + 0.1 * np.arange(8)))
+    raw = sweep.from_flags(_raw(), ["contact.friction_pp=0.2:0.9:8"], 4)
+    s = _spec(raw)
+    assert s.size == 32 and np.allclose(np.unique(s.values), np.linspace(0.2, 0.9, 8))
+
+
+@pytest.fixture(scope="module")
+def mu_sweep(tmp_path_factory):
+    """A 3-member sweep over μ_pp (seeds = 1: each member is the scene at its μ) through the CLI."""
+    d = tmp_path_factory.mktemp("sweep")
+    scene = d / "s.toml"
+    scene.write_text(
+        "[domain]\nsize = [0.06, 0.02, 0.12]\n[particles]\ndiameter = 0.01\ndensity = 900.0\ncount = 12\n"
+        "velocity_jitter = 0.3\nseed = 2\n[time]\nend = 0.06\n[output]\ninterval = 0.02\ncheckpoint_interval = 0.02\n"
+        f"[sweep]\ncontact.friction_pp = {MU}\n")
+    out = d / "sweep.h5"
+    assert cli.main(["run", str(scene), "--out", str(out), "--quiet"]) == 0
+    return scene, out
+
+
+def test_sweep_members_equal_single_runs(mu_sweep, tmp_path):
+    """Each member of a batch is the single run of the scene at its value, to float32 round-off: under
+    vmap XLA vectorizes the contact kernels differently (a batch of three identical members differs
+    from the single run by 9e-9 m after 200 steps, all three alike), and the pour's chaos amplifies
+    round-off about tenfold per 100 steps. Stated tolerances: 1e-7 m at 0.02 s (201 steps) and
+    1e-5 m at 0.04 s (402 steps), D = 10 mm."""
+    _, out = mu_sweep
+    with h5py.File(out) as f:
+        pos = f["particles/position"][:]
+        assert pos.shape[:2] == (3, 4) and f["diagnostics/bed_height"].shape == (3, 4)
+        assert f["time"].shape == (3, 4) and np.allclose(f["members/contact.friction_pp"][:], MU)
+        assert [s.decode() for s in f["members/status"][:]] == ["done"] * 3
+    for b, mu in enumerate(MU):
+        sc = scenes.build(_raw(contact__friction_pp=mu))
+        w = io.RunWriter(tmp_path / f"{b}.h5", sc.static.n_bodies)
+        simulation.run(sc.static, sc.params, sc.state, 0.06, writer=w, output_interval=0.02, progress=False)
+        with h5py.File(tmp_path / f"{b}.h5") as f:
+            single = f["particles/position"][:]
+        np.testing.assert_allclose(pos[b, 1], single[1], rtol=0, atol=1e-7)
+        np.testing.assert_allclose(pos[b, 2], single[2], rtol=0, atol=1e-5)
+    assert np.abs(pos[0, -1] - pos[2, -1]).max() > 1e-4       # the members did differ
+
+
+def test_sweep_plot_draws_height_against_the_parameter(mu_sweep, tmp_path):
+    from ibmdem_jax.plots import plot_run
+    files = plot_run(mu_sweep[1], tmp_path)
+    assert any(f.endswith("sweep_observables.png") for f in files)
+    rep = json.loads((tmp_path / "sweep_report.json").read_text())
+    assert rep["parameters"] == ["contact.friction_pp"] and len(rep["observables"]["bed_height"]["members"]) == 3
+    assert rep["observables"]["surface_height"]["points"]["n"] == [1, 1, 1]
+
+
+def test_resumed_sweep_equals_a_straight_one(mu_sweep, tmp_path):
+    scene, out = mu_sweep
+    half = tmp_path / "half.h5"
+    assert cli.main(["run", str(scene), "--out", str(half), "--quiet", "--set", "time.end=0.04"]) == 0
+    assert cli.main(["run", str(scene), "--out", str(half), "--quiet", "--resume"]) == 0
+    with h5py.File(out) as a, h5py.File(half) as b:
+        assert a["time"].shape == b["time"].shape
+        for name in ("particles/position", "particles/velocity", "diagnostics/bed_height", "step"):
+            assert np.array_equal(a[name][:], b[name][:]), name
+
+
+def test_a_failing_member_is_frozen_and_reported(tmp_path, capsys):
+    """k_n = 1 N/m cannot carry a body's weight (the springs would compress by 4× the sphere radius):
+    that member stops with a hard error (overlap too deep) when its bodies land and is frozen; the
+    others finish; exit code 4."""
+    scene = tmp_path / "s.toml"
+    scene.write_text("[domain]\nsize = [0.06, 0.02, 0.12]\n[particles]\ndiameter = 0.01\ndensity = 900.0\n"
+                     "count = 12\nvelocity_jitter = 0.3\nseed = 2\n[time]\nend = 0.06\n[output]\ninterval = 0.02\n"
+                     "[sweep]\ncontact.k_n = [810.0, 1.0, 700.0]\n")
+    out = tmp_path / "f.h5"
+    with pytest.warns(UserWarning, match=r"member 1 \(contact.k_n=1, seed 0\) failed"):
+        rc = cli.main(["run", str(scene), "--out", str(out), "--quiet", "--json"])
+    assert rc == 4
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert summary["status"] == ["done", "failed", "done"]
+    assert "contact.k_n=1," in summary["failures"][0] and "overlap deeper" in summary["failures"][0]
+    with h5py.File(out) as f:
+        assert [s.decode() for s in f["members/status"][:]] == ["done", "failed", "done"]
+        assert f["members/failed_step"][1] > 0 and f["members/failed_step"][0] == -1
+        t = f["time"][:]
+        assert t[0, -1] == pytest.approx(0.06, abs=1e-4) and t[1, -1] < 0.06
+
+
+SHARDED = """
+import os, sys
+os.environ["XLA_FLAGS"] = "--xla_force_host_platform_device_count=4"
+import jax
+assert jax.device_count() == 4
+from ibmdem_jax import cli
+sys.exit(cli.main(["run", sys.argv[1], "--out", sys.argv[2], "--quiet"]))
+"""
+
+
+def test_sharded_sweep_equals_unsharded(mu_sweep, tmp_path):
+    """Over 4 virtual CPU devices the 3 members are padded to 4 (the padding is never written) and
+    the member axis is sharded (one member per device). It equals the one-device run to float32
+    round-off — not bit for bit: XLA compiles each device's program for its own member count, and
+    vectorizes it differently — amplified by the pour's chaos (measured 1.4e-8 / 2.1e-7 / 7.4e-6 m
+    at 0.02 / 0.04 / 0.06 s). Stated tolerances: as members against single runs."""
+    scene, out = mu_sweep
+    sharded = tmp_path / "sharded.h5"
+    env = dict(os.environ, PYTHONPATH=str(pathlib.Path(__file__).resolve().parents[1]))
+    r = subprocess.run([sys.executable, "-c", SHARDED, str(scene), str(sharded)], capture_output=True, text=True,
+                       env=env, timeout=900)
+    assert r.returncode == 0, r.stderr[-2000:]
+    with h5py.File(out) as a, h5py.File(sharded) as b:
+        assert b["particles/position"].shape == a["particles/position"].shape     # 3 members, not 4
+        assert b.attrs["summary_devices"] == 4 and b.attrs["summary_padded_to"] == 4
+        pa, pb = a["particles/position"][:], b["particles/position"][:]
+        assert np.array_equal(pa[:, 0], pb[:, 0])
+        np.testing.assert_allclose(pa[:, 1], pb[:, 1], rtol=0, atol=1e-7)
+        np.testing.assert_allclose(pa[:, 2], pb[:, 2], rtol=0, atol=1e-5)
+        assert np.array_equal(a["step"][:], b["step"][:])
