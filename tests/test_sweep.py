@@ -177,3 +177,30 @@ def test_sharded_sweep_equals_unsharded(mu_sweep, tmp_path):
         np.testing.assert_allclose(pa[:, 1], pb[:, 1], rtol=0, atol=1e-7)
         np.testing.assert_allclose(pa[:, 2], pb[:, 2], rtol=0, atol=1e-5)
         assert np.array_equal(a["step"][:], b["step"][:])
+
+
+TINY_BED = ("[domain]\nsize = [0.05, 0.02, 0.08]\n[particles]\ndiameter = 0.01\ndensity = 900.0\ncount = 10\nseed = 1\n"
+            "[time]\nend = 0.0006\n[fluid]\ncells_per_diameter = 5\n[boundary]\ninlet_velocity = 2.8\n"
+            "[output]\ninterval = 0.0003\npressure_tap_height = 0.05\n")
+
+
+def test_coupled_sweep_members_equal_single_runs(tmp_path):
+    """A coupled (IBM-DEM) sweep over the gas viscosity: each member keeps its own adaptive gas step.
+    The statics (IBM relaxation reference step, gas step cap) are the scene's own, so the member at
+    the scene's viscosity equals its single run (7 gas steps: float32 round-off, 1e-6 relative);
+    the other member's viscosity changes its pressure drop."""
+    scene = tmp_path / "bed.toml"
+    scene.write_text(TINY_BED + "[sweep]\nfluid.viscosity = [1.81e-5, 3.6e-5]\n")
+    out = tmp_path / "bed_sweep.h5"
+    assert cli.main(["run", str(scene), "--out", str(out), "--quiet"]) == 0
+    with h5py.File(out) as f:
+        assert f["diagnostics/pressure_drop"].shape == (2, 3) and f["particles/fluid_force"].shape == (2, 3, 10, 3)
+        dp, force, step = f["diagnostics/pressure_drop"][:], f["particles/fluid_force"][:], f["step"][:]
+    single = tmp_path / "single.h5"
+    scene.write_text(TINY_BED)
+    assert cli.main(["run", str(scene), "--out", str(single), "--quiet"]) == 0
+    with h5py.File(single) as f:
+        np.testing.assert_allclose(dp[0], f["diagnostics/pressure_drop"][:], rtol=1e-6, atol=1e-6)
+        np.testing.assert_allclose(force[0, -1], f["particles/fluid_force"][-1], rtol=1e-5, atol=1e-9)
+        assert np.array_equal(step[0], f["step"][:])
+    assert abs(dp[1, -1] - dp[0, -1]) > 1e-3 * abs(dp[0, -1])      # the viscosity mattered
