@@ -11,11 +11,12 @@ import dataclasses
 import pathlib
 import tomllib
 
+import jax.numpy as jnp
 import numpy as np
 
 from . import schema
 from .dem import quaternion as quat
-from .dem.model import MIN_STEPS_STIFFEST, DemParams, DemStatic, collision_time, critical_time_step, init_state, make_params
+from .dem.model import FLOAT, MIN_STEPS_STIFFEST, DemParams, DemStatic, collision_time, critical_time_step, init_state, make_params
 from .dem.shapes import Shape, make_shape
 from .dem.walls import box_walls
 from .errors import SceneError
@@ -210,7 +211,7 @@ def build(raw: dict, base_dir=".", text: str = "", name: str = "scene") -> Scene
                              f"(stiffest collision t_c = {tc:.4g} s with {shape.n_parallel} sphere pairs in "
                              f"parallel at k_n = {con['k_n']:g} N/m); use dt <= {limit:.4g} or dt = 'auto' "
                              f"({dt_auto:.4g} s)")
-    params = params._replace(dt=np.float32(dt))
+    params = params._replace(dt=jnp.asarray(dt, FLOAT()))
     # a packing read from a run file is a resting bed: its contacts carry the small overlaps of the
     # soft springs (~0.1 mm under the bed's weight at k_n = 810 N/m); accept up to FILE_OVERLAP of
     # the smallest sphere radius there (its contact histories start from zero)

@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import functools
 import itertools
 import pathlib
 import sys
@@ -326,15 +327,21 @@ def build(raw: dict, spec: SweepSpec, base_dir=".", text: str = "", name: str = 
     active = np.arange(B) < M
     if not coupled:
         return Batch(base, spec, dstatic, dem_params, dem_state, active, dts)
-    from .coupling import CoupledParams, init_coupled_state
+    from .coupling import CoupledParams
     c = base.coupled
     fparams = _stack(pad([c.params.fluid._replace(nu=m.coupled.params.fluid.nu, rho=m.coupled.params.fluid.rho,
                                                   inlet_velocity=m.coupled.params.fluid.inlet_velocity)
                           for m in members]))
     params = CoupledParams(fparams, dem_params)
     fstate = jax.tree_util.tree_map(lambda a: jnp.broadcast_to(jnp.asarray(a), (B,) + jnp.shape(a)), c.state.fluid)
-    state = jax.jit(jax.vmap(lambda p, f, d: init_coupled_state(c.static, p, f, d)))(params, fstate, dem_state)
+    state = _init_coupled_batch(c.static)(params, fstate, dem_state)
     return Batch(base, spec, c.static, params, state, active, dts)
+
+
+@functools.lru_cache(maxsize=8)
+def _init_coupled_batch(static):
+    from .coupling import init_coupled_state
+    return jax.jit(jax.vmap(lambda p, f, d: init_coupled_state(static, p, f, d)))
 
 
 def shard(tree):

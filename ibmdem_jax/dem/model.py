@@ -145,8 +145,8 @@ def _sphere_frame(static: DemStatic, position, orientation):
     (N·S,) components; sphere k belongs to body k // S."""
     off = jnp.asarray(np.asarray(static.shape.offsets), FLOAT())
     R = quat.to_matrix(orientation)
-    arms = jnp.einsum("nkj,sj->kns", R, off).reshape(3, static.n_spheres)
-    arms = V3.of(arms)
+    # arm_k[n, s] = Σ_j R[n, k, j] off[s, j], written out (a batched tiny einsum is a slow kernel on CPU)
+    arms = V3(*(sum(R[:, k, j][:, None] * off[None, :, j] for j in range(3)).reshape(-1) for k in range(3)))
     n, S = static.n_bodies, static.shape.n_spheres
     centre = V3.of(position, axis=1).map(lambda c: jnp.broadcast_to(c[:, None], (n, S)).reshape(-1))
     return centre + arms, arms
@@ -226,8 +226,8 @@ def _loads(static: DemStatic, params: DemParams, position, orientation, velocity
         valid_w = sw < NS
         swc = jnp.minimum(sw, NS - 1)
         bw = swc // S
-        points = jnp.asarray(np.asarray([wl.point for wl in static.walls], np.float32))
-        normals = jnp.asarray(np.asarray([wl.normal for wl in static.walls], np.float32))
+        points = jnp.asarray(np.asarray([wl.point for wl in static.walls]), FLOAT())
+        normals = jnp.asarray(np.asarray([wl.normal for wl in static.walls]), FLOAT())
         P_w, N_w = V3.of(points[wi], axis=1), V3.of(normals[wi], axis=1)
         r_w = static.shape.radii[0] if uniform else radii[swc]
         x_s = xs.take(swc)
@@ -281,7 +281,7 @@ def _pairs_update(static: DemStatic, state: DemState, position, xs):
     if static.pair_mode == "all":
         return keep
     ref = state.pairs.reference
-    moved2 = (xs.x - ref[:, 0]) ** 2 + (xs.y - ref[:, 1]) ** 2 + (xs.z - ref[:, 2]) ** 2
+    moved2 = (xs.x - ref[0]) ** 2 + (xs.y - ref[1]) ** 2 + (xs.z - ref[2]) ** 2
     need = jnp.max(moved2) > (REBUILD_FRACTION * static.skin_length) ** 2
     N, S, W = static.n_bodies, static.shape.n_spheres, len(static.walls)
 
@@ -291,7 +291,7 @@ def _pairs_update(static: DemStatic, state: DemState, position, xs):
         wshear = remap_sorted(wall_keys(state.wall_idx, N * S, S, max(W, 1)), state.wall_shear,
                               wall_keys(b.wall_idx, N * S, S, max(W, 1)))
         over = jnp.any(b.needed > jnp.asarray(_capacities(state), jnp.int32))
-        pairs = PairList(xs.stack(axis=1), b.body_pairs, b.needed)
+        pairs = PairList(xs.stack(axis=0), b.body_pairs, b.needed)
         error = errors.raise_flag(state.error, over, errors.Flag.NEIGHBOUR_OVERFLOW)
         return pairs, b.pair_idx, shear, b.pair_segment, b.wall_idx, wshear, b.wall_segment, error
 
@@ -313,10 +313,10 @@ def make_dem_step(static: DemStatic):
             L = L + 0.5 * dt * state.torque
             x = state.position + dt * v
             R = quat.to_matrix(state.orientation)
-            L_body = jnp.einsum("nji,nj->ni", R, L)
+            L_body = quat.matT_vec(R, L)
             q, L_body = rigid_body.free_rotation(state.orientation, L_body, inertia_b, dt)
             R = quat.to_matrix(q)
-            omega = jnp.einsum("nij,nj->ni", R, L_body / inertia_b)
+            omega = quat.mat_vec(R, L_body / inertia_b)
         with jax.named_scope("dem_neighbours"):
             frame = _sphere_frame(static, x, q)
             xs = frame[0]
@@ -325,7 +325,7 @@ def make_dem_step(static: DemStatic):
             # dashpots see the end-of-step velocity predicted with the previous loads; the
             # springs are incremented with the mid-step velocity (both second order)
             v_pred = v + 0.5 * dt * state.force / m
-            L_pred = jnp.einsum("nij,nj->ni", R, L_body) + 0.5 * dt * state.torque
+            L_pred = quat.mat_vec(R, L_body) + 0.5 * dt * state.torque
             omega_pred = rigid_body.omega_from_momentum(q, L_pred, inertia_b)
             fc, tc, shear, wshear, error = _loads(static, params, x, q, v_pred, omega_pred, idx, shear, seg,
                                                   widx, wshear, wseg, error, v, omega, frame)
@@ -337,7 +337,7 @@ def make_dem_step(static: DemStatic):
             torque = torque + ext_torque
         with jax.named_scope("dem_kick"):
             v = v + 0.5 * dt * force / m
-            L = jnp.einsum("nij,nj->ni", R, L_body) + 0.5 * dt * torque
+            L = quat.mat_vec(R, L_body) + 0.5 * dt * torque
             omega = rigid_body.omega_from_momentum(q, L, inertia_b)
         finite = jnp.all(jnp.isfinite(x)) & jnp.all(jnp.isfinite(v)) & jnp.all(jnp.isfinite(omega))
         error = errors.raise_flag(error, ~finite, errors.Flag.NON_FINITE)
@@ -360,7 +360,7 @@ def _zeros_v3(n: int) -> V3:
 def _build_fn(static: DemStatic, capacities: tuple, batched: bool):
     def one(position, orientation):
         xs = _sphere_frame(static, position, orientation)[0]
-        return _build(static, position, xs, capacities), xs.stack(axis=1)
+        return _build(static, position, xs, capacities), xs.stack(axis=0)
     return jax.jit(jax.vmap(one) if batched else one)
 
 
@@ -428,7 +428,12 @@ def init_batch(static: DemStatic, params: DemParams, position, orientation, velo
         state = DemState(position, orientation, velocity, omega, z3, z3, z3, b.pair_idx, zv(b.pair_idx.shape[-1]),
                          b.pair_segment, b.wall_idx, zv(b.wall_idx.shape[-1]), b.wall_segment, pairs,
                          jnp.zeros((B,), FLOAT()), jnp.zeros((B,), jnp.int32), jnp.zeros((B,), jnp.int32))
-    return jax.jit(jax.vmap(lambda p, s: refresh_loads(static, p, s)))(params, state)
+    return _refresh_batch(static)(params, state)
+
+
+@functools.lru_cache(maxsize=16)
+def _refresh_batch(static: DemStatic):
+    return jax.jit(jax.vmap(lambda p, s: refresh_loads(static, p, s)))
 
 
 def _all_wall_list(static: DemStatic):

@@ -11,8 +11,8 @@ Two static modes:
   2. **sphere pairs**: for each of those body pairs, the S × S sphere pairs closer than
      r_a + r_b + skin, compacted into the list.
 
-  Both stages are dense, fixed-shape array passes; compaction is a cumulative count plus a binary
-  search per output slot (:func:`first_true`), with no scatter. The list is rebuilt, inside jit,
+  Both stages are dense, fixed-shape array passes; compaction is a prefix sum of per-row counts
+  plus a binary search and a bit select per output slot (:func:`first_true`), with no scatter. The list is rebuilt, inside jit,
   when a sphere has moved more than ``REBUILD_FRACTION`` × skin since the last build (0.45: every
   pair within 0.1 skin of touching is then guaranteed to be listed, which covers the dashpot's
   contact-start window of :func:`contact.spring_dashpot`); the build also records how many slots
@@ -55,7 +55,7 @@ REBUILD_FRACTION = 0.45
 
 class PairList(NamedTuple):
     """Verlet-list bookkeeping carried in the DEM state (``neighbour_list`` mode)."""
-    reference: Float[Array, "ns 3"]      # sphere centres at the last build
+    reference: Float[Array, "3 ns"]      # sphere centres at the last build (components first)
     body_pairs: Int[Array, "2 b"]        # body pairs within reach at the last build (padding = n_bodies)
     needed: Int[Array, "3"]              # slots the last build needed: body pairs, sphere pairs, wall slots
 
@@ -78,26 +78,61 @@ def _batch_any_rule(axis_size, in_batched, flag):
 
 # --- compaction --------------------------------------------------------------------------------------
 
+def prefix_sum(x, block: int = 64):
+    """Inclusive cumulative sum of non-negative integer counts along the last axis, as two
+    triangular float32 matmuls over blocks of ``block`` (exact while the total stays below 2**24).
+    XLA's CPU cumsum is a reduce-window, about 3x slower here (measured on (16, 9240) counts:
+    1.09 ms against 0.36 ms)."""
+    n = x.shape[-1]
+    nb = -(-n // block)
+    xf = jnp.pad(x.astype(jnp.float32), [(0, 0)] * (x.ndim - 1) + [(0, nb * block - n)])
+    within = xf.reshape(x.shape[:-1] + (nb, block)) @ jnp.triu(jnp.ones((block, block), jnp.float32))
+    if nb > 1:
+        within = within + (within[..., -1] @ jnp.triu(jnp.ones((nb, nb), jnp.float32), 1))[..., None]
+    return jnp.round(within.reshape(x.shape[:-1] + (nb * block,))[..., :n]).astype(jnp.int32)
+
+
+def _select_bit(mask, m):
+    """Position of the (m+1)-th set bit of each uint32 ``mask`` (binary search on popcounts)."""
+    lo = jnp.zeros_like(m)
+    width = 32
+    while width > 1:                      # invariant: the bit lies in [lo, lo + width)
+        width //= 2
+        below = jax.lax.population_count(mask & ((jnp.uint32(1) << (lo + width).astype(jnp.uint32)) - jnp.uint32(1)))
+        lo = jnp.where(below.astype(jnp.int32) <= m, lo + width, lo)
+    return lo
+
+
 def first_true(flags, capacity: int):
     """Row-major positions of the first ``capacity`` True entries of ``flags`` (R, C).
 
     Returns (row, col, valid, count): for slot k < capacity the (row, col) of the k-th True entry
     (clipped into range where ``valid`` is False, i.e. k >= count), and the total count (which may
-    exceed ``capacity``: overflow). Per-row counts, their cumulative sum, a binary search per slot
-    and a cumulative count over the slot's row: no scatter, O(R + capacity · (log R + C)).
+    exceed ``capacity``: overflow). Rows of up to 32 columns are packed into bit masks: per-row
+    counts are popcounts, their prefix sum a matmul (:func:`prefix_sum`), each slot's row a binary
+    search and its column a bit select — no scatter, O(R·C + capacity · log R).
     """
     R, C = flags.shape
-    cnt = jnp.sum(flags, axis=1, dtype=jnp.int32)
-    end = jnp.cumsum(cnt)
     k = jnp.arange(capacity, dtype=jnp.int32)
+    if C == 1:
+        cnt = flags[:, 0].astype(jnp.int32)
+    elif C <= 32:
+        mask = jnp.sum(jnp.where(flags, jnp.left_shift(jnp.uint32(1), jnp.arange(C, dtype=jnp.uint32)), jnp.uint32(0)),
+                       axis=1, dtype=jnp.uint32)
+        cnt = jax.lax.population_count(mask).astype(jnp.int32)
+    else:
+        cnt = jnp.sum(flags, axis=1, dtype=jnp.int32)
+    end = prefix_sum(cnt)
     row = jnp.searchsorted(end, k, side="right").astype(jnp.int32)
     valid = row < R
     row = jnp.minimum(row, R - 1)
     m = k - (end[row] - cnt[row])
     if C == 1:
         col = jnp.zeros_like(row)
+    elif C <= 32:
+        col = _select_bit(mask[row], m)
     else:
-        rank = jnp.cumsum(flags[row].astype(jnp.int32), axis=1)
+        rank = prefix_sum(flags[row].astype(jnp.int32))
         col = jnp.argmax(rank > m[:, None], axis=1).astype(jnp.int32)
     return row, col, valid, end[-1]
 
@@ -105,7 +140,7 @@ def first_true(flags, capacity: int):
 def dense_rank(group, valid):
     """Segment id per slot for slots sorted by ``group``: equal neighbours share an id (0, 1, ...)."""
     new = jnp.concatenate([jnp.ones((1,), bool), group[1:] != group[:-1]])
-    seg = jnp.cumsum(new.astype(jnp.int32)) - 1
+    seg = prefix_sum(new.astype(jnp.int32)) - 1
     return jnp.where(valid, seg, jnp.maximum(seg, 0))
 
 

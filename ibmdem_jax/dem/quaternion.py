@@ -32,9 +32,22 @@ def to_matrix(q: Float[Array, "... 4"]) -> Float[Array, "... 3 3"]:
     ], axis=-2)
 
 
+def mat_vec(R: Float[Array, "... 3 3"], v: Float[Array, "... 3"]) -> Float[Array, "... 3"]:
+    """``R v`` written out (XLA CPU runs a batched 3×3 einsum as a slow tiny-matmul kernel; these
+    nine products fuse with their neighbours)."""
+    return jnp.stack([R[..., i, 0] * v[..., 0] + R[..., i, 1] * v[..., 1] + R[..., i, 2] * v[..., 2]
+                      for i in range(3)], -1)
+
+
+def matT_vec(R: Float[Array, "... 3 3"], v: Float[Array, "... 3"]) -> Float[Array, "... 3"]:
+    """``Rᵀ v`` written out."""
+    return jnp.stack([R[..., 0, i] * v[..., 0] + R[..., 1, i] * v[..., 1] + R[..., 2, i] * v[..., 2]
+                      for i in range(3)], -1)
+
+
 def rotate(q: Float[Array, "... 4"], v: Float[Array, "... 3"]) -> Float[Array, "... 3"]:
     """``R(q) v``."""
-    return jnp.einsum("...ij,...j->...i", to_matrix(q), v)
+    return mat_vec(to_matrix(q), v)
 
 
 def about_axis(axis: int, angle: Float[Array, "..."]) -> Float[Array, "... 4"]:

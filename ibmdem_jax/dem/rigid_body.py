@@ -45,21 +45,21 @@ def free_rotation(q: Float[Array, "n 4"], L_body: Float[Array, "n 3"],
 def angular_momentum_lab(q, omega_lab, inertia):
     """L = R I Rᵀ ω (lab frame)."""
     R = quat.to_matrix(q)
-    w_body = jnp.einsum("nji,nj->ni", R, omega_lab)
-    return jnp.einsum("nij,nj->ni", R, inertia * w_body)
+    w_body = quat.matT_vec(R, omega_lab)
+    return quat.mat_vec(R, inertia * w_body)
 
 
 def omega_from_momentum(q, L_lab, inertia):
     """ω = R I⁻¹ Rᵀ L (lab frame)."""
     R = quat.to_matrix(q)
-    L_body = jnp.einsum("nji,nj->ni", R, L_lab)
-    return jnp.einsum("nij,nj->ni", R, L_body / inertia)
+    L_body = quat.matT_vec(R, L_lab)
+    return quat.mat_vec(R, L_body / inertia)
 
 
 def kinetic_energy(mass, inertia, q, velocity, omega_lab):
     """Translational and rotational kinetic energy per body."""
     R = quat.to_matrix(q)
-    w_body = jnp.einsum("nji,nj->ni", R, omega_lab)
+    w_body = quat.matT_vec(R, omega_lab)
     trans = 0.5 * mass * jnp.sum(velocity ** 2, -1)
     rot = 0.5 * jnp.sum(inertia * w_body ** 2, -1)
     return trans, rot
