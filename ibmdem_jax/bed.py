@@ -122,7 +122,7 @@ def build_coupled(cfg: dict, dem_static, dem_params, dem_state, dt_info: dict) -
                           cfl=flu["cfl"], viscous_number=VISCOUS_NUMBER,
                           dt=float(flu["fixed_dt"]) if fixed else 0.0, max_dt=max_dt)
     ramp = bnd["ramp_time"]
-    u0 = np.zeros((3,) + grid.shape, np.float32)
+    u0 = np.zeros((3,) + grid.shape, jax.dtypes.canonicalize_dtype(np.float64))
     if ramp == 0:
         u0[2] = u_s
     fstate = init_state(fstatic, u0)

@@ -42,17 +42,21 @@ def default_checkpoints(n_steps: int) -> int:
     return max(16, int(math.ceil(math.sqrt(n_steps))))
 
 
-def rollout(step: Callable, state, params, n_steps: int, *, checkpoints: int | None = None,
+def rollout(step: Callable, state, params, n_steps: int, *, checkpoints: int | str | None = None,
             accumulate: Callable | None = None):
     """(state after ``n_steps``, Σ over the steps of ``accumulate(state)`` or 0), reverse-mode
-    differentiable with checkpointed memory (module doc). ``step(state, params) -> state``."""
-    ck = default_checkpoints(n_steps) if checkpoints is None else checkpoints
-
+    differentiable with checkpointed memory (module doc). ``step(state, params) -> state``.
+    ``checkpoints``: the number of stored states (default ~√n), or ``"all"``: a plain ``lax.scan``
+    that stores every step (fastest to compile and run, memory linear in n; short horizons)."""
     def body(carry, _):
         s, acc = carry
         s = step(s, params)
         return (s, acc + (accumulate(s) if accumulate is not None else 0.0)), None
     zero = jnp.zeros((), jnp.result_type(float))
+    if checkpoints == "all":
+        (s, acc), _ = jax.lax.scan(body, (state, zero), None, length=n_steps)
+        return s, acc
+    ck = default_checkpoints(n_steps) if checkpoints is None else checkpoints
     (s, acc), _ = eqxi.scan(body, (state, zero), None, length=n_steps, kind="checkpointed",
                             checkpoints=min(ck, max(n_steps, 1)))
     return s, acc
