@@ -16,3 +16,19 @@ PY=${PYTHON:-.venv/bin/python}
 "$PY" benchmarks/ibm_cost.py --resolutions 6,15 --json
 "$PY" benchmarks/bed.py --resolutions 15 --sim 0.01 --json
 "$PY" -c "import jax; d = jax.devices()[0]; s = getattr(d, 'memory_stats', lambda: None)(); print('device memory:', (s or {}).get('peak_bytes_in_use'))"
+# Batched sweeps: the H0 = 50 mm pour as one batch of 64 seed replicas (0.3 s each) against single
+# pours, and the DEM gradient cost (issue 15 / 16 figures on the GPU).
+"$PY" - <<'PY'
+import copy, json, pathlib, sys, tempfile, time
+sys.path.insert(0, ".")
+from benchmarks.sweep_throughput import dem_batch, dem_single
+with tempfile.TemporaryDirectory() as td:
+    wd = pathlib.Path(td)
+    single = dem_single(wd, reps=2)
+    for B in (16, 64, 256):
+        wall, comp = dem_batch(B, wd)
+        print(json.dumps({"case": "sweep-dem-gpu", "batch": B, "wall_s": wall, "compile_s": comp,
+                          "single_s": single, "speedup_vs_loop": B * single / wall,
+                          "sims_per_hour": 3600 * B / wall}), flush=True)
+PY
+"$PY" benchmarks/grad_cost.py --no-bed --json

@@ -169,6 +169,13 @@ def report():
         T = np.array([x["time_s"] for x in r["gradient"]])
         for k in NAMES:
             axes[0].semilogy(T, np.abs([x[f"d_{k}"] for x in r["gradient"]]), "o-", label=f"|d(2<z>)/d {k}|")
+        gn = np.sqrt(sum(np.asarray([x[f"d_{k}"] for x in r["gradient"]]) ** 2 for k in NAMES))
+        sel = (T >= 0.04) & (gn > 0)
+        if sel.sum() >= 2:
+            rate = np.polyfit(T[sel], np.log(gn[sel]), 1)[0]
+            axes[0].set_title(f"pour: exact gradient, |g| grows at {rate:.0f} 1/s")
+            lines.append(f"- pour: the norm of the exact gradient grows at {rate:.0f} 1/s over horizons 0.04-0.32 s "
+                         f"(x{np.exp(rate * 0.1):.2g} per 0.1 s)")
         axes[0].set_xlabel("horizon (s of the pour)")
         axes[0].set_ylabel("m per unit parameter")
         axes[0].legend(fontsize=7)

@@ -1,4 +1,4 @@
-"""Command line: ``ibmdem run | validate | bench | plot``.
+"""Command line: ``ibmdem run | validate | bench | plot | calibrate``.
 
 Run ``ibmdem <command> --help`` for each command's options; ``ibmdem run --keys`` lists every
 scene-file key with its default and allowed range.
@@ -26,6 +26,7 @@ EPILOG = """examples:
   ibmdem validate --list                                      the validation cases
   ibmdem validate dem-normal-impact --json                    one case, machine-readable
   ibmdem bench dem-pour --json                                performance case (vs LIGGGHTS if installed)
+  ibmdem calibrate experiments/calibrate_twin_pour.toml       recover mu_pp, mu_pw of a twin pour by gradients
 """
 
 
@@ -220,6 +221,28 @@ def _cmd_plot(args) -> int:
     return 0
 
 
+def _cmd_calibrate(args) -> int:
+    """``ibmdem calibrate``: the parameter trajectory on stdout (progress bar on stderr), the
+    trajectory in calibration.h5 + a plot, and one JSON object as the last line of stdout."""
+    from . import calibration
+    from .errors import SceneError
+    try:
+        cfg = calibration.load_config(args.config, args.target)
+        if args.baselines:
+            cfg.opts["baselines"] = True
+        out = pathlib.Path(args.out or cfg.opts["output"])
+        result = calibration.run(cfg, out, log=lambda *a: print(*a, flush=True), progress=not args.quiet)
+    except SceneError as exc:
+        print(f"config error: {exc}", file=sys.stderr)
+        return 2
+    brief = {k: result.get(k) for k in ("recovered", "loss", "simulations", "baseline_simulations", "wall_s",
+                                        "relative_error", "iterations")}
+    brief["baseline_simulations"] = result.get("baseline_simulations", {})
+    print(f"wrote {out} and {out.with_suffix('.png')}", file=sys.stderr)
+    print(json.dumps(brief))
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="ibmdem", description=__doc__.split("\n\n")[0],
                                  epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -251,6 +274,17 @@ def main(argv=None) -> int:
     b.add_argument("--json", action="store_true", help="one JSON object per case")
     b.add_argument("--quick", action="store_true", help="smaller, faster variant where the case has one")
     b.set_defaults(fn=_cmd_bench)
+    c = sub.add_parser("calibrate", help="calibrate contact parameters against measured or twin observables",
+                       description=_cmd_calibrate.__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
+                       epilog="config format: docs/calibration.md; example: experiments/calibrate_twin_pour.toml")
+    c.add_argument("config", help="calibration TOML ([calibration], [[targets]], optional [twin])")
+    c.add_argument("--target", action="append", default=[], metavar="NAME=VALUE",
+                   help="a measured value for a target (its name, its observable, or OBSERVABLE_mm=millimetres, "
+                        "e.g. --target bed_height_mm=48.6); repeatable")
+    c.add_argument("--baselines", action="store_true", help="also run CMA-ES and Nelder-Mead on the same loss")
+    c.add_argument("--out", help="trajectory file (default: calibration.output, calibration.h5)")
+    c.add_argument("--quiet", action="store_true", help="no progress bar")
+    c.set_defaults(fn=_cmd_calibrate)
     p = sub.add_parser("plot", help="figures of a run file (PNG)")
     p.add_argument("run")
     p.add_argument("--out", default="figures", help="output folder")

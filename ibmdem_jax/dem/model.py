@@ -282,7 +282,7 @@ def _pairs_update(static: DemStatic, state: DemState, position, xs):
         return keep
     ref = state.pairs.reference
     moved2 = (xs.x - ref[0]) ** 2 + (xs.y - ref[1]) ** 2 + (xs.z - ref[2]) ** 2
-    need = jnp.max(moved2) > (REBUILD_FRACTION * static.skin_length) ** 2
+    need = jnp.any(moved2 > (REBUILD_FRACTION * static.skin_length) ** 2)
     N, S, W = static.n_bodies, static.shape.n_spheres, len(static.walls)
 
     def rebuild(_):

@@ -1,0 +1,112 @@
+"""``ibmdem calibrate``: config validation, the transforms, the Gauss-Newton optax step, and a tiny
+end-to-end twin calibration through the CLI."""
+import json
+
+import jax.numpy as jnp
+import numpy as np
+import optax
+import pytest
+
+from ibmdem_jax import calibration as C
+from ibmdem_jax import cli
+from ibmdem_jax.errors import SceneError
+
+SCENE = ("[domain]\nsize = [0.06, 0.02, 0.12]\n[particles]\ndiameter = 0.01\ndensity = 900.0\ncount = 12\n"
+         "velocity_jitter = 0.3\nseed = 2\n[time]\nend = 0.05\n")
+CONFIG = """
+[calibration]
+parameters = ["contact.friction_pw"]
+start = {"contact.friction_pw" = 0.6}
+bounds = {"contact.friction_pw" = [0.05, 1.5]}
+seeds = 2
+horizon = 0.05
+estimator = "ESTIMATOR"
+window = 100
+gradient_seeds = 1
+iterations = 2
+baselines = false
+
+[[targets]]
+scene = "pour.toml"
+observable = "bed_height"
+weight = 1.0
+
+[twin]
+truth = {"contact.friction_pw" = 0.34}
+seeds = 2
+"""
+
+
+def _write(tmp_path, text=CONFIG, estimator="windowed"):
+    (tmp_path / "pour.toml").write_text(SCENE)
+    p = tmp_path / "cal.toml"
+    p.write_text(text.replace("ESTIMATOR", estimator))
+    return p
+
+
+@pytest.mark.parametrize("edit,msg", [
+    (("seeds = 2", "seeds = 0"), r"calibration.seeds: 0 is outside the allowed range"),
+    (("parameters = [\"contact.friction_pw\"]", "parameters = [\"fluid.cells_per_diameter\"]"), "cannot be calibrated"),
+    (("window = 100", "windows = 100"), "unknown key calibration.windows"),
+    (("observable = \"bed_height\"", "observable = \"height\""), r"targets\[0\].observable: 'height' is not allowed"),
+    (("scene = \"pour.toml\"", "scene = \"nope.toml\""), r"targets\[0\].scene: file not found"),
+    (("start = {\"contact.friction_pw\" = 0.6}", "start = {\"contact.friction_pw\" = 2.5}"), "outside its bounds"),
+    (("bounds = {\"contact.friction_pw\" = [0.05, 1.5]}", "bounds = {\"contact.friction_pw\" = [1.5, 0.05]}"), "lo < hi"),
+    (("[twin]", "[twins]"), r"unknown section \[twins\]"),
+    (("estimator = \"ESTIMATOR\"", "estimator = \"spsa\""), "calibration.estimator: 'spsa' is not allowed"),
+])
+def test_bad_configs_name_the_key(tmp_path, edit, msg):
+    p = _write(tmp_path, CONFIG.replace(*edit))
+    with pytest.raises(SceneError, match=msg):
+        C.load_config(p)
+
+
+def test_a_target_without_value_or_twin_is_refused_and_target_flags(tmp_path):
+    text = CONFIG.split("[twin]")[0]
+    with pytest.raises(SceneError, match="have no value"):
+        C.load_config(_write(tmp_path, text))
+    cfg = C.load_config(_write(tmp_path, text), ["bed_height_mm=48.6"])
+    assert cfg.targets[0]["value"] == pytest.approx(0.0486)
+    with pytest.raises(SceneError, match="no target of that name"):
+        C.load_config(_write(tmp_path, text), ["height=1"])
+
+
+def test_transform_round_trip_and_derivative(tmp_path):
+    cfg = C.load_config(_write(tmp_path))
+    p = {"contact.friction_pw": 0.34}
+    u = C.to_u(p, cfg)
+    assert C.from_u(u, cfg)["contact.friction_pw"] == pytest.approx(0.34)
+    h = 1e-6
+    fd = (C.from_u(u + h, cfg)["contact.friction_pw"] - C.from_u(u - h, cfg)["contact.friction_pw"]) / (2 * h)
+    assert C.dp_du(u, cfg)[0] == pytest.approx(fd, rel=1e-6)
+
+
+def test_gauss_newton_step_solves_a_linear_least_squares_problem():
+    """r(u) = J u - b: one undamped Gauss-Newton step from anywhere lands on the least-squares
+    solution (the optax transformation gets Jᵀr and JᵀJ)."""
+    J = jnp.asarray([[2.0, 1.0], [0.5, 3.0], [1.0, -1.0]])
+    b = jnp.asarray([1.0, 2.0, 0.5])
+    opt = C.optimiser({"optimizer": "gauss-newton", "damping": 0.0, "max_step": 100.0, "learning_rate": 1.0})
+    u = jnp.asarray([5.0, -3.0])
+    st = opt.init(u)
+    r = J @ u - b
+    upd, st = opt.update(J.T @ r, st, u, gauss_newton_matrix=J.T @ J)
+    u = optax.apply_updates(u, upd)
+    np.testing.assert_allclose(u, np.linalg.lstsq(np.asarray(J), np.asarray(b), rcond=None)[0], rtol=1e-5)
+
+
+def test_tiny_twin_calibration_end_to_end(tmp_path, capsys):
+    """Two windowed-gradient iterations of a 12-body pour: the trajectory file, the plot and the
+    JSON line; the first step moves mu_pw from 0.6 towards the truth 0.34."""
+    p = _write(tmp_path)
+    out = tmp_path / "cal.h5"
+    assert cli.main(["calibrate", str(p), "--out", str(out), "--quiet"]) == 0
+    res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert set(res) >= {"recovered", "loss", "simulations", "baseline_simulations", "wall_s"}
+    assert 0.05 < res["recovered"]["contact.friction_pw"] < 1.5 and res["simulations"] > 0
+    assert out.is_file() and out.with_suffix(".png").is_file()
+    import h5py
+    with h5py.File(out) as f:
+        mu = f["parameters/contact.friction_pw"][:]
+        assert len(mu) >= 2 and mu[0] == pytest.approx(0.6)
+        assert abs(mu[1] - 0.34) < abs(mu[0] - 0.34)
