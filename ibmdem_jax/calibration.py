@@ -279,8 +279,13 @@ class Evaluator:
         S = int(np.asarray(states.step).shape[0])
         pb = ensemble.tile(self.params(p), S)
         target = (np.asarray(states.step) + self.n_steps).astype(np.int32)
+        stats = {"reallocations": 0}
         out = replay_on_overflow(self.static, lambda x: self.model.chunk(x, pb, target, np.ones(S, bool), 10 ** 9),
-                                 states, {"reallocations": 0})
+                                 states, stats)
+        if stats["reallocations"] and states is self.states:
+            # keep the capacity the pour needed, so the next evaluation does not overflow and replay again
+            from .dem.model import reallocate
+            self.states = reallocate(self.static, self.states, needed=np.asarray(out.pairs.needed).reshape(-1, 3).max(0))
         self.simulations += S
         return out
 
