@@ -42,20 +42,53 @@ def _none_nan(a):
     return np.where(np.isnan(a), None, a).tolist()
 
 
-def weight_and_head(attrs, n_particles: int) -> tuple[float, float]:
-    """(bed buoyant weight per area, gas head between the taps) in Pa from a coupled run file's root
-    attributes (its scene text and builder info): the Δp a fluidized bed must carry, and the gas's own
-    hydrostatic ρ_f g (z_tap + plenum) that ``/diagnostics/pressure_drop`` includes."""
+def _bed_constants(attrs) -> dict:
+    """Particle volume and density, gas density, cross-section, tap height and plenum depth of a
+    coupled run file, from its root attributes (its scene text and builder info)."""
     scene = tomllib.loads(attrs.get("scene", ""))
     par, dom = scene.get("particles", {}), scene.get("domain", {})
     D = par.get("diameter", 0.01)
     L = par.get("length", D)
     W = dom.get("size", [0.15, 0.02, 0.3])
     V = np.pi * (D / 2) ** 2 * L if par.get("shape", "cylinder") == "cylinder" else np.pi * D ** 3 / 6
-    rho_f = float(attrs.get("coupled_rho_f", 1.205))
-    weight = float(analysis.bed_weight_per_area(n_particles, V, par.get("density", 900.0), rho_f, W[0] * W[1]))
-    z_tap = scene.get("output", {}).get("pressure_tap_height", 0.2)
-    return weight, rho_f * 9.81 * (z_tap + float(attrs.get("coupled_plenum", 0.01)))
+    return {"volume": V, "rho_p": par.get("density", 900.0), "rho_f": float(attrs.get("coupled_rho_f", 1.205)),
+            "area": W[0] * W[1], "z_tap": scene.get("output", {}).get("pressure_tap_height", 0.2),
+            "plenum": float(attrs.get("coupled_plenum", 0.01))}
+
+
+def weight_and_head(attrs, n_particles: int) -> tuple[float, float]:
+    """(bed buoyant weight per area, gas head between the taps) in Pa from a coupled run file's root
+    attributes (its scene text and builder info): the Δp a fluidized bed must carry, and the gas's own
+    hydrostatic ρ_f g (z_tap + plenum) that ``/diagnostics/pressure_drop`` includes."""
+    c = _bed_constants(attrs)
+    weight = float(analysis.bed_weight_per_area(n_particles, c["volume"], c["rho_p"], c["rho_f"], c["area"]))
+    return weight, c["rho_f"] * 9.81 * (c["z_tap"] + c["plenum"])
+
+
+def momentum_balance(path, t0: float) -> dict:
+    """The particles' vertical momentum balance over the frames after ``t0``, in units of the bed's
+    buoyant weight W·A: ``dp`` = (mean Δp − gas head)/W (the gas's push, measured on the gas side),
+    ``contact`` = mean Σ_i F_contact,z,i /(W·A) (the walls' and floor's push: particle pairs cancel),
+    ``momentum`` = ΔΣ m v_z /(window · W·A); ``closure`` = dp + contact − momentum, which is 1 when
+    the gas force the particles feel equals the Δp the gas carries (wall shear of the gas aside).
+    Contact forces are the frames' instantaneous values, so the means are samples (docs/bed.md)."""
+    with h5py.File(path, "r") as f:
+        attrs = dict(f.attrs)
+        t, dp = f["time"][:], f["diagnostics/pressure_drop"][:]
+        sel = _window(t, t0)
+        k = np.nonzero(sel)[0]
+        fc = f["particles/contact_force"][k[0]:k[-1] + 1, :, 2]
+        vz = f["particles/velocity"][k[0]:k[-1] + 1, :, 2]
+    n = fc.shape[1]
+    c = _bed_constants(attrs)
+    weight, head = weight_and_head(attrs, n)
+    total = weight * c["area"]
+    mass = c["rho_p"] * c["volume"]
+    res = {"dp": float((dp[sel].mean() - head) / weight),
+           "contact": float(fc.sum(1).mean() / total),
+           "momentum": float(mass * (vz[-1].sum() - vz[0].sum()) / (t[k[-1]] - t[k[0]]) / total)}
+    res["closure"] = res["dp"] + res["contact"] - res["momentum"]
+    return res
 
 
 def _window(t, t0: float, t1: float | None = None):

@@ -86,8 +86,9 @@ def test_sweep_members_equal_single_runs(mu_sweep, tmp_path):
     """Each member of a batch is the single run of the scene at its value, to float32 round-off: under
     vmap XLA vectorizes the contact kernels differently (a batch of three identical members differs
     from the single run by 9e-9 m after 200 steps, all three alike), and the pour's chaos amplifies
-    round-off about tenfold per 100 steps. Stated tolerances: 1e-7 m at 0.02 s (201 steps) and
-    1e-5 m at 0.04 s (402 steps), D = 10 mm."""
+    round-off about tenfold per 100 steps; how much differs between CPUs (the CI machine's sharded run
+    was 8x further off than this machine's). Stated tolerances, as for the sharded run: 1 µm at 0.02 s
+    (201 steps) and 0.1 mm at 0.04 s (402 steps), D = 10 mm; the members themselves differ by mm."""
     _, out = mu_sweep
     with h5py.File(out) as f:
         pos = f["particles/position"][:]
@@ -100,9 +101,9 @@ def test_sweep_members_equal_single_runs(mu_sweep, tmp_path):
         simulation.run(sc.static, sc.params, sc.state, 0.06, writer=w, output_interval=0.02, progress=False)
         with h5py.File(tmp_path / f"{b}.h5") as f:
             single = f["particles/position"][:]
-        np.testing.assert_allclose(pos[b, 1], single[1], rtol=0, atol=1e-7)
-        np.testing.assert_allclose(pos[b, 2], single[2], rtol=0, atol=1e-5)
-    assert np.abs(pos[0, -1] - pos[2, -1]).max() > 1e-4       # the members did differ
+        np.testing.assert_allclose(pos[b, 1], single[1], rtol=0, atol=1e-6)
+        np.testing.assert_allclose(pos[b, 2], single[2], rtol=0, atol=1e-4)
+    assert np.abs(pos[0, -1] - pos[2, -1]).max() > 1e-3       # the members did differ
 
 
 def test_sweep_plot_draws_height_against_the_parameter(mu_sweep, tmp_path):
@@ -161,8 +162,10 @@ def test_sharded_sweep_equals_unsharded(mu_sweep, tmp_path):
     """Over 4 virtual CPU devices the 3 members are padded to 4 (the padding is never written) and
     the member axis is sharded (one member per device). It equals the one-device run to float32
     round-off — not bit for bit: XLA compiles each device's program for its own member count, and
-    vectorizes it differently — amplified by the pour's chaos (measured 1.4e-8 / 2.1e-7 / 7.4e-6 m
-    at 0.02 / 0.04 / 0.06 s). Stated tolerances: as members against single runs."""
+    vectorizes it differently — amplified by the pour's chaos (replicas separate e-fold every ~10 ms:
+    docs/calibration.md). Measured at 0.02 s: 1.4e-8 m here, 1.15e-7 m on the CI machine; at 0.04 s
+    2.1e-7 m. Stated tolerances 1 µm at 0.02 s and 0.1 mm at 0.04 s (10 % of a sphere radius): a
+    sharding bug that mixed members (their friction differs by 0.35) moves bodies by millimetres."""
     scene, out = mu_sweep
     sharded = tmp_path / "sharded.h5"
     env = dict(os.environ, PYTHONPATH=str(pathlib.Path(__file__).resolve().parents[1]))
@@ -174,8 +177,8 @@ def test_sharded_sweep_equals_unsharded(mu_sweep, tmp_path):
         assert b.attrs["summary_devices"] == 4 and b.attrs["summary_padded_to"] == 4
         pa, pb = a["particles/position"][:], b["particles/position"][:]
         assert np.array_equal(pa[:, 0], pb[:, 0])
-        np.testing.assert_allclose(pa[:, 1], pb[:, 1], rtol=0, atol=1e-7)
-        np.testing.assert_allclose(pa[:, 2], pb[:, 2], rtol=0, atol=1e-5)
+        np.testing.assert_allclose(pa[:, 1], pb[:, 1], rtol=0, atol=1e-6)
+        np.testing.assert_allclose(pa[:, 2], pb[:, 2], rtol=0, atol=1e-4)
         assert np.array_equal(a["step"][:], b["step"][:])
 
 

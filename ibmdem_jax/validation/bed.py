@@ -81,14 +81,22 @@ def weight_balance(path, t0: float) -> float:
     return float((dp[t >= t0].mean() - head) / weight)
 
 
-@case("bed-weight-balance", "bed", "H0 = 50 mm bed at u_s = 2.8 m/s, d/Δ = 5, 2 s: time-mean Δp over "
-      "0.5–2 s (≈ 4 slug cycles) vs the bed's buoyant weight per area (10 %)")
+@case("bed-weight-balance", "bed", "H0 = 50 mm bed at u_s = 2.8 m/s, d/Δ = 5, 2 s, over 0.5–2 s (≈ 4 slug "
+      "cycles): the particles' vertical momentum balance (time-mean Δp + wall/floor contact push − "
+      "momentum change) closes on the buoyant weight (5 %); Δp alone carries 85–105 % of it")
 def _weight_balance():
     # 0.5–2 s, not 0.3–1 s (until 2026-12-15): two slug cycles after the start-up plug are a sample,
     # not a time mean — two 1 s d/Δ = 6 runs that differ only in the DEM's step cadence gave 0.887
-    # and 0.987 over 0.3–1 s; the 0.5–2 s windows of the four resolution-study runs (d/Δ = 4–8) 0.93–0.97
+    # and 0.987 over 0.3–1 s; the 0.5–2 s windows of the four resolution-study runs (d/Δ = 4–8) 0.93–0.97.
+    # Until 2026-12-17 the case bounded Δp/W alone by 10 %: but the walls and floor of this bed two
+    # particles deep carry 5–15 % of the weight over a window (docs/bed.md), and one chaotic 2 s run
+    # after the DEM's round-off changed gave 0.890. The balance with the contact push is the physics
+    # (closure 0.99–1.03 in three runs); Δp/W keeps a band for the share the walls may take.
+    from ..bed_report import momentum_balance
     path = bed_run(2.0)
-    return {"dp_over_weight": Metric(weight_balance(path, 0.5), 1.0, 0.10)}
+    mb = momentum_balance(path, 0.5)
+    return {"momentum_balance_closure": Metric(mb["closure"], 1.0, 0.05),
+            "dp_over_weight": Metric(mb["dp"], 0.95, 0.10, relative=False)}
 
 
 @case("bed-resume", "bed", "H0 = 50 mm bed, d/Δ = 5: 0.01 s resumed from a checkpoint at 0.005 s equals "

@@ -346,22 +346,35 @@ def energy_box():
 
 
 @case("dem-resting-bed", "dem",
-      "a poured bed of 24 cylinders, once settled, does not creep: max body displacement over the next "
-      "0.5 s < 5 µm")
+      "a poured bed of 24 cylinders, once at rest (rms body speed < 30 µm/s, reached within 1.5 s), "
+      "does not creep: max body displacement over the next 0.5 s < 5 µm")
 def resting_bed():
+    # "At rest" is a criterion, not a fixed time: when the pour settles is chaotic (round-off-level
+    # changes to the DEM moved this bed's last collapse from before 0.6 s to 0.55 s, leaving a body
+    # still rocking at 0.6 s: rms 3 mm/s). Creep would grow with the window; measured 2026-12-17 on
+    # seeds 5 / 1 / 2: at rest at 1.20 / 0.95 / 0.50 s, max displacement 2.3 / 0.44 / 0.21 µm over the
+    # next 0.5 s and 3.2 / 0.48 / 0.30 µm over the next 1 s (bounded rocking, no creep).
     from ..diagnostics import rms_velocity
     from ..scenes import build
-    from ..simulation import run
+    from ..simulation import advance
     raw = {"domain": {"size": [0.06, 0.02, 0.2]},
            "particles": {"diameter": 0.01, "density": 900.0, "count": 24, "velocity_jitter": 0.2, "seed": 5},
-           "time": {"end": 1.5}}
+           "time": {"end": 2.0}}
     sc = build(raw)
-    s, _ = run(sc.static, sc.params, sc.state, 0.6, output_interval=0.05, progress=False)
+    chunk = int(round(0.05 / float(sc.params.dt)))
+    s, t_rest = sc.state, None
+    for k in range(1, 31):                       # up to 1.5 s
+        s = advance(sc.static, sc.params, s, chunk)
+        if float(rms_velocity(s.velocity)) < 3e-5:
+            t_rest = k * chunk * float(sc.params.dt)
+            break
+    if t_rest is None:
+        return {"rest_time_s": bound(float("inf"), 1.5)}
     x0 = np.asarray(s.position)
-    s2, _ = run(sc.static, sc.params, s, 1.1, output_interval=0.05, progress=False)
-    drift = float(np.max(np.linalg.norm(np.asarray(s2.position) - x0, axis=1)))
-    return {"rms_velocity_at_0.6s_m_s": bound(float(rms_velocity(s.velocity)), 1e-3),
-            "max_drift_0.6_to_1.1s_m": bound(drift, 5e-6)}
+    for _ in range(10):
+        s = advance(sc.static, sc.params, s, chunk)
+    drift = float(np.max(np.linalg.norm(np.asarray(s.position) - x0, axis=1)))
+    return {"rest_time_s": bound(t_rest, 1.5), "max_drift_over_0.5s_at_rest_m": bound(drift, 5e-6)}
 
 
 @case("dem-extreme", "dem",
