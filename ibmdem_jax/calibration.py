@@ -490,6 +490,7 @@ def baselines(cfg: Config, reach: float, log) -> tuple[dict, dict]:
                 raise StopIteration
             L = prob.loss(from_u(u, cfg))
             history.append((prob.simulations, L))
+            log(f"{name} evaluation {len(history)}: loss {L:.3e}; simulations {prob.simulations}")
             if hit["sims"] is None and L <= reach:
                 hit["sims"] = prob.simulations
                 raise StopIteration
