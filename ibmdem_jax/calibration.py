@@ -461,6 +461,7 @@ def run(cfg: Config, out: pathlib.Path, log=None, progress: bool = True) -> dict
     result = {"recovered": best["params"], "loss": best["loss"], "simulations": prob.simulations,
               "iterations": len(traj) - 1, "wall_s": time.perf_counter() - t0,
               "targets": {t["name"]: t["value"] for t in cfg.targets}, "twin": twin}
+    result["noise_floor_loss"] = noise_floor(cfg, traj[-1])
     if cfg.twin:
         truth = cfg.twin["truth"]
         result["relative_error"] = {n: abs(best["params"][n] / truth[n] - 1) for n in cfg.names if n in truth}
@@ -469,6 +470,19 @@ def run(cfg: Config, out: pathlib.Path, log=None, progress: bool = True) -> dict
     write(out, cfg, traj, result)
     result["wall_s"] = time.perf_counter() - t0
     return result
+
+
+def noise_floor(cfg: Config, row: dict) -> float:
+    """The loss expected at the true parameters from the ensembles' sampling error alone:
+    Σ_t w_t (σ_target² + σ_eval²) / y_t², σ_eval the standard error of the last evaluation's mean
+    and σ_target the twin target's (0 for a measured value, whose error the user knows). Iterates
+    below it are statistically indistinguishable from the truth (docs/calibration.md)."""
+    total = 0.0
+    for t in cfg.targets:
+        se = row["stderr"].get(t["name"], float("nan"))
+        st = t.get("twin_stderr", 0.0)
+        total += t["weight"] * ((0.0 if se != se else se) ** 2 + (0.0 if st != st else st) ** 2) / t["value"] ** 2
+    return float(total)
 
 
 def baselines(cfg: Config, reach: float, log) -> tuple[dict, dict]:
@@ -557,6 +571,8 @@ def plot(out: pathlib.Path, cfg: Config, traj: list, result: dict) -> None:
         h = np.asarray(d["history"])
         if len(h):
             ax.semilogy(h[:, 0], np.minimum.accumulate(h[:, 1]), "-", label=f"{bname} (best so far)")
+    if result.get("noise_floor_loss"):
+        ax.axhline(result["noise_floor_loss"], color="k", ls=":", label="noise floor (loss expected at the truth)")
     ax.set_xlabel("simulations")
     ax.set_ylabel("loss")
     ax.legend(fontsize=7)

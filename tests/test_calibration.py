@@ -95,6 +95,22 @@ def test_gauss_newton_step_solves_a_linear_least_squares_problem():
     np.testing.assert_allclose(u, np.linalg.lstsq(np.asarray(J), np.asarray(b), rcond=None)[0], rtol=1e-5)
 
 
+def test_noise_floor_is_the_loss_expected_at_the_truth():
+    """Σ w (σ_target² + σ_eval²)/y²: with 16 replicas of the twin pour (1.0 % and 0.58 % standard
+    errors on both sides) 2.7e-4 (docs/calibration.md); a measured target contributes only σ_eval.
+    Checked against sampled losses at the truth: residuals drawn with those errors average to it."""
+    from types import SimpleNamespace
+    from ibmdem_jax.calibration import noise_floor
+    targets = [{"name": "a", "value": 46.904e-3, "weight": 1.0, "twin_stderr": 0.469e-3},
+               {"name": "b", "value": 38.014e-3, "weight": 2.0}]
+    row = {"stderr": {"a": 0.469e-3, "b": 0.221e-3}}
+    floor = noise_floor(SimpleNamespace(targets=targets), row)
+    rng = np.random.default_rng(0)
+    ra = (rng.normal(0, 0.469e-3, 200000) - rng.normal(0, 0.469e-3, 200000)) / 46.904e-3
+    rb = np.sqrt(2.0) * rng.normal(0, 0.221e-3, 200000) / 38.014e-3
+    assert floor == pytest.approx(np.mean(ra ** 2 + rb ** 2), rel=0.01)
+
+
 def test_tiny_twin_calibration_end_to_end(tmp_path, capsys):
     """Two windowed-gradient iterations of a 12-body pour: the trajectory file, the plot and the
     JSON line; the first step moves mu_pw from 0.6 towards the truth 0.34."""
@@ -102,7 +118,7 @@ def test_tiny_twin_calibration_end_to_end(tmp_path, capsys):
     out = tmp_path / "cal.h5"
     assert cli.main(["calibrate", str(p), "--out", str(out), "--quiet"]) == 0
     res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    assert set(res) >= {"recovered", "loss", "simulations", "baseline_simulations", "wall_s"}
+    assert set(res) >= {"recovered", "loss", "simulations", "baseline_simulations", "wall_s", "noise_floor_loss"}
     assert 0.05 < res["recovered"]["contact.friction_pw"] < 1.5 and res["simulations"] > 0
     assert out.is_file() and out.with_suffix(".png").is_file()
     import h5py
