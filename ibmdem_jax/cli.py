@@ -236,7 +236,7 @@ def _cmd_calibrate(args) -> int:
         print(f"config error: {exc}", file=sys.stderr)
         return 2
     brief = {k: result.get(k) for k in ("recovered", "loss", "simulations", "baseline_simulations", "wall_s",
-                                        "relative_error", "iterations")}
+                                        "relative_error", "iterations", "noise_floor_loss")}
     brief["baseline_simulations"] = result.get("baseline_simulations", {})
     print(f"wrote {out} and {out.with_suffix('.png')}", file=sys.stderr)
     print(json.dumps(brief))
