@@ -27,7 +27,7 @@ pour_h50.h5: experiments/pour_h50.toml | $(STAMP)
 
 ## run the test suite (slow validations included)
 test: $(STAMP)
-	$(BIN)/python -m pytest -q tests
+	$(BIN)/python -m pytest -q --durations=15 tests
 
 test-fast: $(STAMP)
 	$(BIN)/python -m pytest -q -m "not slow" tests
