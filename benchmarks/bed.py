@@ -52,6 +52,19 @@ def ensure_fluidized():
     return FLUIDIZED
 
 
+def fluidized_coupled(settle_s: float, cells: int = 4):
+    """(coupled scene, state ``settle_s`` after the fluidized particles are put into a fresh gas
+    at ``cells`` per diameter, no inlet ramp): the short-horizon starting point that grad-cost and
+    the gradient-chaos study share."""
+    ensure_packing()
+    ensure_fluidized()
+    scene = scenes.load(SCENE, [f"fluid.cells_per_diameter={cells}", "boundary.ramp_time=0", "output.fields_every=0"])
+    c = scene.coupled
+    bodies, _ = io.read_checkpoint(FLUIDIZED, c.static.dem)
+    state, _ = coupled_run.run(c.static, c.params, c.state._replace(bodies=bodies), settle_s, progress=False)
+    return c, state
+
+
 def _median_time(fn, *args, reps=3):
     jax.block_until_ready(fn(*args))
     ts = []

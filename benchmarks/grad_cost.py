@@ -26,27 +26,16 @@ import sys
 import time
 
 import jax
-import jax.numpy as jnp
-import numpy as np
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from ibmdem_jax import gradients as G  # noqa: E402
-from ibmdem_jax import io, scenes, simulation  # noqa: E402
+from ibmdem_jax import scenes, simulation  # noqa: E402
 from benchmarks import report  # noqa: E402
+from benchmarks.bed import _median_time  # noqa: E402
 
 CHECKPOINTS = 48
-
-
-def _median(fn, *args, reps=2):
-    jax.block_until_ready(fn(*args))
-    ts = []
-    for _ in range(reps):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn(*args))
-        ts.append(time.perf_counter() - t0)
-    return float(np.median(ts))
 
 
 def _memory_mb(fn, *args) -> float:
@@ -61,8 +50,8 @@ def measure(objective, theta, horizons, log, label):
     for k, n in zip((1, 4, 16), horizons):
         fwd = jax.jit(lambda th, n=n: objective(th, n, CHECKPOINTS))
         grad = jax.jit(jax.value_and_grad(lambda th, n=n: objective(th, n, CHECKPOINTS)))
-        t_f = _median(fwd, theta)
-        t_g = _median(grad, theta)
+        t_f = _median_time(fwd, theta, reps=2)
+        t_g = _median_time(grad, theta, reps=2)
         mem[k] = _memory_mb(jax.value_and_grad(lambda th, n=n: objective(th, n, CHECKPOINTS)), theta)
         m[f"forward_s_{label}_h{k}"] = {"value": t_f, "unit": "s"}
         m[f"gradient_s_{label}_h{k}"] = {"value": t_g, "unit": "s"}
@@ -92,18 +81,10 @@ def dem_case(quick: bool, log):
 
 
 def bed_case(quick: bool, log):
-    from benchmarks.bed import FLUIDIZED, ensure_fluidized
+    from benchmarks.bed import fluidized_coupled
     from ibmdem_jax.coupling import make_coupled_step
     from ibmdem_jax.diagnostics import pressure_drop
-    from ibmdem_jax.packed_bed import ensure_packing
-    ensure_packing()
-    ensure_fluidized()
-    scene = scenes.load(ROOT / "experiments" / "bed_h50_cpu.toml",
-                        ["fluid.cells_per_diameter=4", "boundary.ramp_time=0", "output.fields_every=0"])
-    c = scene.coupled
-    bodies, _ = io.read_checkpoint(FLUIDIZED, c.static.dem)
-    from ibmdem_jax import coupled_run
-    state, _ = coupled_run.run(c.static, c.params, c.state._replace(bodies=bodies), 0.005, progress=False)
+    c, state = fluidized_coupled(0.005)
     step = make_coupled_step(c.static)
     grid = c.static.fluid.grid
     theta = {"u_s": c.params.fluid.inlet_velocity, "nu": c.params.fluid.nu,

@@ -35,7 +35,7 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 OUT = ROOT / "experiments" / "out" / "gradient_chaos"
 
-from ibmdem_jax import ensemble, io, scenes, simulation  # noqa: E402
+from ibmdem_jax import ensemble, scenes, simulation  # noqa: E402
 from ibmdem_jax import gradients as G  # noqa: E402
 from ibmdem_jax.dem.model import init_batch, make_dem_step  # noqa: E402
 from ibmdem_jax.runner import replay_on_overflow  # noqa: E402
@@ -87,18 +87,10 @@ def chaos_pour():
 
 
 def chaos_bed():
-    from benchmarks.bed import FLUIDIZED, ensure_fluidized
-    from ibmdem_jax import coupled_run
+    from benchmarks.bed import fluidized_coupled
     from ibmdem_jax.coupling import make_coupled_step
     from ibmdem_jax.diagnostics import pressure_drop
-    from ibmdem_jax.packed_bed import ensure_packing
-    ensure_packing()
-    ensure_fluidized()
-    scene = scenes.load(ROOT / "experiments" / "bed_h50_cpu.toml",
-                        ["fluid.cells_per_diameter=4", "boundary.ramp_time=0", "output.fields_every=0"])
-    c = scene.coupled
-    bodies, _ = io.read_checkpoint(FLUIDIZED, c.static.dem)
-    state, _ = coupled_run.run(c.static, c.params, c.state._replace(bodies=bodies), 0.01, progress=False)
+    c, state = fluidized_coupled(0.01)
     step = make_coupled_step(c.static)
     grid = c.static.fluid.grid
     rows = []

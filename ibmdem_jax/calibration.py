@@ -136,19 +136,7 @@ def load_config(path, target_overrides: list[str] | None = None) -> Config:
     cal = raw.get("calibration")
     if not isinstance(cal, dict):
         raise SceneError("missing section [calibration]")
-    for k in cal:
-        if k not in KEYS:
-            raise SceneError(f"unknown key calibration.{k}; allowed keys: {', '.join(KEYS)}")
-    opts = {}
-    for k, spec in KEYS.items():
-        if k in ("start", "bounds"):
-            continue
-        if k in cal:
-            opts[k] = schema.check_value(f"calibration.{k}", spec, cal[k])
-        elif spec.default is schema.REQUIRED:
-            raise SceneError(f"missing required key calibration.{k} ({spec.doc})")
-        else:
-            opts[k] = spec.default
+    opts = schema.check_table("calibration", KEYS, cal, skip=("start", "bounds"))
     names = list(opts["parameters"])
     if not names:
         raise SceneError("calibration.parameters: give at least one parameter")
@@ -179,17 +167,7 @@ def load_config(path, target_overrides: list[str] | None = None) -> Config:
     for i, t in enumerate(targets):
         if not isinstance(t, dict):
             raise SceneError(f"targets[{i}] must be a table")
-        for k in t:
-            if k not in TARGET_KEYS:
-                raise SceneError(f"unknown key targets[{i}].{k}; allowed keys: {', '.join(TARGET_KEYS)}")
-        d = {}
-        for k, spec in TARGET_KEYS.items():
-            if k in t:
-                d[k] = schema.check_value(f"targets[{i}].{k}", spec, t[k])
-            elif spec.default is schema.REQUIRED:
-                raise SceneError(f"missing required key targets[{i}].{k} ({spec.doc})")
-            else:
-                d[k] = spec.default
+        d = schema.check_table(f"targets[{i}]", TARGET_KEYS, t)
         if not (path.parent / d["scene"]).is_file():
             raise SceneError(f"targets[{i}].scene: file not found: {path.parent / d['scene']}")
         d["name"] = d["name"] or f"{pathlib.Path(d['scene']).stem}:{d['observable']}"

@@ -227,20 +227,29 @@ def validate(raw: dict) -> dict:
         given = raw.get(sec, {})
         if not isinstance(given, dict):
             raise SceneError(f"[{sec}] must be a table")
-        for k in given:
-            if k not in keys:
-                raise SceneError(f"unknown key {sec}.{k}; allowed keys in [{sec}]: {', '.join(keys)}")
-        vals = {}
-        for k, spec in keys.items():
-            name = f"{sec}.{k}"
-            if k in given:
-                vals[k] = check_value(name, spec, given[k])
-            elif spec.default is REQUIRED:
-                raise SceneError(f"missing required key {name} ({spec.range_text()}: {spec.doc})")
-            else:
-                vals[k] = spec.default
-        out[sec] = vals
+        out[sec] = check_table(sec, keys, given, f"allowed keys in [{sec}]")
     return out
+
+
+def check_table(where: str, keys: dict, given: dict, allowed: str = "allowed keys", skip=()) -> dict:
+    """Check one table against its ``Key`` specs: unknown keys refused, each value checked, defaults
+    filled, required keys demanded; every error names ``where.key``. Keys in ``skip`` are left to
+    the caller (neither checked nor filled)."""
+    for k in given:
+        if k not in keys:
+            raise SceneError(f"unknown key {where}.{k}; {allowed}: {', '.join(keys)}")
+    vals = {}
+    for k, spec in keys.items():
+        if k in skip:
+            continue
+        name = f"{where}.{k}"
+        if k in given:
+            vals[k] = check_value(name, spec, given[k])
+        elif spec.default is REQUIRED:
+            raise SceneError(f"missing required key {name} ({spec.range_text()}: {spec.doc})")
+        else:
+            vals[k] = spec.default
+    return vals
 
 
 def apply_overrides(raw: dict, overrides: list[str]) -> dict:
