@@ -261,9 +261,7 @@ class Evaluator:
         out = replay_on_overflow(self.static, lambda x: self.model.chunk(x, pb, target, np.ones(S, bool), 10 ** 9),
                                  states, stats)
         if stats["reallocations"] and states is self.states:
-            # keep the capacity the pour needed, so the next evaluation does not overflow and replay again
-            from .dem.model import reallocate
-            self.states = reallocate(self.static, self.states, needed=np.asarray(out.pairs.needed).reshape(-1, 3).max(0))
+            self.states = stats["start"]   # keep the capacity the pour needed: no overflow and replay next time
         self.simulations += S
         return out
 

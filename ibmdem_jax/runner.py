@@ -57,7 +57,9 @@ def replay_on_overflow(dem_static, run_chunk, state, stats: dict, dem_of=lambda 
     build needed (``needed`` of the result, × the capacity multiplier; histories carried over) and
     replay the chunk. Returns the first result that did not overflow. ``dem_of`` / ``with_dem`` get
     and set the DEM state inside a larger (coupled) state; a batch (leading member axis) is
-    replayed whole when any member overflowed, with the capacity its most demanding member needs."""
+    replayed whole when any member overflowed, with the capacity its most demanding member needs.
+    After a reallocation ``stats["start"]`` holds the reallocated starting state, for callers that
+    replay the same start again (calibration evaluations)."""
     from .dem.model import reallocate
     for _ in range(max_reallocations + 1):
         new = run_chunk(state)
@@ -66,6 +68,7 @@ def replay_on_overflow(dem_static, run_chunk, state, stats: dict, dem_of=lambda 
             needed = np.asarray(dem.pairs.needed).reshape(-1, 3).max(axis=0)
             state = with_dem(state, reallocate(dem_static, dem_of(state), needed=needed))
             stats["reallocations"] += 1
+            stats["start"] = state
             continue
         return new
     raise errors.SimulationError("neighbour list kept overflowing after reallocation")
