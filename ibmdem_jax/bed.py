@@ -5,7 +5,10 @@ What is built (the fluidized bed of DESIGN §2):
 
 - grid: uniform cubic cells of Δ = D / ``fluid.cells_per_diameter`` covering ``domain.size``; every
   extent must be a whole number of cells (else a SceneError suggests sizes);
-- gas: boundary kinds ``(("wall", "wall"), ("wall", "wall"), ("inlet", "outlet"))`` — no-slip
+- gas: boundary kinds from ``[boundary.faces]`` (``schema.check_faces``: wall with an optional
+  tangential velocity, slip, inlet with a uniform or parabolic profile, outlet, periodic; a periodic
+  axis is periodic for the particles too, ``DemStatic.period``). The default is the seed's bed,
+  ``(("wall", "wall"), ("wall", "wall"), ("inlet", "outlet"))`` — no-slip
   side walls, a uniform velocity inlet at z = 0 (``boundary.inlet_velocity``), a pressure outlet
   (p = 0) at the top with a damping sponge below it (``boundary.outlet_sponge``: by default the
   upper half of the gas space above the pressure tap, 50 mm for the seed's box; and
@@ -14,7 +17,10 @@ What is built (the fluidized bed of DESIGN §2):
 - IBM: ``IbmStatic.for_fluid`` with the true particle shape (cylinder or sphere), ``fluid.ramp`` and
   ``fluid.fluid_torque``;
 - DEM: the scene's own DEM containers (walls as in ``domain.walls``: the pour scenes are open-top);
-- plenum: the gas grid starts ``fluid.plenum`` (10 mm) below the DEM floor z = 0, which acts as a
+- a box without an inlet (closed, periodic) has no inflow (u_s = 0) and no plenum; the outlet
+  sponge ('auto') exists only under an outlet at z+;
+- ``particles.fixed``: the DEM static is ``fixed`` (prescribed kinematics, no contact model);
+- plenum (inlet at z- only): the gas grid starts ``fluid.plenum`` (10 mm) below the DEM floor z = 0, which acts as a
   porous distributor plate (a wall for the particles, open for the gas). Without it the uniform
   inlet would blow gas straight into the cells of the particles resting on the inlet face, and the
   flux would have to escape sideways through the contact gaps (measured: 50–78 m/s jets, a gas step
@@ -58,7 +64,7 @@ from .fluid import FluidStatic, check_time_step, init_state, make_params
 from .grid import Grid
 from .ibm import Geometry, IbmStatic
 
-BC = (("wall", "wall"), ("wall", "wall"), ("inlet", "outlet"))
+BC = (("wall", "wall"), ("wall", "wall"), ("inlet", "outlet"))   # the seed's bed (default boundary.faces)
 VISCOUS_NUMBER = 0.2
 MAX_SUBSTEPS = 1000
 ENCLOSED_RATIO = 100.0   # ρ_p/ρ_f above which the enclosed-fluid inertia is dropped (< 1 % of the weight)
@@ -98,18 +104,35 @@ def build_coupled(cfg: dict, dem_static, dem_params, dem_state, dt_info: dict) -
     D = par["diameter"]
     L = par["length"] or D
     h = D / flu["cells_per_diameter"]
-    grid = _grid(dom["size"], h, flu["plenum"])
+    faces = bnd["faces"]
+    bc = tuple((faces[f"{ax}-"]["kind"], faces[f"{ax}+"]["kind"]) for ax in "xyz")
+    inlet = next((f for f in faces if faces[f]["kind"] == "inlet"), None)
+    outlet = next((f for f in faces if faces[f]["kind"] == "outlet"), None)
+    plenum = flu["plenum"] if inlet == "z-" else 0.0      # the distributor below the bed: only under an inlet
+    grid = _grid(dom["size"], h, plenum)
     fixed = flu["fixed_dt"] != "auto"
     top, tap = dom["size"][2], cfg["output"]["pressure_tap_height"]
-    sponge = 0.5 * max(top - tap, 0.0) if bnd["outlet_sponge"] == "auto" else bnd["outlet_sponge"]
-    if sponge > 0 and top - sponge < tap:
+    auto = bnd["outlet_sponge"] == "auto"
+    sponge = (0.5 * max(top - tap, 0.0) if outlet == "z+" else 0.0) if auto else bnd["outlet_sponge"]
+    if sponge > 0 and outlet is None:
+        raise SceneError(f"boundary.outlet_sponge = {sponge} m needs an outlet face in boundary.faces (use 0)")
+    if sponge > 0 and outlet == "z+" and top - sponge < tap:
         raise SceneError(f"boundary.outlet_sponge: {sponge} m reaches below output.pressure_tap_height = {tap} m "
                          f"(allowed: 0 to {top - tap:.4g} m for a {top} m tall box)")
-    fstatic = FluidStatic(grid, BC, fixed_dt=fixed, outlet_sponge=sponge, sponge_rate=bnd["sponge_rate"])
+    wall_velocity = np.zeros((3, 2, 3))
+    for f, spec in faces.items():
+        if spec["kind"] == "wall":
+            wall_velocity["xyz".index(f[0]), int(f[1] == "+")] = spec["velocity"]
+    profile = faces[inlet]["profile"] if inlet else "uniform"
+    try:
+        fstatic = FluidStatic(grid, bc, inlet_profile=profile, fixed_dt=fixed, outlet_sponge=sponge,
+                              sponge_rate=bnd["sponge_rate"])
+    except ValueError as exc:
+        raise SceneError(f"boundary: {exc}") from None
     geom = Geometry(par["shape"], D, L if par["shape"] == "cylinder" else 0.0)
 
     rho, nu = flu["density"], flu["viscosity"] / flu["density"]
-    u_s = bnd["inlet_velocity"]
+    u_s = bnd["inlet_velocity"] if inlet else 0.0     # a box without an inlet has no inflow
     dem_dt = dt_info["dt"]
     dt_cfl = expected_gas_step(h, u_s, nu, flu["cfl"])     # also the IBM reference under a fixed step
     dt_exp = float(flu["fixed_dt"]) if fixed else dt_cfl
@@ -119,12 +142,12 @@ def build_coupled(cfg: dict, dem_static, dem_params, dem_state, dt_info: dict) -
                                   fluid_torque=flu["fluid_torque"], relax_dt=relax)
     max_dt = substeps * dem_dt
     fparams = make_params(fstatic, nu=nu, rho=rho, gravity=dom["gravity"], inlet_velocity=u_s,
-                          cfl=flu["cfl"], viscous_number=VISCOUS_NUMBER,
+                          wall_velocity=wall_velocity, cfl=flu["cfl"], viscous_number=VISCOUS_NUMBER,
                           dt=float(flu["fixed_dt"]) if fixed else 0.0, max_dt=max_dt)
     ramp = bnd["ramp_time"]
     u0 = np.zeros((3,) + grid.shape, jax.dtypes.canonicalize_dtype(np.float64))
-    if ramp == 0:
-        u0[2] = u_s
+    if ramp == 0 and inlet:
+        u0["xyz".index(inlet[0])] = u_s
     fstate = init_state(fstatic, u0)
     try:
         check_time_step(fstatic, fparams, fstate.u)
@@ -141,7 +164,8 @@ def build_coupled(cfg: dict, dem_static, dem_params, dem_state, dt_info: dict) -
     info = {"grid_shape": list(grid.shape), "cell_size": h, "cells_per_diameter": flu["cells_per_diameter"],
             "substeps": substeps, "dem_dt_cap": dem_dt, "gas_dt_expected": dt_exp, "gas_max_dt": max_dt,
             "gas_dt_mode": "fixed" if fixed else "cfl", "nu": nu, "rho_f": rho, "inlet_velocity": u_s,
-            "n_cells": grid.n_cells, "ibm_box": istatic.box, "plenum": flu["plenum"], "inlet_ramp": ramp,
+            "n_cells": grid.n_cells, "ibm_box": istatic.box, "plenum": plenum, "inlet_ramp": ramp,
+            "faces": " ".join(f"{f}={faces[f]['kind']}" for f in faces), "fixed_bodies": bool(par["fixed"]),
             "enclosed_fluid_inertia": enclosed, "ibm_relax_dt": relax, "outlet_sponge": sponge,
             "sponge_rate": bnd["sponge_rate"], "dem_multirate": multirate}
     return Coupled(static, params, state, info)

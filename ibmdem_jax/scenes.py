@@ -116,7 +116,8 @@ def _bodies_from_file(path: pathlib.Path):
 
 
 def check_overlaps(static: DemStatic, position, orientation, tol: float = 1e-9):
-    """Raise SceneError when two bodies' spheres, or a sphere and a wall, overlap at t = 0."""
+    """Raise SceneError when two bodies' spheres, or a sphere and a wall, overlap at t = 0
+    (across periodic faces too)."""
     from scipy.spatial import cKDTree
     off = np.asarray(static.shape.offsets)
     rad = np.asarray(static.shape.radii)
@@ -125,10 +126,20 @@ def check_overlaps(static: DemStatic, position, orientation, tol: float = 1e-9):
     r = np.tile(rad, static.n_bodies)
     S = static.shape.n_spheres
     if static.n_bodies > 1:
-        pairs = cKDTree(xs).query_pairs(2 * rad.max(), output_type="ndarray")
+        per = np.asarray(static.period)
+        if np.any(per > 0):          # a toroidal tree on the periodic axes, a box wide enough elsewhere
+            pts = xs - np.where(per > 0, 0.0, xs.min(axis=0))
+            pts = np.where(per > 0, np.mod(pts, np.where(per > 0, per, 1.0)), pts)
+            box = np.where(per > 0, per, 4.0 * (pts.max(axis=0) + 2 * rad.max()) + 1.0)
+            tree = cKDTree(np.minimum(pts, np.nextafter(box, 0)), boxsize=box)
+        else:
+            tree = cKDTree(xs)
+        pairs = tree.query_pairs(2 * rad.max(), output_type="ndarray")
         if len(pairs):
             i, j = pairs.T
-            ov = r[i] + r[j] - np.linalg.norm(xs[i] - xs[j], axis=1)
+            d = xs[i] - xs[j]
+            d = np.where(per > 0, d - per * np.round(d / np.where(per > 0, per, 1.0)), d)
+            ov = r[i] + r[j] - np.linalg.norm(d, axis=1)
             bad = ((i // S) != (j // S)) & (ov > tol)
             if bad.any():
                 k = int(np.argmax(np.where(bad, ov, -np.inf)))
@@ -140,6 +151,21 @@ def check_overlaps(static: DemStatic, position, orientation, tol: float = 1e-9):
         if np.any(ov > tol):
             b = int(np.argmax(ov)) // S
             raise SceneError(f"particle {b} overlaps wall {w.name} by {ov.max():.3g} m at t = 0")
+
+
+def _check_fixed(cfg: dict, shape: Shape, vel, ang) -> None:
+    """``particles.fixed``: only with a gas, and the bodies must not translate (their pose is
+    held); spheres may spin (their surface velocity is what the gas sees)."""
+    par = cfg["particles"]
+    if cfg["fluid"] is None:
+        raise SceneError("particles.fixed = true needs a [fluid] section (fixed bodies in a DEM-only scene never move)")
+    moving = (vel is not None and np.any(vel != 0)) or any(par["initial_velocity"]) or par["velocity_jitter"] > 0
+    if moving:
+        raise SceneError("particles.fixed = true: fixed bodies keep their pose, so particles.velocities / "
+                         "initial_velocity / velocity_jitter must be 0")
+    if ang is not None and np.any(ang != 0) and par["shape"] != "sphere":
+        raise SceneError("particles.angular_velocities: only fixed spheres may spin in place (a spinning "
+                         f"{par['shape']} changes its pose)")
 
 
 def build(raw: dict, base_dir=".", text: str = "", name: str = "scene") -> Scene:
@@ -189,14 +215,18 @@ def build(raw: dict, base_dir=".", text: str = "", name: str = "scene") -> Scene
     if par["velocity_jitter"] > 0:
         vel = vel + (rng.random((n, 3)) * 2 - 1) * par["velocity_jitter"]
 
+    fixed = par["fixed"]
+    if fixed:
+        _check_fixed(cfg, shape, vel, ang)
     mode = con["pair_mode"]
-    if mode == "auto":
-        mode = "all" if n <= 4 else "neighbour_list"
+    if mode == "auto" or fixed:
+        mode = "all" if n <= 4 or fixed else "neighbour_list"
     walls = box_walls(size, faces=tuple(dom["walls"]))
+    period = tuple(size[a] if "xyz"[a] in dom["periodic"] else 0.0 for a in range(3))
     static = DemStatic(shape=shape, n_bodies=n, domain=size, walls=walls, pair_mode=mode,
                        skin=con["neighbour_skin"], capacity_multiplier=con["capacity_multiplier"],
                        clip_tension=con["clip_tension"], shared_damping=con["shared_damping"],
-                       max_overlap_fraction=con["max_overlap"])
+                       max_overlap_fraction=con["max_overlap"], period=period, fixed=fixed)
     params = make_params(dt=0.0, density=par["density"], k_n=con["k_n"], k_t=con["k_t"],
                          restitution=con["restitution"], friction_pp=con["friction_pp"],
                          friction_pw=con["friction_pw"], gravity=dom["gravity"])
@@ -216,7 +246,8 @@ def build(raw: dict, base_dir=".", text: str = "", name: str = "scene") -> Scene
     # soft springs (~0.1 mm under the bed's weight at k_n = 810 N/m); accept up to FILE_OVERLAP of
     # the smallest sphere radius there (its contact histories start from zero)
     tol = FILE_OVERLAP * float(np.min(np.asarray(shape.radii))) if fill == "file" else 1e-9
-    check_overlaps(static, pos, ori, tol=tol)
+    if not fixed:                # fixed bodies never touch: overlapping obstacles are a union of shapes
+        check_overlaps(static, pos, ori, tol=tol)
     state = init_state(static, params, pos, ori, vel, ang)
     tc1 = collision_time(params, static, 1, wall=static.n_bodies < 2)
     dt_info = {"dt": float(dt), "dt_auto": float(dt_auto), "t_collision_min": float(tc),

@@ -94,12 +94,27 @@ def check_value(name: str, key: Key, v):
 
 
 FACES = ("x-", "x+", "y-", "y+", "z-", "z+")
+AXES = ("x", "y", "z")
+FACE_KINDS = ("wall", "slip", "inlet", "outlet", "periodic")
+DEFAULT_FACES = {"x-": "wall", "x+": "wall", "y-": "wall", "y+": "wall", "z-": "inlet", "z+": "outlet"}
+FACE_OPTIONS = {
+    "wall": {"velocity": Key("vec3", [0.0, 0.0, 0.0], -100.0, 100.0,
+                             doc="velocity of the wall, m/s (tangential components only: a moving lid or belt)")},
+    "inlet": {"profile": Key("choice", "uniform", choices=("uniform", "parabolic"),
+                             doc="uniform, or parabolic over the non-periodic transverse axes (same mean)")},
+    "slip": {}, "outlet": {}, "periodic": {},
+}
 
 SCHEMA: dict[str, dict[str, Key]] = {
     "domain": {
         "size": Key("vec3", REQUIRED, 1e-4, 100.0, doc="box extent (L_x, L_y, L_z) in m; the box is [0, L]"),
         "walls": Key("list", ["x-", "x+", "y-", "y+", "z-"], choices=FACES,
-                     doc="faces that are solid walls for the particles (top z+ open by default)"),
+                     doc="faces that are solid walls for the particles (top z+ open by default; faces of a "
+                         "periodic axis are left out of the default and refused when listed)"),
+        "periodic": Key("list", [], choices=AXES,
+                        doc="axes along which the box is periodic: the particles wrap there (contacts "
+                            "across the faces too) and, with [fluid], the gas (its faces on the axis are "
+                            "'periodic'; a periodic pair in boundary.faces adds the axis here)"),
         "gravity": Key("vec3", [0.0, 0.0, -9.81], -1000.0, 1000.0, doc="gravitational acceleration, m/s²"),
     },
     "particles": {
@@ -127,6 +142,10 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "velocity_jitter": Key("float", 0.0, 0.0, 100.0,
                                doc="random extra velocity per component, uniform in ±value, m/s (breaks lattice symmetry)"),
         "seed": Key("int", 0, 0, 2 ** 31 - 1, doc="random seed for the fill"),
+        "fixed": Key("bool", False,
+                     doc="prescribed kinematics (needs [fluid]): the bodies keep their pose (a frozen packing, "
+                         "an obstacle array); no contact model is compiled; spheres may spin "
+                         "(angular_velocities), translation is refused"),
     },
     "contact": {
         "k_n": Key("float", 810.0, 0.0, 1e12, lo_open=True, doc="normal spring stiffness per sphere pair, N/m"),
@@ -186,7 +205,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
                                            "blockage grows as the step shrinks)"),
         "plenum": Key("float", 0.01, 0.0, 1.0,
                       doc="gas space below the distributor (the DEM floor z = 0), m: the inlet is at z = -plenum "
-                          "and the lower pressure tap at its first cell layer (seed: tap 10 mm below the plate)"),
+                          "and the lower pressure tap at its first cell layer (seed: tap 10 mm below the plate); only "
+                          "when boundary.faces z- is an inlet (any other z- face has no plenum)"),
     },
     "boundary": {
         "inlet_velocity": Key("float", 2.8, -100.0, 100.0,
@@ -203,6 +223,13 @@ SCHEMA: dict[str, dict[str, Key]] = {
                                  "above output.pressure_tap_height"),
         "sponge_rate": Key("float", 2000.0, 0.0, 1e8, lo_open=True,
                            doc="peak relaxation rate of the outlet sponge at the top face, 1/s (quadratic onset)"),
+        "faces": Key("any", None,
+                     doc="[boundary.faces]: per face x-, x+, y-, y+, z-, z+ one of 'wall' (no-slip; as a table "
+                         "{kind = 'wall', velocity = [u, v, w]} a moving wall), 'slip', 'inlet' (low faces only; "
+                         "{kind = 'inlet', profile = 'parabolic'}; velocity boundary.inlet_velocity, ramp "
+                         "boundary.ramp_time), 'outlet' (high faces only, p = 0) or 'periodic' (both faces of "
+                         "the axis); unnamed faces keep the seed's bed: walls, inlet z-, outlet z+ "
+                         "(docs/scenes.md)"),
     },
 }
 OPTIONAL_SECTIONS = ("fluid", "boundary")
@@ -228,7 +255,94 @@ def validate(raw: dict) -> dict:
         if not isinstance(given, dict):
             raise SceneError(f"[{sec}] must be a table")
         out[sec] = check_table(sec, keys, given, f"allowed keys in [{sec}]")
+    _check_periodic(raw, out)
     return out
+
+
+def _axis_faces(axis: str) -> tuple[str, str]:
+    return f"{axis}-", f"{axis}+"
+
+
+def check_faces(given, periodic=()) -> tuple[dict, list]:
+    """``[boundary.faces]`` normalised: {face: {"kind", options...}} for all six faces, and the
+    periodic axes (``periodic`` from domain.periodic plus the axes the faces make periodic).
+    Unnamed faces keep the seed's bed (walls, inlet z-, outlet z+), or 'periodic' on a periodic
+    axis. Refused with a one-line error naming the face: unknown faces, kinds or options; periodic
+    on one face of an axis; a non-periodic face on a domain.periodic axis; an inlet on a high face
+    or an outlet on a low face (the solver's flow runs towards +axis); more than one inlet or
+    outlet; an inlet with no outlet; a wall velocity normal to its wall."""
+    given = {} if given is None else given
+    if not isinstance(given, dict):
+        raise SceneError(f"boundary.faces: expected a table of faces ({', '.join(FACES)}), got {given!r}")
+    faces = {}
+    for face, v in given.items():
+        name = f"boundary.faces.{face}"
+        if face not in FACES:
+            raise SceneError(f"unknown face {name}; allowed faces: {', '.join(FACES)}")
+        opts = {}
+        if isinstance(v, dict):
+            opts = dict(v)
+            if "kind" not in opts:
+                raise SceneError(f"{name}: a face table needs kind = one of {', '.join(map(repr, FACE_KINDS))}")
+            v = opts.pop("kind")
+        if v not in FACE_KINDS:
+            raise SceneError(f"{name}: {v!r} is not allowed; one of {', '.join(map(repr, FACE_KINDS))}")
+        faces[face] = {"kind": v, **check_table(name, FACE_OPTIONS[v], opts, f"allowed keys for a {v!r} face")}
+    axes = list(periodic)
+    for axis in AXES:
+        lo, hi = _axis_faces(axis)
+        kinds = [faces[f]["kind"] if f in faces else None for f in (lo, hi)]
+        if axis in periodic:
+            bad = [f for f, k in zip((lo, hi), kinds) if k not in (None, "periodic")]
+            if bad:
+                raise SceneError(f"boundary.faces.{bad[0]}: {faces[bad[0]]['kind']!r} on the axis domain.periodic "
+                                 f"makes periodic; it must be 'periodic' (or left out)")
+        if "periodic" in kinds and kinds != ["periodic", "periodic"]:
+            raise SceneError(f"boundary.faces: periodic on one face of the {axis} axis only ({lo} = {kinds[0]!r}, "
+                             f"{hi} = {kinds[1]!r}); periodic needs both faces of the axis")
+        if kinds == ["periodic", "periodic"] and axis not in axes:
+            axes.append(axis)
+    for face in FACES:
+        if face not in faces:
+            kind = "periodic" if face[0] in axes else DEFAULT_FACES[face]
+            faces[face] = {"kind": kind, **check_table("", FACE_OPTIONS[kind], {})}
+    for face, f in faces.items():
+        if f["kind"] == "inlet" and face.endswith("+"):
+            raise SceneError(f"boundary.faces.{face}: an inlet must be on a low face (x-, y- or z-): the gas "
+                             "solver's inflow runs towards +axis; mirror the scene")
+        if f["kind"] == "outlet" and face.endswith("-"):
+            raise SceneError(f"boundary.faces.{face}: an outlet must be on a high face (x+, y+ or z+): the gas "
+                             "solver's outflow runs towards +axis; mirror the scene")
+        if f["kind"] == "wall" and f["velocity"][AXES.index(face[0])] != 0.0:
+            raise SceneError(f"boundary.faces.{face}.velocity: the component normal to the wall must be 0 "
+                             f"(got {f['velocity']}); a wall moves only in its own plane")
+    inlets = [f for f in FACES if faces[f]["kind"] == "inlet"]
+    outlets = [f for f in FACES if faces[f]["kind"] == "outlet"]
+    if len(inlets) > 1 or len(outlets) > 1:
+        many = inlets if len(inlets) > 1 else outlets
+        raise SceneError(f"boundary.faces: {len(many)} {faces[many[0]]['kind']}s ({', '.join(many)}); the gas solver "
+                         "supports at most one inlet face and one outlet face")
+    if inlets and not outlets:
+        raise SceneError(f"boundary.faces: an inlet ({inlets[0]}) needs an outlet face: the gas it brings in must "
+                         "leave the box (make a high face 'outlet', or the inlet a 'wall' for a closed box)")
+    return faces, axes
+
+
+def _check_periodic(raw: dict, cfg: dict) -> None:
+    """Periodic axes: from domain.periodic and [boundary.faces]; the particles' walls on them are
+    dropped from the default domain.walls and refused when listed explicitly."""
+    dom = cfg["domain"]
+    periodic = list(dom["periodic"])
+    if cfg.get("boundary") is not None:
+        faces, periodic = check_faces(cfg["boundary"]["faces"], periodic)
+        cfg["boundary"]["faces"] = faces
+    dom["periodic"] = periodic
+    explicit = isinstance(raw.get("domain"), dict) and "walls" in raw["domain"]
+    on_axis = [w for w in dom["walls"] if w[0] in periodic]
+    if on_axis and explicit:
+        raise SceneError(f"domain.walls: {on_axis[0]!r} lies on the periodic axis {on_axis[0][0]} (domain.periodic / "
+                         "boundary.faces); remove it: the particles wrap there")
+    dom["walls"] = [w for w in dom["walls"] if w[0] not in periodic]
 
 
 def check_table(where: str, keys: dict, given: dict, allowed: str = "allowed keys", skip=()) -> dict:

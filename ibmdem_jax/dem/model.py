@@ -48,10 +48,20 @@ class DemStatic:
     clip_tension: bool = False
     shared_damping: bool = True
     max_overlap_fraction: float = 1.0   # overlap / smaller sphere radius that flags an error
+    period: tuple = (0.0, 0.0, 0.0)     # per axis: the period L_a of a periodic axis, 0 if not periodic
+    fixed: bool = False                 # prescribed kinematics: bodies keep pose and (v, ω); no contacts
 
     def __post_init__(self):
         if self.pair_mode not in PAIR_MODES:
             raise ValueError(f"pair_mode must be one of {PAIR_MODES}, got {self.pair_mode!r}")
+        period = tuple(float(p) for p in self.period)
+        object.__setattr__(self, "period", period)
+        if len(period) != 3 or any(p < 0 for p in period):
+            raise ValueError(f"period must be 3 lengths >= 0 (0: not periodic), got {self.period}")
+        for w in self.walls:
+            a = next(k for k in range(3) if w.normal[k])
+            if period[a] > 0:
+                raise ValueError(f"wall {w.name} lies on the periodic axis {'xyz'[a]}")
         if (self.n_bodies * self.shape.n_spheres) ** 2 >= 2 ** 32 - 1:
             raise ValueError(f"{self.n_bodies} bodies of {self.shape.n_spheres} spheres: more than 65,535 contact "
                              "spheres are not supported (pair keys are uint32)")
@@ -59,6 +69,10 @@ class DemStatic:
     @property
     def n_spheres(self) -> int:
         return self.n_bodies * self.shape.n_spheres
+
+    @property
+    def periodic(self) -> bool:
+        return any(p > 0 for p in self.period)
 
     @property
     def skin_length(self) -> float:
@@ -185,6 +199,8 @@ def _loads(static: DemStatic, params: DemParams, position, orientation, velocity
     bi, bj = ic // S, jc // S
     x_i = xs.take(ic)
     d = xs.take(jc) - x_i
+    if static.periodic:
+        d = d.wrap(static.period)
     dist = d.norm()
     normal = d / jnp.where(dist > 0, dist, 1.0)
     if uniform:   # a constant: no per-element modulo in the fused kernels
@@ -193,9 +209,13 @@ def _loads(static: DemStatic, params: DemParams, position, orientation, velocity
         ri, rj = radii[ic], radii[jc]
     overlap = ri + rj - dist
     active = valid & (overlap > 0)
-    contact_point = x_i + normal * (ri - 0.5 * overlap)
-    lever_i = contact_point - X.take(bi)
-    lever_j = contact_point - X.take(bj)
+    if static.periodic:   # levers from the sphere arms: no body-centre separation across a period
+        lever_i = arms.take(ic) + normal * (ri - 0.5 * overlap)
+        lever_j = arms.take(jc) - normal * (rj - 0.5 * overlap)
+    else:
+        contact_point = x_i + normal * (ri - 0.5 * overlap)
+        lever_i = contact_point - X.take(bi)
+        lever_j = contact_point - X.take(bj)
 
     def contact_velocity(v, w):
         return (v.take(bi) + w.take(bi).cross(lever_i)) - (v.take(bj) + w.take(bj).cross(lever_j))
@@ -264,7 +284,7 @@ def _loads(static: DemStatic, params: DemParams, position, orientation, velocity
 
 def _build(static: DemStatic, position, xs, capacities):
     return build_lists(position, xs, static.shape.radii, static.shape.bounding_radius, static.skin_length,
-                       static.walls, capacities)
+                       static.walls, capacities, static.period)
 
 
 def _capacities(state: DemState):
@@ -281,7 +301,8 @@ def _pairs_update(static: DemStatic, state: DemState, position, xs):
     if static.pair_mode == "all":
         return keep
     ref = state.pairs.reference
-    moved2 = (xs.x - ref[0]) ** 2 + (xs.y - ref[1]) ** 2 + (xs.z - ref[2]) ** 2
+    moved = (xs - V3(ref[0], ref[1], ref[2])).wrap(static.period)
+    moved2 = moved.dot(moved)
     need = jnp.any(moved2 > (REBUILD_FRACTION * static.skin_length) ** 2)
     N, S, W = static.n_bodies, static.shape.n_spheres, len(static.walls)
 
@@ -303,6 +324,12 @@ def make_dem_step(static: DemStatic):
 
     ``ext_force``/``ext_torque`` (N, 3) are held constant over the step (the fluid coupling hook).
     """
+    if static.fixed:
+        def hold(state: DemState, params: DemParams, ext_force=None, ext_torque=None) -> DemState:
+            """Prescribed kinematics: the bodies keep pose and velocity; only the clock advances."""
+            return state._replace(time=state.time + params.dt, step=state.step + 1)
+        return hold
+
     def step(state: DemState, params: DemParams, ext_force=None, ext_torque=None) -> DemState:
         m, inertia = _mass_props(static, params)
         inertia_b = jnp.broadcast_to(inertia, state.angular_velocity.shape)
@@ -312,6 +339,9 @@ def make_dem_step(static: DemStatic):
             L = rigid_body.angular_momentum_lab(state.orientation, state.angular_velocity, inertia_b)
             L = L + 0.5 * dt * state.torque
             x = state.position + dt * v
+            if static.periodic:      # body centres wrapped into [0, L) on periodic axes
+                per = jnp.asarray(static.period, x.dtype)
+                x = jnp.where(per > 0, x - per * jnp.floor(x / jnp.where(per > 0, per, 1.0)), x)
             R = quat.to_matrix(state.orientation)
             L_body = quat.matT_vec(R, L)
             q, L_body = rigid_body.free_rotation(state.orientation, L_body, inertia_b, dt)
@@ -343,7 +373,8 @@ def make_dem_step(static: DemStatic):
         error = errors.raise_flag(error, ~finite, errors.Flag.NON_FINITE)
         lo = jnp.zeros(3) - static.shape.bounding_radius
         hi = jnp.asarray(static.domain) + static.shape.bounding_radius
-        outside = jnp.any((x < lo) | (x > hi))
+        bounded = jnp.asarray([p == 0 for p in static.period])
+        outside = jnp.any(bounded & ((x < lo) | (x > hi)))
         error = errors.raise_flag(error, outside, errors.Flag.LEFT_DOMAIN)
         return DemState(x, q, v, omega, force, torque, fc, idx, shear, seg, widx, wshear, wseg, pairs,
                         state.time + dt, state.step + 1, error)
@@ -393,7 +424,12 @@ def init_state(static: DemStatic, params: DemParams, position, orientation=None,
     orientation = (jnp.tile(jnp.array([1.0, 0, 0, 0], FLOAT()), (N, 1)) if orientation is None
                    else quat.normalize(jnp.asarray(orientation, FLOAT()).reshape(N, 4)))
     velocity, omega = f(velocity, (N, 3)), f(angular_velocity, (N, 3))
-    if static.pair_mode == "all":
+    if static.fixed:          # no contacts: one padding slot each
+        idx = jnp.full((2, 1), N * S, jnp.int32)
+        widx = jnp.full((2, 1), N * S, jnp.int32).at[1].set(0)
+        seg = wseg = jnp.zeros((1,), jnp.int32)
+        pairs = None
+    elif static.pair_mode == "all":
         idx = jnp.asarray(all_pairs(N, S)) if N > 1 else jnp.full((2, 1), N * S, jnp.int32)
         seg = body_pair_segments(idx, static.n_spheres, S, N)
         widx, wseg = _all_wall_list(static)
@@ -499,7 +535,7 @@ def energies(static: DemStatic, params: DemParams, state: DemState) -> dict:
     i, j = state.pair_idx
     valid = i < NS
     ic, jc = jnp.minimum(i, NS - 1), jnp.minimum(j, NS - 1)
-    ov = jnp.where(valid, radii[ic] + radii[jc] - (xs.take(jc) - xs.take(ic)).norm(), 0.0)
+    ov = jnp.where(valid, radii[ic] + radii[jc] - (xs.take(jc) - xs.take(ic)).wrap(static.period).norm(), 0.0)
     elastic = 0.5 * params.k_n * jnp.sum(jnp.maximum(ov, 0.0) ** 2)
     elastic = elastic + 0.5 * params.k_t * jnp.sum(state.pair_shear.dot(state.pair_shear))
     for w in static.walls:

@@ -209,7 +209,13 @@ class Build(NamedTuple):
     needed: Int[Array, "3"]
 
 
-def build_lists(position, xs, radii, bounding_radius: float, skin: float, walls, capacities):
+def _image(d, L: float):
+    """Minimum image of a separation component along an axis of period L (0: not periodic)."""
+    return d - L * jnp.round(d / L) if L > 0 else d
+
+
+def build_lists(position, xs, radii, bounding_radius: float, skin: float, walls, capacities,
+                period=(0.0, 0.0, 0.0)):
     """Stage 1 + 2 (module doc) and the sphere–wall candidates, for one run.
 
     position (N, 3) body centres; xs: :class:`V3` of the (N·S,) sphere centres (sphere k in body
@@ -228,14 +234,14 @@ def build_lists(position, xs, radii, bounding_radius: float, skin: float, walls,
     # stage 1: body pairs within reach
     if N > 1:
         iu, ju = body_pairs_all(N)
-        d2 = sum((X[c][iu] - X[c][ju]) ** 2 for c in range(3))
+        d2 = sum(_image(X[c][iu] - X[c][ju], period[c]) ** 2 for c in range(3))
         near = d2 < (2.0 * bounding_radius + skin) ** 2
         row, _, vb, n_b = first_true(near[:, None], cap_b)
         bi = jnp.where(vb, jnp.asarray(iu)[row], N)
         bj = jnp.where(vb, jnp.asarray(ju)[row], N)
         # stage 2: sphere pairs of those body pairs
         bic, bjc = jnp.minimum(bi, N - 1), jnp.minimum(bj, N - 1)
-        dd = sum((comps[c][bic][:, :, None] - comps[c][bjc][:, None, :]) ** 2 for c in range(3))
+        dd = sum(_image(comps[c][bic][:, :, None] - comps[c][bjc][:, None, :], period[c]) ** 2 for c in range(3))
         cut = jnp.asarray((r[:, None] + r[None, :] + skin) ** 2, dd.dtype)
         ok = (dd < cut) & vb[:, None, None]
         rr, b, v, n_s = first_true(ok.reshape(cap_b * S, S), cap_s)

@@ -56,6 +56,12 @@ class V3(NamedTuple):
         x, y, z = jax.lax.optimization_barrier((a.x, a.y, a.z))
         return jnp.stack([x, y, z], axis=axis)
 
+    def wrap(a, period):
+        """Minimum image of a separation: each component with a period L > 0 (a static tuple)
+        folded into [-L/2, L/2]; components with L = 0 unchanged."""
+        f = lambda c, L: c - L * jnp.round(c / L) if L > 0 else c
+        return V3(f(a.x, period[0]), f(a.y, period[1]), f(a.z, period[2]))
+
     def map(a, fn):
         return V3(fn(a.x), fn(a.y), fn(a.z))
 
