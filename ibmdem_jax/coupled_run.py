@@ -117,9 +117,11 @@ class _Times:
 _COUPLED = ("fluid_force", "fluid_torque", "enclosed_p", "enclosed_l", "dem_lag", "impulse_f", "impulse_t")
 
 
-def write_checkpoint(path, state: CoupledState, params: CoupledParams):
-    io.write_checkpoint(path, state.bodies, params.dem)
-    with h5py.File(path, "a") as f:
+def write_checkpoint(target, state: CoupledState, params: CoupledParams):
+    """The DEM checkpoint of :mod:`io` plus the gas and coupling arrays (``target``: a path or an
+    open File)."""
+    with io.opened(target) as f:
+        io.write_checkpoint(f, state.bodies, params.dem)
         g = f["checkpoint"].create_group("coupled")
         for k in FluidState._fields:
             g.create_dataset(f"fluid_{k}", data=np.asarray(getattr(state.fluid, k)))
@@ -211,7 +213,7 @@ class CoupledModel:
                              f.u, f.p, sf)
 
     def write_checkpoint(self, writer, state, params):
-        write_checkpoint(writer.path, state, params)
+        writer.edit(lambda f: write_checkpoint(f, state, params))
         writer.mark_checkpoint()
 
     def postfix(self, diag, members):
@@ -270,8 +272,9 @@ def run_scene(scene, out, *, resume: bool = False, progress: bool = True) -> dic
     else:
         writer = io.RunWriter(out, c.static.dem.n_bodies, scene.text, attrs=attrs,
                               extra_particles=EXTRA_PARTICLES, extra_diagnostics=EXTRA_DIAGNOSTICS)
-        with h5py.File(out, "a") as f:
-            k0, k1, w1, z = pressure_tap_weights(c.static.fluid.grid, cfg["output"]["pressure_tap_height"])
+        z = pressure_tap_weights(c.static.fluid.grid, cfg["output"]["pressure_tap_height"])[3]
+
+        def describe(f):
             f["diagnostics/pressure_drop"].attrs["definition"] = (
                 "mean cell-centre pressure of the first cell layer minus the mean at z_tap (linear "
                 "interpolation between the two cell-centre layers around it); includes the gas's "
@@ -281,6 +284,7 @@ def run_scene(scene, out, *, resume: bool = False, progress: bool = True) -> dic
             f["diagnostics/dem_dt"].attrs["definition"] = (
                 "multirate DEM: the frame's simulated time / its DEM steps (each at most time.dt); "
                 "otherwise gas_dt / substeps (DEM sub-step)")
+        writer.edit(describe)
     state, summary = run(c.static, c.params, state, cfg["time"]["end"], writer=writer,
                          output_interval=cfg["output"]["interval"],
                          checkpoint_interval=cfg["output"]["checkpoint_interval"],

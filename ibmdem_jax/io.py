@@ -12,12 +12,24 @@ Layout (SI units; a ``units`` attribute on every dataset)::
 DEM-only scenes have no fluid, so they write no ``fluid_force``/``fluid_torque`` datasets. Coupled
 scenes (``ibmdem_jax.coupled_run``) pass ``extra_particles`` / ``extra_diagnostics`` to the writer:
 ``/particles/{fluid_force, fluid_torque}`` and ``/diagnostics/{pressure_drop, gas_dt, dem_dt, ...}``.
+
+Kill safety. HDF5 is not crash-safe: a process killed while it writes can leave the file
+unreadable. The writer therefore never edits the run file in place: frames are queued in memory and
+*committed* — the file copied to ``RUN.h5.tmp``, the queue written there, the copy synced and
+renamed over ``RUN.h5`` (``os.replace``, atomic) — at every checkpoint, at least every
+``commit_interval`` seconds of wall time (10 s) and at the end. A kill at any moment leaves the
+run file as of its last commit: complete frames, and a checkpoint that resumes bit for bit (the
+frames after it are recomputed on ``--resume``). The cost is one file copy per commit.
 """
 from __future__ import annotations
 
+import contextlib
 import datetime
+import os
 import pathlib
+import shutil
 import subprocess
+import time as _time
 
 import h5py
 import jax.numpy as jnp
@@ -50,26 +62,73 @@ def git_commit() -> str:
         return "unknown"
 
 
+@contextlib.contextmanager
+def atomic(path):
+    """Edit the HDF5 file ``path`` atomically: yields an open h5py File on a copy (``path.tmp``)
+    that replaces ``path`` only when the block ends without an exception (module doc)."""
+    path = pathlib.Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    if path.exists():
+        shutil.copyfile(path, tmp)
+    try:
+        with h5py.File(tmp, "a") as f:
+            yield f
+        fd = os.open(tmp, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def check_output_path(path, estimate_bytes: int = 0) -> None:
+    """Fail before a run starts when its output cannot be written: the folder missing or not a
+    folder, no write permission, the path a folder, or less free disk than ``estimate_bytes`` × 2
+    (a commit holds a copy of the file)."""
+    path = pathlib.Path(path)
+    parent = path.parent if str(path.parent) else pathlib.Path(".")
+    if path.is_dir():
+        raise OSError(f"output {path} is a folder; give a file name, e.g. {path / 'run.h5'}")
+    if not parent.is_dir():
+        raise OSError(f"output folder {parent} does not exist; create it first (mkdir -p {parent})")
+    if not os.access(parent, os.W_OK) or (path.exists() and not os.access(path, os.W_OK)):
+        raise OSError(f"output {path} is not writable (permissions of {path if path.exists() else parent})")
+    free = shutil.disk_usage(parent).free
+    if estimate_bytes and free < 2 * estimate_bytes:
+        raise OSError(f"not enough disk for {path}: the run writes about {estimate_bytes / 1e6:.0f} MB (twice that "
+                      f"during a commit), {free / 1e6:.0f} MB free in {parent}")
+
+
 class RunWriter:
     """Appends frames to a run file; on resume it truncates the frames written after the checkpoint.
 
     ``members`` = M (a sweep): every per-run dataset gets a leading member axis — ``/time`` and
     ``/step`` (M, frames), ``/particles/*`` (M, frames, N, w), ``/diagnostics/*`` (M, frames),
     ``/fields/*`` (M, snapshots, ...) — and ``append`` takes arrays with that leading axis.
+
+    Writes are queued and committed atomically (module doc, "Kill safety"): at ``checkpoint``,
+    ``set_attrs``, ``flush`` and when ``commit_interval`` seconds of wall time have passed since the
+    last commit. ``edit(fn)`` queues any other write, ``fn(f)`` with the open file.
     """
 
     def __init__(self, path, n_bodies: int, scene_text: str = "", attrs: dict | None = None,
                  resume_at_step: int | None = None, extra_particles: dict | None = None,
                  extra_diagnostics: dict | None = None, members: int | None = None,
-                 resume: bool = False):
+                 resume: bool = False, commit_interval: float = 10.0):
         """``extra_particles`` / ``extra_diagnostics``: {name: unit} of further (frames, N, 3) and
         (frames,) datasets; ``append`` then takes their values (``particles=`` and ``diag``).
         Resuming (``resume`` or ``resume_at_step``) keeps the frames the checkpoint had written
         (its ``frames`` attribute; older files: the frames up to ``resume_at_step``)."""
         self.path = pathlib.Path(path)
         self.members = members
+        self.commit_interval = commit_interval
+        self._queue: list = []
+        self._last_commit = _time.perf_counter()
         if resume or resume_at_step is not None:
-            with h5py.File(self.path, "a") as f:
+            with atomic(self.path) as f:
                 self.members = f.attrs.get("members", None)
                 self.members = None if self.members is None else int(self.members)
                 ax = self._axis
@@ -85,9 +144,12 @@ class RunWriter:
                 if "fields" in f:
                     for ds in f["fields"].values():
                         ds.resize(keep_fields, axis=ax)
+            self._frames, self._field_frames = keep, keep_fields
             return
+        self._frames = self._field_frames = 0
         lead = () if members is None else (members,)
-        with h5py.File(self.path, "w") as f:
+        self.path.unlink(missing_ok=True)
+        with atomic(self.path) as f:
             f.attrs["scene"] = scene_text
             f.attrs["version"] = __version__
             f.attrs["git_commit"] = git_commit()
@@ -121,29 +183,51 @@ class RunWriter:
         """The frame axis of the per-run datasets (1 behind a member axis)."""
         return 0 if self.members is None else 1
 
+    # --- the queue ---------------------------------------------------------------------------------
+
+    def edit(self, fn) -> None:
+        """Queue ``fn(f)`` (f: the open run file) for the next commit."""
+        self._queue.append(fn)
+        if _time.perf_counter() - self._last_commit >= self.commit_interval:
+            self.flush()
+
+    def flush(self) -> None:
+        """Commit the queued writes (atomically, module doc)."""
+        if self._queue:
+            queue, self._queue = self._queue, []
+            with atomic(self.path) as f:
+                for fn in queue:
+                    fn(f)
+        self._last_commit = _time.perf_counter()
+
     def frames_written(self) -> int:
-        with h5py.File(self.path, "r") as f:
-            return int(f["time"].shape[self._axis])
+        """Frames written so far (committed or queued)."""
+        return self._frames
+
+    def field_frames(self) -> int:
+        return self._field_frames
+
+    # --- writes ----------------------------------------------------------------------------------------
 
     def append(self, state: DemState, diag: dict, particles: dict | None = None):
         """One frame: the DEM state's fields, ``diag`` (every diagnostics dataset of the file) and
         ``particles`` (the extra per-particle datasets, e.g. the fluid loads); with members, each
         value carries the leading member axis."""
         ax = self._axis
-        with h5py.File(self.path, "a") as f:
+        frame = {"time": np.asarray(state.time, np.float64), "step": np.asarray(state.step)}
+        frame.update({f"particles/{name}": np.asarray(getattr(state, field))
+                      for name, (field, _) in PARTICLE_FIELDS.items()})
+        frame.update({f"particles/{name}": np.asarray(v) for name, v in (particles or {}).items()})
+        frame.update({f"diagnostics/{name}": np.asarray(v, np.float64) for name, v in diag.items()})
+
+        def write(f):
             n = f["time"].shape[ax]
+            at = (slice(None), n) if ax else (n,)
             for ds in _frame_datasets(f):
                 ds.resize(n + 1, axis=ax)
-            at = (slice(None), n) if ax else (n,)
-            f["time"][at] = np.asarray(state.time, np.float64)
-            f["step"][at] = np.asarray(state.step)
-            for name, (field, _) in PARTICLE_FIELDS.items():
-                f["particles"][name][at] = np.asarray(getattr(state, field))
-            for name in f["particles"]:
-                if name not in PARTICLE_FIELDS:
-                    f["particles"][name][at] = np.asarray(particles[name])
-            for name in f["diagnostics"]:
-                f["diagnostics"][name][at] = np.asarray(diag[name], np.float64)
+                ds[at] = frame[ds.name.lstrip("/")]
+        self._frames += 1
+        self.edit(write)
 
     def append_fields(self, step, time, grid, velocity, pressure, solid_fraction):
         """One gas snapshot under ``/fields``: the staggered face velocities (3, nx, ny, nz) — component
@@ -151,7 +235,10 @@ class RunWriter:
         solid fraction (nx, ny, nz); float32, gzip-compressed, one chunk per snapshot (and member)."""
         lead = () if self.members is None else (self.members,)
         ax = self._axis
-        with h5py.File(self.path, "a") as f:
+        snap = {"time": np.asarray(time, np.float64), "step": np.asarray(step), "velocity": np.asarray(velocity),
+                "pressure": np.asarray(pressure), "solid_fraction": np.asarray(solid_fraction)}
+
+        def write(f):
             if "fields" not in f:
                 g = f.create_group("fields")
                 g.attrs["origin"], g.attrs["spacing"] = np.asarray(grid.origin), np.asarray(grid.spacing)
@@ -167,35 +254,37 @@ class RunWriter:
                 g["pressure"].attrs["definition"] = "gas pressure at cell centres (Pa), 0 at the outlet face; includes the gas's hydrostatic head"
             g = f["fields"]
             n = g["time"].shape[ax]
-            for ds in g.values():
-                ds.resize(n + 1, axis=ax)
             at = (slice(None), n) if ax else (n,)
-            g["time"][at], g["step"][at] = np.asarray(time, np.float64), np.asarray(step)
-            g["velocity"][at] = np.asarray(velocity)
-            g["pressure"][at] = np.asarray(pressure)
-            g["solid_fraction"][at] = np.asarray(solid_fraction)
-
-    def field_frames(self) -> int:
-        with h5py.File(self.path, "r") as f:
-            return int(f["fields/time"].shape[self._axis]) if "fields" in f else 0
+            for name, ds in g.items():
+                ds.resize(n + 1, axis=ax)
+                ds[at] = snap[name]
+        self._field_frames += 1
+        self.edit(write)
 
     def set_attrs(self, **attrs):
-        with h5py.File(self.path, "a") as f:
+        """Root attributes, committed at once (with everything queued before)."""
+        def write(f):
             for k, v in attrs.items():
                 f.attrs[k] = v
+        self._queue.append(write)
+        self.flush()
 
     def checkpoint(self, state: DemState, params):
-        write_checkpoint(self.path, state, params)
+        self._queue.append(lambda f: write_checkpoint(f, state, params))
         self.mark_checkpoint()
 
     def mark_checkpoint(self, **attrs):
-        """Record in the checkpoint how many frames (and gas snapshots) it covers, for resume."""
-        n, nf = self.frames_written(), self.field_frames()
-        with h5py.File(self.path, "a") as f:
+        """Record in the checkpoint how many frames (and gas snapshots) it covers, for resume, and
+        commit: the file on disk then holds the checkpoint and every frame before it."""
+        n, nf = self._frames, self._field_frames
+
+        def write(f):
             f["checkpoint"].attrs["frames"] = n
             f["checkpoint"].attrs["field_frames"] = nf
             for k, v in attrs.items():
                 f["checkpoint"].attrs[k] = v
+        self._queue.append(write)
+        self.flush()
 
 
 def _frame_datasets(f):
@@ -207,9 +296,20 @@ def _frame_datasets(f):
         yield f["diagnostics"][name]
 
 
-def write_checkpoint(path, state: DemState, params):
-    """Store every array of the state, including contact histories and the neighbour list."""
-    with h5py.File(path, "a") as f:
+@contextlib.contextmanager
+def opened(target, mode: str = "a"):
+    """``target`` as an open h5py File: a path is opened (and closed after), a File passed through."""
+    if isinstance(target, (h5py.File, h5py.Group)):
+        yield target
+    else:
+        with h5py.File(target, mode) as f:
+            yield f
+
+
+def write_checkpoint(target, state: DemState, params):
+    """Store every array of the state, including contact histories and the neighbour list
+    (``target``: a run file path or an open File)."""
+    with opened(target) as f:
         if "checkpoint" in f:
             del f["checkpoint"]
         g = f.create_group("checkpoint")

@@ -108,35 +108,49 @@ def run(model, params, state, t_end: float, *, writer=None, output_interval: flo
         if fields_every:
             model.write_fields(writer, state)
     t0 = time.perf_counter()
-    while members.active.any() and k <= sched.n_frames:
-        target = sched.target(k)
-        state = replay_on_overflow(
-            model.dem_static, lambda s: model.chunk(s, params, target, members.active, chunk_steps), state, stats,
-            model.dem_of, model.with_dem)
-        _check(model, state, members, batched, describe_member)
-        now = model.time(state)
-        live = members.active
-        shown = float(np.min(now[live])) if live.any() else float(np.max(now))
-        bar.update(max(0.0, min(bar.total, round(min(shown, t_end) * 1e3, 6)) - bar.n))
-        if not np.all(sched.reached(state, target)[live]):
-            continue              # the step budget ran out before the frame: another chunk
-        diag = model.diagnostics(params, state, last)
-        last = model.frame_marker(state)
+    try:
+        while members.active.any() and k <= sched.n_frames:
+            target = sched.target(k)
+            good = state
+            state = replay_on_overflow(
+                model.dem_static, lambda s: model.chunk(s, params, target, members.active, chunk_steps), state, stats,
+                model.dem_of, model.with_dem)
+            try:
+                _check(model, state, members, batched, describe_member)
+            except errors.SimulationError as exc:
+                if writer is None:
+                    raise
+                good = stats.get("start", good) if stats["reallocations"] else good
+                model.write_checkpoint(writer, good, params)      # the last good state, committed
+                t_good = float(np.min(model.time(good)))
+                raise errors.SimulationError(f"{exc}; the last good state (t = {t_good:.6g} s, before the failing "
+                                             f"chunk) is the checkpoint of {writer.path}") from None
+            now = model.time(state)
+            live = members.active
+            shown = float(np.min(now[live])) if live.any() else float(np.max(now))
+            bar.update(max(0.0, min(bar.total, round(min(shown, t_end) * 1e3, 6)) - bar.n))
+            if not np.all(sched.reached(state, target)[live]):
+                continue              # the step budget ran out before the frame: another chunk
+            diag = model.diagnostics(params, state, last)
+            last = model.frame_marker(state)
+            if writer is not None:
+                model.write_frame(writer, state, diag)
+                if fields_every and (k % fields_every == 0 or k == sched.n_frames):
+                    model.write_fields(writer, state)
+            bar.set_postfix(model.postfix(diag, members))
+            if stop_at_rest:
+                rest = (now >= rest_min_time) & (_members(diag["rms_velocity"], batched) < rest_velocity) & members.active
+                for b in np.nonzero(rest)[0]:
+                    members.active[b], members.status[b] = False, "at_rest"
+            tk = sched.time(k)
+            if writer is not None and next_ckpt is not None and tk >= next_ckpt - eps:
+                model.write_checkpoint(writer, state, params)
+                while next_ckpt <= tk + eps:
+                    next_ckpt += checkpoint_interval
+            k += 1
+    finally:
         if writer is not None:
-            model.write_frame(writer, state, diag)
-            if fields_every and (k % fields_every == 0 or k == sched.n_frames):
-                model.write_fields(writer, state)
-        bar.set_postfix(model.postfix(diag, members))
-        if stop_at_rest:
-            rest = (now >= rest_min_time) & (_members(diag["rms_velocity"], batched) < rest_velocity) & members.active
-            for b in np.nonzero(rest)[0]:
-                members.active[b], members.status[b] = False, "at_rest"
-        tk = sched.time(k)
-        if writer is not None and next_ckpt is not None and tk >= next_ckpt - eps:
-            model.write_checkpoint(writer, state, params)
-            while next_ckpt <= tk + eps:
-                next_ckpt += checkpoint_interval
-        k += 1
+            writer.flush()        # the frames so far reach the disk whatever happens
     bar.close()
     wall = time.perf_counter() - t0
     for b in range(B):

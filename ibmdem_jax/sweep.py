@@ -378,11 +378,18 @@ class _Sliced:
     def mark_checkpoint(self, **attrs):
         self.w.mark_checkpoint(**attrs)
 
+    def edit(self, fn):
+        self.w.edit(fn)
 
-def write_members(path, spec: SweepSpec, members: runner.Members, dt):
-    """The ``/members`` table: one dataset per swept parameter, seed, point, status, message, dt."""
+    def flush(self):
+        self.w.flush()
+
+
+def write_members(target, spec: SweepSpec, members: runner.Members, dt):
+    """The ``/members`` table: one dataset per swept parameter, seed, point, status, message, dt
+    (``target``: a path or an open File)."""
     M = spec.size
-    with h5py.File(path, "a") as f:
+    with io.opened(target) as f:
         g = f.require_group("members")
         for k in list(g):
             del g[k]
@@ -454,7 +461,10 @@ def run(raw: dict, spec: SweepSpec, out, *, base_dir=".", text="", name="sweep",
         writer = io.RunWriter(out, n_bodies, text, attrs=attrs, members=M,
                               extra_particles=EXTRA_PARTICLES if coupled else None,
                               extra_diagnostics=EXTRA_DIAGNOSTICS if coupled else None)
-        write_members(out, spec, members, batch.dt)
+    table = lambda: writer.edit(functools.partial(write_members, spec=spec, members=copy.deepcopy(members), dt=batch.dt))
+    if not resume:
+        table()
+        writer.flush()
     build_s = _time.perf_counter() - t_build
     state, params = shard(state), shard(params)
     model._step0 = np.asarray(model.step(state))
@@ -466,8 +476,8 @@ def run(raw: dict, spec: SweepSpec, out, *, base_dir=".", text="", name="sweep",
     write_checkpoint = model.write_checkpoint
 
     def checkpoint(_sliced, s, p):      # the whole (padded) batch, and the member table with it
+        table()
         write_checkpoint(writer, s, p)
-        write_members(out, spec, members, batch.dt)
     model.write_checkpoint = checkpoint
     state, summary, members = runner.run(
         model, params, state, tim["end"], writer=sliced, output_interval=cfg["output"]["interval"],
@@ -475,7 +485,8 @@ def run(raw: dict, spec: SweepSpec, out, *, base_dir=".", text="", name="sweep",
         stop_at_rest=tim["stop_at_rest"], rest_velocity=tim["rest_velocity"], rest_min_time=tim["rest_min_time"],
         progress=progress, label=f"{name} ×{M}", fields_every=cfg["output"]["fields_every"] if coupled else 0,
         members=members, describe_member=spec.describe)
-    write_members(out, spec, members, batch.dt)
+    table()
+    writer.flush()
     cut = lambda v: v[:M] if isinstance(v, list) and len(v) == B else v
     summary = {k: cut(v) for k, v in summary.items()}
     summary.update(members=M, padded_to=B, devices=jax.device_count(), build_s=build_s,

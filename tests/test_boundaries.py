@@ -1,6 +1,5 @@
 """Scenes that describe any box: per-face gas boundaries, periodic DEM, fixed bodies."""
 import jax
-import jax.numpy as jnp
 import numpy as np
 import pytest
 
