@@ -53,6 +53,8 @@ def _cmd_run(args) -> int:
         return 2
     cfg = scene.config
     out = pathlib.Path(args.out or cfg["output"]["file"] or pathlib.Path(args.scene).with_suffix(".h5").name)
+    if not _output_ok(out, estimate_bytes(cfg, scene.static.n_bodies, scene.coupled)):
+        return 2
     if scene.coupled is not None:
         return _run_coupled(scene, out, args)
     state = scene.state
@@ -88,6 +90,29 @@ def _cmd_run(args) -> int:
     return 0
 
 
+def estimate_bytes(cfg: dict, n_bodies: int, coupled=None, members: int = 1) -> int:
+    """About how many bytes a run writes: the frames (particles and diagnostics) and, for a coupled
+    scene, the gas snapshots (uncompressed: an upper bound), times the members of a sweep."""
+    out, end = cfg["output"], cfg["time"]["end"]
+    frames = int(end / out["interval"]) + 2
+    per_frame = n_bodies * (16 + (6 if coupled is not None else 0)) * 4 + 200
+    fields = 0
+    if coupled is not None and out["fields_every"]:
+        fields = (frames // out["fields_every"] + 1) * int(coupled.info["n_cells"]) * 5 * 4
+    return members * (frames * per_frame + fields)
+
+
+def _output_ok(out, estimate: int) -> bool:
+    """The output check before a run (``io.check_output_path``), as a one-line error."""
+    from . import io
+    try:
+        io.check_output_path(out, estimate)
+    except OSError as exc:
+        print(f"output error: {exc}", file=sys.stderr)
+        return False
+    return True
+
+
 def _run_sweep(raw, spec, text, args) -> int:
     """A scene with a sweep: every member in one batch (``sweep.run``); exit 0 when every member
     finished, 4 when some failed (they are reported and frozen), 3 when all failed."""
@@ -96,6 +121,8 @@ def _run_sweep(raw, spec, text, args) -> int:
     scene_path = pathlib.Path(args.scene)
     cfg_out = (raw.get("output") or {}).get("file")
     out = pathlib.Path(args.out or cfg_out or scene_path.with_suffix(".h5").name)
+    if not _output_ok(out, 0):
+        return 2
     print(f"{scene_path.stem}: sweep of {spec.size} members ({' x '.join(map(str, spec.shape)) or '1'} points of "
           f"{', '.join(spec.names) or 'the scene'}, {spec.options['seeds']} seed(s) each, mode {spec.options['mode']})",
           file=sys.stderr)
