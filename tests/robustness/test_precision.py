@@ -80,3 +80,28 @@ def test_long_periodic_gas_run_stays_bounded():
     assert np.all(np.diff(ke) <= 1e-6 * ke[0]) and np.isfinite(ke[-1]) and ke[-1] > 0
     m0, m1 = np.asarray(u0, np.float64).sum(axis=(1, 2, 3)), np.asarray(state.u, np.float64).sum(axis=(1, 2, 3))
     assert np.abs(m1 - m0).max() / np.abs(np.asarray(u0, np.float64)).sum() < 1e-5
+
+
+def test_float32_matches_float64_on_a_tiny_bed(tmp_path):
+    """The tiny coupled bed of tests/test_bed.py (10 cylinders falling into a 2.8 m/s gas, d/Δ = 5)
+    for 60 ms: bed height within 0.1 mm and pressure drop within 1 % between float32 and float64
+    (measured 2026-12-17: 6 µm and 0.04 %; the difference grows with time: a bed is chaotic, so
+    longer comparisons are between ensemble statistics, docs/limits.md)."""
+    import sys
+    sys.path.insert(0, str(ROOT / "tests"))
+    from test_bed import _raw
+    res = {}
+    prev = jax.config.jax_enable_x64
+    try:
+        for x64 in (False, True):
+            jax.config.update("jax_enable_x64", x64)
+            sc = scenes.build(_raw(time__end=0.06, output__interval=0.01, output__fields_every=0,
+                                   boundary__ramp_time=0.02))
+            out = tmp_path / f"bed{int(x64)}.h5"
+            coupled_run.run_scene(sc, out, progress=False)
+            with h5py.File(out) as f:
+                res[x64] = f["diagnostics/bed_height"][-1], f["diagnostics/pressure_drop"][-1]
+    finally:
+        jax.config.update("jax_enable_x64", prev)
+    assert abs(res[False][0] - res[True][0]) < 1e-4
+    assert abs(res[False][1] - res[True][1]) < 0.01 * abs(res[True][1])
