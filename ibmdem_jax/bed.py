@@ -98,19 +98,26 @@ def expected_gas_step(h: float, u_s: float, nu: float, cfl: float) -> float:
     return 1.0 / (3.5 * abs(u_s) / h / cfl + nu * 3.0 / h ** 2 / VISCOUS_NUMBER)
 
 
-def build_coupled(cfg: dict, dem_static, dem_params, dem_state, dt_info: dict) -> Coupled:
-    """The coupled containers of a validated scene ``cfg`` with ``[fluid]`` (see the module doc)."""
-    flu, bnd, par, dom = cfg["fluid"], cfg["boundary"], cfg["particles"], cfg["domain"]
-    D = par["diameter"]
-    L = par["length"] or D
-    h = D / flu["cells_per_diameter"]
+@dataclasses.dataclass
+class GasBoundaries:
+    """The gas side of a scene's ``[boundary]``: kinds per axis, the inlet and outlet faces, the
+    wall velocities, the inlet profile, the outlet sponge and u_s (0 without an inlet)."""
+    bc: tuple
+    inlet: str | None
+    outlet: str | None
+    wall_velocity: np.ndarray
+    profile: str
+    sponge: float
+    u_s: float
+
+
+def gas_boundaries(cfg: dict) -> GasBoundaries:
+    """``[boundary]`` of a validated scene as the gas solver's settings (shared by both models)."""
+    bnd, dom = cfg["boundary"], cfg["domain"]
     faces = bnd["faces"]
     bc = tuple((faces[f"{ax}-"]["kind"], faces[f"{ax}+"]["kind"]) for ax in "xyz")
     inlet = next((f for f in faces if faces[f]["kind"] == "inlet"), None)
     outlet = next((f for f in faces if faces[f]["kind"] == "outlet"), None)
-    plenum = flu["plenum"] if inlet == "z-" else 0.0      # the distributor below the bed: only under an inlet
-    grid = _grid(dom["size"], h, plenum)
-    fixed = flu["fixed_dt"] != "auto"
     top, tap = dom["size"][2], cfg["output"]["pressure_tap_height"]
     auto = bnd["outlet_sponge"] == "auto"
     sponge = (0.5 * max(top - tap, 0.0) if outlet == "z+" else 0.0) if auto else bnd["outlet_sponge"]
@@ -124,15 +131,53 @@ def build_coupled(cfg: dict, dem_static, dem_params, dem_state, dt_info: dict) -
         if spec["kind"] == "wall":
             wall_velocity["xyz".index(f[0]), int(f[1] == "+")] = spec["velocity"]
     profile = faces[inlet]["profile"] if inlet else "uniform"
+    u_s = bnd["inlet_velocity"] if inlet else 0.0     # a box without an inlet has no inflow
+    return GasBoundaries(bc, inlet, outlet, wall_velocity, profile, sponge, u_s)
+
+
+def gas_static(cfg: dict, grid: Grid, gb: GasBoundaries) -> FluidStatic:
     try:
-        fstatic = FluidStatic(grid, bc, inlet_profile=profile, fixed_dt=fixed, outlet_sponge=sponge,
-                              sponge_rate=bnd["sponge_rate"])
+        return FluidStatic(grid, gb.bc, inlet_profile=gb.profile, fixed_dt=cfg["fluid"]["fixed_dt"] != "auto",
+                           outlet_sponge=gb.sponge, sponge_rate=cfg["boundary"]["sponge_rate"])
     except ValueError as exc:
         raise SceneError(f"boundary: {exc}") from None
+
+
+def initial_gas(cfg: dict, fstatic: FluidStatic, fparams, gb: GasBoundaries):
+    """The gas at rest, or with ``ramp_time = 0`` the inlet velocity everywhere; a fixed step is
+    checked against the stability limit here (a SceneError before the run)."""
+    grid = fstatic.grid
+    u0 = np.zeros((3,) + grid.shape, jax.dtypes.canonicalize_dtype(np.float64))
+    if cfg["boundary"]["ramp_time"] == 0 and gb.inlet:
+        u0["xyz".index(gb.inlet[0])] = gb.u_s
+    fstate = init_state(fstatic, u0)
+    try:
+        check_time_step(fstatic, fparams, fstate.u)
+    except SimulationError as exc:
+        raise SceneError(f"fluid.fixed_dt: {exc}") from None
+    return fstate
+
+
+def build_coupled(cfg: dict, dem_static, dem_params, dem_state, dt_info: dict) -> Coupled:
+    """The coupled containers of a validated scene ``cfg`` with ``[fluid]`` (see the module doc);
+    ``fluid.model = "unresolved"`` builds the point-source model instead (``meso.scene``)."""
+    if cfg["fluid"]["model"] == "unresolved":
+        from .meso.scene import build_meso
+        return build_meso(cfg, dem_static, dem_params, dem_state, dt_info)
+    flu, bnd, par, dom = cfg["fluid"], cfg["boundary"], cfg["particles"], cfg["domain"]
+    D = par["diameter"]
+    L = par["length"] or D
+    h = D / flu["cells_per_diameter"]
+    gb = gas_boundaries(cfg)
+    faces, inlet, sponge = bnd["faces"], gb.inlet, gb.sponge
+    plenum = flu["plenum"] if inlet == "z-" else 0.0      # the distributor below the bed: only under an inlet
+    grid = _grid(dom["size"], h, plenum)
+    fixed = flu["fixed_dt"] != "auto"
+    fstatic = gas_static(cfg, grid, gb)
     geom = Geometry(par["shape"], D, L if par["shape"] == "cylinder" else 0.0)
 
     rho, nu = flu["density"], flu["viscosity"] / flu["density"]
-    u_s = bnd["inlet_velocity"] if inlet else 0.0     # a box without an inlet has no inflow
+    u_s = gb.u_s
     dem_dt = dt_info["dt"]
     dt_cfl = expected_gas_step(h, u_s, nu, flu["cfl"])     # also the IBM reference under a fixed step
     dt_exp = float(flu["fixed_dt"]) if fixed else dt_cfl
@@ -142,17 +187,10 @@ def build_coupled(cfg: dict, dem_static, dem_params, dem_state, dt_info: dict) -
                                   fluid_torque=flu["fluid_torque"], relax_dt=relax)
     max_dt = substeps * dem_dt
     fparams = make_params(fstatic, nu=nu, rho=rho, gravity=dom["gravity"], inlet_velocity=u_s,
-                          wall_velocity=wall_velocity, cfl=flu["cfl"], viscous_number=VISCOUS_NUMBER,
+                          wall_velocity=gb.wall_velocity, cfl=flu["cfl"], viscous_number=VISCOUS_NUMBER,
                           dt=float(flu["fixed_dt"]) if fixed else 0.0, max_dt=max_dt)
     ramp = bnd["ramp_time"]
-    u0 = np.zeros((3,) + grid.shape, jax.dtypes.canonicalize_dtype(np.float64))
-    if ramp == 0 and inlet:
-        u0["xyz".index(inlet[0])] = u_s
-    fstate = init_state(fstatic, u0)
-    try:
-        check_time_step(fstatic, fparams, fstate.u)
-    except SimulationError as exc:
-        raise SceneError(f"fluid.fixed_dt: {exc}") from None
+    fstate = initial_gas(cfg, fstatic, fparams, gb)
     enclosed = par["density"] / rho <= ENCLOSED_RATIO
     # multirate only for heavy particles: a light one (enclosed-fluid inertia on) is coupled explicitly
     # through its velocity, which must not lag the gas by several steps

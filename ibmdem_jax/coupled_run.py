@@ -42,10 +42,22 @@ EXTRA_DIAGNOSTICS = {"pressure_drop": "Pa", "gas_dt": "s", "dem_dt": "s", "gas_c
 _HARD = ~int(errors.SOFT)
 
 
+def _is_meso(static) -> bool:
+    return type(static).__name__ == "MesoStatic"
+
+
+def step_builders(static):
+    """(step, flush) of the scene's gas-particle model: the resolved IBM-DEM step (``coupling``), or
+    the unresolved point-source one (``meso.step``, no IBM compiled; its DEM is never multirate)."""
+    if _is_meso(static):
+        from .meso.step import make_meso_step
+        return make_meso_step(static), (lambda state, params: state)
+    return make_coupled_step(static), make_dem_flush(static)
+
+
 @functools.lru_cache(maxsize=8)
 def _chunk_fn(static: CoupledStatic, batched: bool = False):
-    step = make_coupled_step(static)
-    flush = make_dem_flush(static)
+    step, flush = step_builders(static)
 
     def one(state: CoupledState, params: CoupledParams, t_target, active, max_steps):
         def cond(c):
@@ -114,7 +126,9 @@ class _Times:
 
 # --- checkpoints ----------------------------------------------------------------------------------
 
-_COUPLED = ("fluid_force", "fluid_torque", "enclosed_p", "enclosed_l", "dem_lag", "impulse_f", "impulse_t")
+def _extra_fields(state) -> tuple:
+    """The state's arrays besides the gas and the bodies (coupling arrays of either model)."""
+    return tuple(k for k in type(state)._fields if k not in ("fluid", "bodies"))
 
 
 def write_checkpoint(target, state: CoupledState, params: CoupledParams):
@@ -125,7 +139,7 @@ def write_checkpoint(target, state: CoupledState, params: CoupledParams):
         g = f["checkpoint"].create_group("coupled")
         for k in FluidState._fields:
             g.create_dataset(f"fluid_{k}", data=np.asarray(getattr(state.fluid, k)))
-        for k in _COUPLED:
+        for k in _extra_fields(state):
             g.create_dataset(k, data=np.asarray(getattr(state, k)))
 
 
@@ -137,15 +151,20 @@ def read_checkpoint(path, static: CoupledStatic, template: CoupledState) -> Coup
         g = f["checkpoint/coupled"]
         fluid = FluidState(**{k: jnp.asarray(g[f"fluid_{k}"][()]) for k in FluidState._fields})
         # checkpoints written before the multirate DEM have no lag (chunks end synchronised anyway)
-        rest = {k: jnp.asarray(g[k][()]) if k in g else jnp.zeros_like(getattr(template, k)) for k in _COUPLED}
-    return CoupledState(fluid, bodies, **rest)
+        rest = {k: jnp.asarray(g[k][()]) if k in g else jnp.zeros_like(getattr(template, k))
+                for k in _extra_fields(template)}
+    return type(template)(fluid, bodies, **rest)
 
 
 # --- the run ----------------------------------------------------------------------------------------
 
 @functools.lru_cache(maxsize=8)
 def _solid_fraction_fn(static: CoupledStatic, batched: bool = False):
-    f = lambda b: solid_fraction(static.ibm, b.position, b.orientation)
+    if _is_meso(static):
+        from .meso.step import gas_fraction
+        f = lambda b: 1.0 - gas_fraction(static, b.position)
+    else:
+        f = lambda b: solid_fraction(static.ibm, b.position, b.orientation)
     return jax.jit(jax.vmap(f) if batched else f)
 
 

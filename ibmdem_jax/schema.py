@@ -191,6 +191,16 @@ SCHEMA: dict[str, dict[str, Key]] = {
     },
     # optional sections: a scene with [fluid] is a coupled (IBM-DEM) scene; without it, DEM-only
     "fluid": {
+        "model": Key("choice", "resolved", choices=("resolved", "unresolved"),
+                     doc="resolved: the IBM on cells of D / cells_per_diameter (particle-resolved); unresolved: "
+                         "volume-averaged gas on coarse cells (fluid.cell_size) with a drag closure, point "
+                         "particles (docs/meso.md); a static choice: an unresolved scene compiles no IBM"),
+        "closure": Key("choice", "gidaspow", choices=("gidaspow", "di_felice", "beetstra"),
+                       doc="unresolved model: the drag closure (Gidaspow = Ergun/Wen-Yu, Di Felice 1994, "
+                           "Beetstra et al. 2007)"),
+        "cell_size": Key("auto", "auto", 0.0, 10.0, lo_open=True,
+                         doc="unresolved model: the target gas cell size, m ('auto': 2 equal-volume particle "
+                             "diameters, the seed's 20 mm); each axis gets a whole number (at least 4) of cells"),
         "density": Key("float", 1.205, 0.0, 1e5, lo_open=True, doc="gas density ρ_f, kg/m³ (air at 20 °C)"),
         "viscosity": Key("float", 1.81e-5, 0.0, 1e3, lo_open=True, doc="dynamic viscosity μ_f, Pa·s (air at 20 °C)"),
         "cells_per_diameter": Key("int", 15, 4, 40, doc="grid resolution d_p/Δ (uniform cubic cells)"),

@@ -340,8 +340,11 @@ def build(raw: dict, spec: SweepSpec, base_dir=".", text: str = "", name: str = 
 
 @functools.lru_cache(maxsize=8)
 def _init_coupled_batch(static):
-    from .coupling import init_coupled_state
-    return jax.jit(jax.vmap(lambda p, f, d: init_coupled_state(static, p, f, d)))
+    if type(static).__name__ == "MesoStatic":
+        from .meso.step import init_meso_state as init
+    else:
+        from .coupling import init_coupled_state as init
+    return jax.jit(jax.vmap(lambda p, f, d: init(static, p, f, d)))
 
 
 def shard(tree):

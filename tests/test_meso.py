@@ -1,0 +1,64 @@
+"""The unresolved (point-source) model: scene choice, kernel, drag exchange, packed bed, settling,
+and the fluidized bed (``ibmdem validate meso-*`` cases, run here)."""
+import numpy as np
+import pytest
+
+from ibmdem_jax import schema, scenes
+from ibmdem_jax.errors import SceneError
+from ibmdem_jax.meso import drag
+from ibmdem_jax.validation import assert_passed, meso
+
+
+def test_unresolved_scene_compiles_no_ibm():
+    raw = meso._lattice_bed(nz=2, end=0.01)
+    sc = scenes.build(raw)
+    st = sc.coupled.static
+    assert type(st).__name__ == "MesoStatic" and not hasattr(st, "ibm")
+    assert sc.coupled.info["model"] == "unresolved" and sc.coupled.info["plenum"] == 0.0
+    assert schema.validate(raw)["fluid"]["closure"] == "gidaspow"
+    raw["particles"]["fixed"] = True
+    with pytest.raises(SceneError, match="particles.fixed = true is not supported by fluid.model = 'unresolved'"):
+        scenes.build(raw)
+
+
+def test_gidaspow_is_ergun_below_0p8_and_closures_meet_the_stokes_limit():
+    """The closures against their definitions: Gidaspow's packed-bed gradient is Ergun's (to
+    round-off); at ε → 1 and Re → 0 every closure tends to Stokes drag 3π μ d (Di Felice's C_D =
+    (0.63 + 4.8/√Re)² is 23/Re there: within 5 %)."""
+    from ibmdem_jax import analysis
+    V = np.pi / 6 * 0.01 ** 3
+    for eps in (0.4, 0.476, 0.7):
+        for u in (0.1, 1.0, 2.0):
+            g = float(drag.pressure_gradient("gidaspow", u, eps, 0.01, 1.0, 1.205, 1.81e-5, V))
+            assert g == pytest.approx(float(analysis.ergun_gradient(u, eps, 0.01, 1.0, 1.205, 1.81e-5)), rel=1e-5)
+    stokes = 3 * np.pi * 1.0 * 0.01
+    for c in drag.CLOSURES:
+        K = float(drag.coefficient(c, 1.0 - 1e-6, 1e-7, 0.01, 1.0, 1000.0, 1.0, V))
+        assert K == pytest.approx(stokes, rel=0.05), c
+
+
+def test_meso_volume_is_conserved():
+    assert_passed(meso._volume())
+
+
+def test_meso_drag_exchange_conserves_momentum():
+    assert_passed(meso._momentum())
+
+
+@pytest.mark.parametrize("u_s", [0.1, 1.5])
+def test_meso_packed_bed_interior_gradient_is_ergun(u_s):
+    """The meso-ergun case at its two ends (the CLI case runs 0.1, 0.5, 1.0, 1.5 m/s; measured
+    2026-12-17: −2.0 / −2.1 / −1.0 / −0.6 %; the whole bed's Δp, surface and distributor included,
+    −8.5 to −10 %)."""
+    r = meso.packed_bed_gradient(u_s)
+    assert r["gradient"] == pytest.approx(r["ergun"], rel=0.10)
+    assert r["moved"] < 0.5e-3
+
+
+def test_meso_settling_reaches_the_closure_slip():
+    assert_passed(meso._settling())
+
+
+@pytest.mark.slow
+def test_meso_fluidized_bed_carries_its_weight():
+    assert_passed(meso._bed_weight())
