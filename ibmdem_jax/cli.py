@@ -211,7 +211,7 @@ def _cmd_validate(args) -> int:
 BENCH_CASES = {"dem-pour": "dem_pour.py", "fluid-step": "fluid_step.py",
                "taylor-green-error": "taylor_green_error.py", "ibm-cost": "ibm_cost.py", "bed": "bed.py",
                "bed-resolution": "bed_resolution.py", "sweep-throughput": "sweep_throughput.py",
-               "grad-cost": "grad_cost.py"}
+               "grad-cost": "grad_cost.py", "meso-scale": "meso_scale.py"}
 
 
 def _bench_dir() -> pathlib.Path:

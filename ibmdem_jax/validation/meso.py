@@ -240,3 +240,47 @@ def bed_balance(path, sc, t0: float) -> dict:
     return {"dp_over_weight": float(dp[late_f].mean() / (W / area)),
             "force_over_weight": float(F[late].mean() / (n * V * rho_p * 9.81)),
             "dp_mean_pa": float(dp[late_f].mean()), "weight_per_area_pa": W / area}
+
+
+def umf_sweep(velocities=(0.4, 0.8, 1.2, 1.6), t_end: float = 0.3) -> dict:
+    """The packed branch of the H0 = 50 mm bed's Δp(u_s) with the unresolved model (Gidaspow): one
+    compiled scene, the inlet velocity a parameter; Δp = ⟨p⟩(bottom cell) − ⟨p⟩(0.2 m) − the gas
+    head, time-averaged over the last third; a u + b u² fitted through the points with Δp below
+    the weight meets the buoyant weight per area at U_mf."""
+    from .. import coupled_run
+    from ..packed_bed import ROOT, crossing, ensure_packing, fit_quadratic
+    from ..diagnostics import pressure_drop
+    packing = ensure_packing("pour_h50")
+    raw, _ = scenes.read(ROOT / "experiments" / "bed_h50_meso.toml")
+    raw["particles"]["packing"] = str(packing)
+    raw["boundary"]["ramp_time"] = 0.05
+    sc = scenes.build(raw, base_dir=ROOT / "experiments")
+    c = sc.coupled
+    n, V = sc.static.n_bodies, c.static.volume
+    rho_f, rho_p = c.info["rho_f"], float(sc.params.density)
+    g = c.static.fluid.grid
+    area = g.shape[0] * g.spacing[0] * g.shape[1] * g.spacing[1]
+    W = n * V * (rho_p - rho_f) * 9.81 / area
+    dps = []
+    for u in velocities:
+        params = c.params._replace(fluid=c.params.fluid._replace(inlet_velocity=jnp.asarray(u, c.params.fluid.inlet_velocity.dtype)))
+        samples = []
+        state = c.state
+        for k in range(6):
+            state, _ = coupled_run.run(c.static, params, state, t_end * (k + 1) / 6, output_interval=t_end / 6, progress=False)
+            if k >= 4:
+                samples.append(float(pressure_drop(state.fluid.p, g, 0.2)) - rho_f * 9.81 * 0.2)
+        dps.append(float(np.mean(samples)))
+    dps = np.asarray(dps)
+    packed = dps < 0.95 * W
+    a, b = fit_quadratic(np.asarray(velocities)[packed], dps[packed])
+    umf = crossing(a, b, W)
+    ref = float(analysis.wen_yu_umf(c.info["equal_volume_diameter"], rho_p, rho_f, rho_f * c.info["nu"]))
+    return {"umf": umf, "wen_yu": ref, "dp": dps.tolist(), "weight_pa": W, "velocities": list(velocities)}
+
+
+@case("meso-umf", "meso", "Unresolved model (Gidaspow), the H0 = 50 mm packing: U_mf where the packed "
+      "branch of Δp(u_s) (0.4–1.6 m/s) meets the buoyant weight per area, against Wen & Yu (1966), 10 %")
+def _umf():
+    r = umf_sweep()
+    return {"umf_over_wen_yu": Metric(r["umf"], r["wen_yu"], 0.10)}
