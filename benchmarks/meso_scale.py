@@ -85,14 +85,17 @@ def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--sizes", default="110,440,1760,2000",
+                    help="comma-separated bed sizes to time (of 110, 440, 1760, 2000; the first must be 110)")
     args = ap.parse_args(argv)
+    sizes = {int(v) for v in args.sizes.split(",")}
     t_start = time.perf_counter()
     from ibmdem_jax import io, scenes
     from ibmdem_jax.packed_bed import ensure_packing
     frame = io.read_final_frame(ensure_packing("pour_h50"))
     timed = 0.05 if args.quick else 0.1
     metrics, table = {}, []
-    beds = [(1, 0), (2, 0), (4, 0), (4, 2000 - 110 * 16)]
+    beds = [b for b in [(1, 0), (2, 0), (4, 0), (4, 2000 - 110 * 16)] if 110 * b[0] ** 2 + b[1] in sizes]
     import tempfile
     workdir = pathlib.Path(tempfile.mkdtemp())
     for k, extra in beds:
@@ -110,9 +113,10 @@ def main(argv=None) -> dict:
     rr = time_run(c, 0.002, 0.01, state)
     metrics["wall_s_per_sim_s_resolved_dp5"] = {"value": rr["wall_s_per_sim_s"], "unit": "s/s"}
     metrics["speedup_vs_resolved_dp5"] = {"value": rr["wall_s_per_sim_s"] / table[0]["wall_s_per_sim_s"], "unit": "x"}
-    metrics["cost_per_particle_ratio_2000"] = {"value": table[-1]["cost_per_particle_step_us"] / table[0]["cost_per_particle_step_us"],
-                                               "unit": "x"}
-    metrics["wall_s_per_sim_s_2000"] = {"value": table[-1]["wall_s_per_sim_s"], "unit": "s/s"}
+    if table[-1]["cylinders"] == 2000:
+        metrics["cost_per_particle_ratio_2000"] = {"value": table[-1]["cost_per_particle_step_us"]
+                                                   / table[0]["cost_per_particle_step_us"], "unit": "x"}
+        metrics["wall_s_per_sim_s_2000"] = {"value": table[-1]["wall_s_per_sim_s"], "unit": "s/s"}
     out = result("meso-scale", metrics, t_start)
     out["table"] = table
     print(json.dumps(out) if args.json else json.dumps(out, indent=1))
