@@ -27,7 +27,7 @@ fill_region = [[0.0, 0.0, 0.05], [0.06, 0.06, 0.2]]
 velocity_jitter = 0.1
 
 [time]
-end = 1.2
+end = 3.0
 
 [output]
 interval = 0.02
@@ -62,19 +62,27 @@ def test_sigkill_at_a_random_moment_then_resume_equals_uninterrupted(reference, 
     scene, ref, wall = reference
     out = tmp_path / "run.h5"
     proc = subprocess.Popen(_cmd(scene, "--out", out), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    # a moment after the file exists (its first commit) and before the run would end
-    deadline = time.perf_counter() + 300
-    while not out.exists() and time.perf_counter() < deadline and proc.poll() is None:
+    # a random moment after the first checkpoint was committed (compilation is over) and before the end
+    t0, first = time.perf_counter(), None
+    while proc.poll() is None and time.perf_counter() - t0 < 300:
+        try:
+            with h5py.File(out, "r") as f:
+                if "checkpoint" in f:
+                    first = time.perf_counter() - t0
+                    break
+        except OSError:                # not there yet
+            pass
         time.sleep(0.05)
-    time.sleep(random.Random(seed).uniform(0.2, 0.8) * max(wall - 4.0, 1.0))
+    assert first is not None and proc.poll() is None, "the run ended before its first checkpoint"
+    time.sleep(random.Random(seed).uniform(0.1, 0.7) * max(wall - first, 1.0))
+    assert proc.poll() is None, "the run ended before the kill"
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     with h5py.File(out, "r") as f:           # readable, its frames complete
         n = f["time"].shape[0]
         assert f["particles/position"].shape[0] == n and np.all(np.isfinite(f["particles/position"][:]))
         killed_at = float(f["time"][-1]) if n else 0.0
-    if "checkpoint" not in h5py.File(out, "r"):
-        pytest.skip(f"killed before the first checkpoint (t = {killed_at} s)")
+    assert killed_at < 3.0
     subprocess.run(_cmd(scene, "--out", out, "--resume"), check=True, timeout=600)
     (ck_a, t_a, x_a), (ck_b, t_b, x_b) = _final(ref), _final(out)
     for k in ck_a:
