@@ -89,8 +89,10 @@ def main(argv=None) -> dict:
         with h5py.File(p) as f:
             a = dict(f.attrs)
         H[m] = rep.get("bed_height_mean_m") or rep.get("bed_height_mean")
+        spacing = a.get("coupled_cell_spacing", [a.get("coupled_cell_size", np.nan)] * 3)
         result[m] = {"grid_shape": [int(v) for v in a.get("coupled_grid_shape", [])],
                      "cell_size_m": float(a.get("coupled_cell_size", np.nan)),
+                     "cell_spacing_mm": [round(float(h) * 1e3, 2) for h in spacing],
                      "wall_s": float(a.get("wall_s_total", a.get("summary_wall_s", np.nan))),
                      "report": {k: v for k, v in rep.items() if isinstance(v, (int, float, str, list))}}
     h_mean = float(np.nanmean([v for v in H.values() if v])) if any(H.values()) else 0.07
@@ -103,7 +105,7 @@ def main(argv=None) -> dict:
         for m, p in paths.items():
             x, prof = gas_profiles(p, args.t0, heights)
             key = f"{h * 1e3:.0f}mm"
-            ax.plot(x * 1e3, prof[key], "-o" if m == "unresolved" else "-", label=f"{m} ({result[m]['cell_size_m'] * 1e3:.3g} mm cells)")
+            ax.plot(x * 1e3, prof[key], "-o" if m == "unresolved" else "-", label=f"{m} ({' x '.join(f'{h:.3g}' for h in result[m]['cell_spacing_mm'])} mm cells)")
             result[m].setdefault("gas_uz_profile", {})[key] = {"x_mm": (x * 1e3).tolist(), "uz": np.asarray(prof[key]).tolist()}
         ax.set_title(f"z = {h * 1e3:.0f} mm (t ≥ {args.t0} s, {args.end} s simulated)")
         ax.set_xlabel("x (mm)")
