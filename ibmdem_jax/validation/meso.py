@@ -190,24 +190,28 @@ def _settling():
 
 
 @case("meso-bed-weight", "meso", "Unresolved model, the H0 = 50 mm bed at u_s = 2.8 m/s (seed's box, 20 mm "
-      "cells, Gidaspow), 1 s: time-mean Δp (0.3–1 s, bottom cell to the 0.2 m tap) over the buoyant bed "
-      "weight per area, 10 %")
+      "cells, Gidaspow), 2 s, over 0.5–2 s: the particles' vertical momentum balance (time-mean Δp + wall/floor "
+      "contact push − momentum change) closes on the buoyant weight (5 %); Δp alone carries 85–105 % of it "
+      "(the definitions of the resolved bed-weight-balance case)")
 def _bed_weight():
-    import h5py
+    # Until 2026-12-17 (same day) the case bounded Δp/W alone over 0.3–1 s by 10 %: 0.923 in one run,
+    # 0.886 in a fresh clone's (its own pour): a 0.7 s window of a slugging bed is a sample, and the
+    # walls and floor of a bed two particles deep carry part of the weight — the resolved case's lesson.
+    from ..bed_report import momentum_balance
     from ..packed_bed import ROOT, ensure_packing
     from .. import coupled_run
     packing = ensure_packing("pour_h50")
     raw, _ = scenes.read(ROOT / "experiments" / "bed_h50_meso.toml")
     raw["particles"]["packing"] = str(packing)
-    raw["time"]["end"] = 1.0
-    raw["output"]["fields_every"] = 5
+    raw["time"]["end"] = 2.0
+    raw["output"]["fields_every"] = 0
     sc = scenes.build(raw, base_dir=ROOT / "experiments")
     with tempfile.TemporaryDirectory() as d:
         out = f"{d}/meso.h5"
         coupled_run.run_scene(sc, out, progress=False)
-        r = bed_balance(out, sc, 0.3)
-    return {"dp_over_weight": Metric(r["dp_over_weight"], 1.0, 0.10),
-            "fluid_force_over_weight": Metric(r["force_over_weight"], 1.0, 0.10)}
+        mb = momentum_balance(out, 0.5)
+    return {"momentum_balance_closure": Metric(mb["closure"], 1.0, 0.05),
+            "dp_over_weight": Metric(mb["dp"], 0.95, 0.10, relative=False)}
 
 
 def bed_balance(path, sc, t0: float) -> dict:

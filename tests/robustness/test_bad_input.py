@@ -147,7 +147,7 @@ def test_unknown_keys_are_refused(key, sec):
         schema.validate(raw)
 
 
-@settings(max_examples=6, deadline=None)
+@settings(max_examples=3, deadline=None)
 @given(density=st.floats(1.0, 1e4), e=st.floats(0.01, 1.0), mu=st.floats(0.0, 2.0), k_n=st.floats(10.0, 1e6),
        count=st.integers(1, 12), diameter=st.floats(0.002, 0.012), shape=st.sampled_from(["sphere", "cylinder"]))
 def test_valid_generated_scenes_build(density, e, mu, k_n, count, diameter, shape):

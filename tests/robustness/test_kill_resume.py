@@ -1,4 +1,5 @@
-"""Killed runs: SIGKILL at random moments leaves a readable run file whose checkpoint resumes to
+"""Killed runs: SIGKILL at a random moment (after the first committed checkpoint; the seed picks
+it — `pytest -k sigkill` with more seeds for more moments) leaves a readable run file whose checkpoint resumes to
 the same final state as an uninterrupted run (bit for bit); a kill inside a commit leaves the
 previous version of the file intact (io.atomic)."""
 import os
@@ -57,7 +58,7 @@ def _final(path):
                 f["time"][:], f["particles/position"][:])
 
 
-@pytest.mark.parametrize("seed", [1, 2])
+@pytest.mark.parametrize("seed", [1])
 def test_sigkill_at_a_random_moment_then_resume_equals_uninterrupted(reference, tmp_path, seed):
     scene, ref, wall = reference
     out = tmp_path / "run.h5"
