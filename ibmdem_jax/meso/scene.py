@@ -14,7 +14,6 @@ from __future__ import annotations
 import math
 
 import jax
-import numpy as np
 
 from ..bed import MAX_SUBSTEPS, VISCOUS_NUMBER, Coupled, gas_boundaries, gas_static, initial_gas
 from ..errors import SceneError

@@ -2,8 +2,6 @@
 it — `pytest -k sigkill` with more seeds for more moments) leaves a readable run file whose checkpoint resumes to
 the same final state as an uninterrupted run (bit for bit); a kill inside a commit leaves the
 previous version of the file intact (io.atomic)."""
-import os
-import pathlib
 import random
 import signal
 import subprocess
