@@ -133,6 +133,14 @@ def make_dem_flush(static: CoupledStatic):
     return lambda state, params: _dem_catch_up(advance, state, params.dem, state.dem_lag > 0)
 
 
+def ramped_inlet(static, state, fp: FluidParams) -> FluidParams:
+    """The gas params with the inlet (and jet) velocity × min(t / static.inlet_ramp, 1) (both models)."""
+    if static.inlet_ramp <= 0:
+        return fp
+    ramp = jnp.minimum(state.fluid.t / static.inlet_ramp, 1.0).astype(fp.inlet_velocity.dtype)
+    return fp._replace(inlet_velocity=fp.inlet_velocity * ramp, jet_velocity=fp.jet_velocity * ramp)
+
+
 def make_coupled_step(static: CoupledStatic):
     """Build ``step(state, params) -> state`` (pure; jit/vmap/grad-able)."""
     predict, correct = make_fluid_stages(static.fluid)
@@ -141,10 +149,7 @@ def make_coupled_step(static: CoupledStatic):
     volume = float(static.ibm.geometry.volume)
 
     def step(state: CoupledState, params: CoupledParams) -> CoupledState:
-        fp = params.fluid
-        if static.inlet_ramp > 0:
-            ramp = jnp.minimum(state.fluid.t / static.inlet_ramp, 1.0).astype(fp.inlet_velocity.dtype)
-            fp = fp._replace(inlet_velocity=fp.inlet_velocity * ramp, jet_velocity=fp.jet_velocity * ramp)
+        fp = ramped_inlet(static, state, params.fluid)
         u_star, R, dt = predict(state.fluid, fp)
         if multirate:   # catch the DEM up first if this gas step would take its lag past the cap
             due = (state.dem_lag > 0) & (state.dem_lag + dt > static.dem_dt_cap * (1.0 + 1e-6))

@@ -47,7 +47,7 @@ import jax.numpy as jnp
 
 from .. import errors
 from .._types import Array, Float
-from ..coupling import CoupledParams, _dem_advance
+from ..coupling import CoupledParams, _dem_advance, ramped_inlet
 from ..dem.model import DemStatic, make_dem_step
 from ..fluid import FluidState, FluidStatic, gradient_centre_to_face, make_fluid_stages, make_poisson_solver
 from ..fluid.boundaries import fixed_face_index, zero_fixed_faces
@@ -92,10 +92,11 @@ class MesoState(NamedTuple):
     eps: Float[Array, "nx ny nz"]       # gas fraction at the particles of the last step
 
 
-def gas_fraction(static: MesoStatic, position):
-    """ε at the cell centres (unclipped): 1 − Σ_i V_i w_ic / ΔV (smoothed to the averaging length d_v)."""
+def gas_fraction(static: MesoStatic, position, centre_weights=None):
+    """ε at the cell centres (unclipped): 1 − Σ_i V_i w_ic / ΔV (smoothed to the averaging length d_v);
+    ``centre_weights``: the particles' (idx, w) on the centre lattice, when the caller has them."""
     lat = centre_lattice(static.fluid.grid, static.periodic, static.d_v)
-    idx, w = weights(lat, position)
+    idx, w = weights(lat, position) if centre_weights is None else centre_weights
     phi = spread(lat, idx, w, jnp.full(position.shape[:1], static.volume, position.dtype))
     return 1.0 - phi / static.fluid.grid.cell_volume
 
@@ -127,20 +128,18 @@ def make_meso_step(static: MesoStatic):
     dV = fs.grid.cell_volume
 
     def step(state: MesoState, params: MesoParams) -> MesoState:
-        fp = params.fluid
-        if static.inlet_ramp > 0:
-            ramp = jnp.minimum(state.fluid.t / static.inlet_ramp, 1.0).astype(fp.inlet_velocity.dtype)
-            fp = fp._replace(inlet_velocity=fp.inlet_velocity * ramp)
+        fp = ramped_inlet(static, state, params.fluid)
         rho = fp.rho.astype(state.fluid.u.dtype)
         b = state.bodies
         x, v = b.position, b.velocity
-        eps_c = gas_fraction(static, x)
+        Wc = weights(lat_c, x)                    # the centre lattice's weights: ε and ε at the particles
+        eps_c = gas_fraction(static, x, Wc)
         eps_f = jnp.clip(face_average(eps_c, static), drag.EPS_MIN, 1.0)
         U = state.fluid.u
         u = U / eps_f
         with jax.named_scope("meso_drag_coefficients"):
             W = [weights(lat, x) for lat in faces]
-            eps_p = gather(lat_c, *weights(lat_c, x), eps_c)
+            eps_p = gather(lat_c, *Wc, eps_c)
             u_old = jnp.stack([gather(faces[d], *W[d], u[d]) for d in range(3)], axis=1)
             slip = jnp.sqrt(jnp.sum((u_old - v) ** 2, axis=1))
             K = drag.coefficient(static.closure, eps_p, slip, static.d_v, static.psi, rho, fp.nu * rho, static.volume)
