@@ -220,6 +220,30 @@ def load(path, t0: float) -> dict:
     return r
 
 
+def snapshot_figure(plt, t, x, q, v, sel, scene: dict, title: str, n: int = 6):
+    """Figs. 9-10: ``n`` frames of the window ``sel`` in x–z, particles coloured by v_z (m/s); the
+    height shown is 160 mm or 1.3 × the highest particle of the window, whichever is more (within
+    the domain). Returns (figure, frame indices)."""
+    from .packing_view import plot_packing
+    par, dom = scene.get("particles", {}), scene.get("domain", {})
+    D = par.get("diameter", 0.01)
+    L = par.get("length", D)
+    W = dom.get("size", [0.15, 0.02, 0.3])
+    top = min(W[2], max(0.16, 1.3 * float(np.max(x[sel][..., 2])) + D))
+    frames = np.unique(np.linspace(np.argmax(sel), len(t) - 1, n).astype(int))
+    fig, axs = plt.subplots(1, len(frames), figsize=(2.2 * len(frames) + 1.0, 1.0 + 1.9 * top / W[0]), sharey=True)
+    axs = np.atleast_1d(axs)
+    for ax, k in zip(axs, frames):
+        col = plot_packing(ax, x[k], q[k], D, L, par.get("shape", "cylinder"), colour_by=v[k, :, 2])
+        col.set_clim(-1.0, 1.0), col.set_cmap("coolwarm")
+        ax.set_xlim(0, W[0] * 1e3), ax.set_ylim(0, top * 1e3), ax.set_aspect("equal")
+        ax.set_title(f"t = {t[k]:.2f} s", fontsize=8), ax.set_xlabel("x (mm)")
+    axs[0].set_ylabel("z (mm)")
+    fig.colorbar(col, ax=axs.tolist(), shrink=0.6, label="particle v_z (m/s)")
+    fig.suptitle(title, fontsize=9)
+    return fig, frames
+
+
 def analyse(path, out_dir="figures", t0: float = 0.3, name: str | None = None) -> dict:
     """Write the report's JSON and figures for the run file ``path``; returns the JSON dict."""
     import matplotlib
@@ -311,17 +335,7 @@ def analyse(path, out_dir="figures", t0: float = 0.3, name: str | None = None) -
     save(fig, "omega")
 
     # Figs. 9-10: snapshots
-    frames = np.unique(np.linspace(np.argmax(sel), len(t) - 1, 6).astype(int))
-    fig, axs = plt.subplots(1, len(frames), figsize=(2.2 * len(frames) + 1.0, 3.2), sharey=True)
-    axs = np.atleast_1d(axs)
-    for ax, k in zip(axs, frames):
-        col = plot_packing(ax, x[k], r["q"][k], D, L, par.get("shape", "cylinder"), colour_by=v[k, :, 2])
-        col.set_clim(-1.0, 1.0), col.set_cmap("coolwarm")
-        ax.set_xlim(0, W[0] * 1e3), ax.set_ylim(0, min(W[2], 0.16) * 1e3), ax.set_aspect("equal")
-        ax.set_title(f"t = {t[k]:.2f} s", fontsize=8), ax.set_xlabel("x (mm)")
-    axs[0].set_ylabel("z (mm)")
-    fig.colorbar(col, ax=axs.tolist(), shrink=0.6, label="particle v_z (m/s)")
-    fig.suptitle(f"bed snapshots, u_s = {u_s} m/s ({label})", fontsize=9)
+    fig, frames = snapshot_figure(plt, t, x, r["q"], v, sel, scene, f"bed snapshots, u_s = {u_s} m/s ({label})")
     save(fig, "snapshots")
     res["snapshot_times_s"] = [float(t[k]) for k in frames]
 

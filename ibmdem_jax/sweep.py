@@ -466,6 +466,28 @@ def run(raw: dict, spec: SweepSpec, out, *, base_dir=".", text="", name="sweep",
     return summary
 
 
+def run_batch(raw: dict, table: dict, *, base_dir=".", t_end: float | None = None):
+    """A sweep run in memory (no run file): the ``[sweep]`` ``table`` of ``raw`` as one vmapped run to
+    ``t_end`` (the scene's ``time.end``); returns ``(batch, final state, summary)``, member b's final
+    state being ``tree_map(lambda a: a[b], state)``. For scripts and validation cases that want the
+    states, not a file; a member's hard error raises (there is no file to report it in)."""
+    from .coupled_run import CoupledModel
+    from .simulation import DemModel
+    spec = parse(table, schema.validate({k: v for k, v in raw.items() if k != "sweep"}))
+    batch = build(raw, spec, base_dir=base_dir)
+    cfg = batch.scene.config
+    if batch.scene.coupled is not None:
+        model = CoupledModel(batch.static, cfg["output"]["pressure_tap_height"], batched=True)
+        model._dem0 = np.asarray(batch.state.bodies.step)
+    else:
+        model = DemModel(batch.static, batched=True)
+    model._step0 = np.asarray(model.step(batch.state))
+    state, summary, _ = runner.run(model, shard(batch.params), shard(batch.state), t_end or cfg["time"]["end"],
+                                   output_interval=cfg["output"]["interval"], chunk_steps=cfg["time"]["chunk_steps"],
+                                   progress=False, members=runner.Members.fresh(len(batch.active), batch.active))
+    return batch, state, summary
+
+
 def _read_checkpoint(path, batch: Batch, coupled: bool):
     if coupled:
         from .coupled_run import read_checkpoint

@@ -243,6 +243,10 @@ def ensemble_lines(rep: dict) -> list[str]:
         se_txt = f" ± {se * scale:.3g}" if se is not None and np.isfinite(se) else ""
         unit_txt = "" if unit in ("", "1") else f" {unit}"
         lines.append(f"{label}: {m * scale:.4g}{se_txt}{unit_txt} (mean ± s.e., {n} members)")
+    sp = rep.get("ensemble_spectrum")
+    if sp and sp.get("peak_hz") is not None:
+        lines.append(f"peak of the ensemble-mean Δp spectrum: {sp['peak_hz']:.3g} Hz (bins {sp['bin_hz']:.2g} Hz, "
+                     f"{sp['members']} members)")
     if "window_s" in rep:
         lines.append(f"window {rep['window_s'][0]:.2f}–{rep['window_s'][1]:.2f} s")
     return lines
@@ -297,6 +301,75 @@ def _plot_ensemble(plt, path, rep: dict, out: pathlib.Path) -> list[str]:
     a2.set_xlabel("t (s)")
     fig.tight_layout()
     files.append(str(out / "ensemble_timeseries.png"))
+    fig.savefig(files[-1], dpi=120)
+    plt.close(fig)
+    if "window_s" in rep:
+        files += _plot_ensemble_bed(plt, path, rep, out)
+    return files
+
+
+def ensemble_spectrum(t, dp, t0: float) -> dict:
+    """The seed's Fig. 11 over an ensemble: every member's Welch PSD of Δp over t ≥ t0 (segments as
+    in the single-run report), their mean and its standard error per bin, and the mean PSD's peak
+    above 0.5 Hz — a frequency estimate with the members' noise averaged out (bins stay 1/segment)."""
+    psd, f = [], None
+    for b in range(dp.shape[0]):
+        sel = bed_report._window(t[b], t0)
+        window = float(t[b][sel][-1] - t[b][sel][0])
+        seg = min(bed_report.MAX_SEGMENT_S, window) if window > 0 else None
+        if sel.sum() <= 16 or not seg or not np.all(np.isfinite(dp[b][sel])):
+            continue
+        fb, pb, _ = analysis.spectrum(t[b][sel], dp[b][sel], segment_s=seg)
+        if f is None or len(fb) == len(f):
+            f = fb
+            psd.append(pb)
+    if not psd:
+        return {}
+    P = np.asarray(psd)
+    mean = P.mean(0)
+    se = P.std(0, ddof=1) / np.sqrt(len(P)) if len(P) > 1 else np.full_like(mean, np.nan)
+    hi = f >= 0.5
+    peak = float(f[hi][np.argmax(mean[hi])]) if hi.any() else float("nan")
+    return {"frequency_hz": f, "members_psd": P, "mean_psd": mean, "stderr_psd": se, "peak_hz": peak,
+            "bin_hz": float(f[1] - f[0]), "members": len(P)}
+
+
+def _plot_ensemble_bed(plt, path, rep: dict, out: pathlib.Path) -> list[str]:
+    """Coupled ensembles: the Δp spectrum of every member with the ensemble mean (Fig. 11), and the
+    snapshots of member 0 over the window (Figs. 9-10: one member, the bed is chaotic)."""
+    import tomllib
+    t0 = rep["window_s"][0]
+    with h5py.File(path, "r") as f:
+        t, dp = f["time"][:], f["diagnostics/pressure_drop"][:]
+        scene = tomllib.loads(f.attrs.get("scene", ""))
+        x0, q0, v0 = (f[f"particles/{k}"][0] for k in ("position", "orientation", "velocity"))
+    sp = ensemble_spectrum(t, dp, t0)
+    files = []
+    if sp:
+        rep["ensemble_spectrum"] = {"peak_hz": sp["peak_hz"], "bin_hz": sp["bin_hz"], "members": sp["members"],
+                                    "frequency_hz": sp["frequency_hz"].tolist(), "mean_psd": sp["mean_psd"].tolist(),
+                                    "stderr_psd": sp["stderr_psd"].tolist()}
+        fig, ax = plt.subplots(figsize=(6.5, 3.8))
+        fr = sp["frequency_hz"]
+        for p in sp["members_psd"]:
+            ax.semilogy(fr, p, lw=0.6, alpha=0.6)
+        ax.semilogy(fr, sp["mean_psd"], "k", lw=1.6, label=f"ensemble mean ({sp['members']} members)")
+        if sp["members"] > 1:
+            ax.fill_between(fr, np.maximum(sp["mean_psd"] - sp["stderr_psd"], 1e-12), sp["mean_psd"] + sp["stderr_psd"],
+                            color="0.8", zorder=0, label="± s.e.")
+        ax.axvline(sp["peak_hz"], color="r", ls=":", label=f"mean-PSD peak {sp['peak_hz']:.2f} Hz (bins {sp['bin_hz']:.2f} Hz)")
+        shown = fr <= 20
+        ax.set_ylim(0.3 * float(np.min(sp["mean_psd"][shown])), 3 * float(np.max(sp["members_psd"][:, shown])))
+        ax.set_xlim(0, 20), ax.set_xlabel("f (Hz)"), ax.set_ylabel("PSD of Δp (Pa²/Hz)")
+        ax.set_title(f"Δp spectrum over {t0:.2f}–{rep['window_s'][1]:.2f} s", fontsize=9)
+        ax.legend(fontsize=7)
+        fig.tight_layout()
+        files.append(str(out / "ensemble_spectrum.png"))
+        fig.savefig(files[-1], dpi=120)
+        plt.close(fig)
+    sel = bed_report._window(t[0], t0)
+    fig, _ = bed_report.snapshot_figure(plt, t[0], x0, q0, v0, sel, scene, "member 0 (seed 0): bed snapshots over the window")
+    files.append(str(out / "ensemble_snapshots_member0.png"))
     fig.savefig(files[-1], dpi=120)
     plt.close(fig)
     return files

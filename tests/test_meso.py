@@ -46,8 +46,9 @@ def test_meso_drag_exchange_conserves_momentum():
 
 
 def test_meso_packed_bed_interior_gradient_is_ergun():
-    """The meso-ergun case: 0.1, 0.5, 1.0, 1.5 m/s (measured 2026-12-17: −2.0 / −2.1 / −1.0 / −0.6 %;
-    the whole bed's Δp, surface and distributor included, −8.5 to −10 %); ≈ 1 min."""
+    """The meso-ergun case: 0.1, 0.5, 1.0, 1.5 m/s as one batch of 0.6 s (measured 2026-12-17:
+    −0.99 / +0.02 / −0.01 / −0.03 %; the whole bed's Δp, surface and distributor included, −8.5 to
+    −10 %); ≈ 1 min."""
     assert_passed(meso._ergun())
 
 

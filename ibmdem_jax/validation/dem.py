@@ -301,12 +301,12 @@ def gradients():
         s0 = s0._replace(position=s0.position.at[0, 2].set(z0))
         s1, _ = run(s0, p._replace(restitution=jnp.asarray(e, FLOAT())))
         return s1.velocity[0, 2]
-    g = float(jax.grad(rebound)(0.59))
+    # both derivatives from one reverse pass (one backward compile: the compile, not the 192 steps, costs)
+    g, gz = (float(v) for v in jax.grad(rebound, argnums=(0, 1))(0.59, SPHERE.radii[0] + 0.25 * tc))
     h = 0.02
     fd = float((rebound(0.59 + h) - rebound(0.59 - h)) / (2 * h))
     out["drebound_de_grad_vs_fd"] = Metric(g, fd, 0.02)
-    gz = jax.grad(lambda z: rebound(0.59, z))(SPHERE.radii[0] + 0.25 * tc)
-    out["drebound_dz0_finite"] = Metric(float(np.isfinite(float(gz))), 1.0, 0.0)
+    out["drebound_dz0_finite"] = Metric(float(np.isfinite(gz)), 1.0, 0.0)
 
     mu, theta, v_up = 0.6, math.radians(10.0), 0.2
     h0, height = stopping_height(mu, theta, v_up)

@@ -38,31 +38,40 @@ def _run(raw, t_end=None):
     return sc, state, summary
 
 
-def packed_bed_gradient(u_s: float, closure: str = "gidaspow") -> dict:
+def packed_bed_gradients(velocities, closure: str = "gidaspow", end: float = 0.6) -> list[dict]:
     """Interior −dp/dz of the lattice packed bed (16 layers, H = 160 mm = 8 cells: the layer-mean
     pressure's slope over the cell centres in [0.2 H, 0.8 H], gas head removed) and Ergun's at those
     cells' mean gas fraction; also the whole bed's Δp (bottom cell to the freeboard) against Ergun
     over H at the packing's ε = 1 − π/6, which the kernel's smoothing at the bed's surface and the
-    folding at the distributor lower (docs/meso.md)."""
+    folding at the distributor lower (docs/meso.md). One entry per superficial velocity; the
+    velocities run as one vmapped sweep of ``boundary.inlet_velocity`` (one compile, one batch)."""
     from ..meso.step import gas_fraction
-    raw = _lattice_bed(u_s=u_s, closure=closure)
-    sc, state, _ = _run(raw)
+    from .. import sweep
+    raw = _lattice_bed(closure=closure, end=end)
+    batch, final, _ = sweep.run_batch(raw, {"boundary.inlet_velocity": [float(u) for u in velocities], "mode": "zip"})
+    sc = batch.scene
     st = sc.coupled.static
     g = st.fluid.grid
-    p = np.asarray(state.fluid.p, np.float64).mean(axis=(0, 1))
-    eps = np.asarray(gas_fraction(st, state.bodies.position), np.float64).mean(axis=(0, 1))
     z = (np.arange(g.shape[2]) + 0.5) * g.spacing[2]
     H = 16 * 0.01
     inside = (z >= 0.2 * H) & (z <= 0.8 * H)
-    e_in = float(eps[inside].mean())
-    # model B: the gas carries ε of its own weight (the particles' buoyancy the rest)
-    slope = -np.polyfit(z[inside], p[inside], 1)[0] - e_in * AIR["density"] * 9.81
-    ref = float(analysis.ergun_gradient(u_s, e_in, 0.01, 1.0, AIR["density"], AIR["viscosity"]))
-    moved = float(np.max(np.abs(np.asarray(state.bodies.position) - np.asarray(sc.state.position))))
     top = int(np.argmax(z > H + g.spacing[2]))
-    dp = float(p[0] - p[top] - AIR["density"] * 9.81 * np.sum(eps[:top]) * g.spacing[2])
-    ergun_bed = float(analysis.ergun_gradient(u_s, 1 - np.pi / 6, 0.01, 1.0, AIR["density"], AIR["viscosity"])) * H
-    return {"gradient": float(slope), "ergun": ref, "eps": e_in, "moved": moved, "dp_bed": dp, "ergun_bed": ergun_bed}
+    x0 = np.asarray(sc.state.position)
+    out = []
+    for b, u_s in enumerate(velocities):
+        state = jax.tree_util.tree_map(lambda a: a[b], final)
+        p = np.asarray(state.fluid.p, np.float64).mean(axis=(0, 1))
+        eps = np.asarray(gas_fraction(st, state.bodies.position), np.float64).mean(axis=(0, 1))
+        e_in = float(eps[inside].mean())
+        # model B: the gas carries ε of its own weight (the particles' buoyancy the rest)
+        slope = -np.polyfit(z[inside], p[inside], 1)[0] - e_in * AIR["density"] * 9.81
+        ref = float(analysis.ergun_gradient(u_s, e_in, 0.01, 1.0, AIR["density"], AIR["viscosity"]))
+        moved = float(np.max(np.abs(np.asarray(state.bodies.position) - x0)))
+        dp = float(p[0] - p[top] - AIR["density"] * 9.81 * np.sum(eps[:top]) * g.spacing[2])
+        ergun_bed = float(analysis.ergun_gradient(u_s, 1 - np.pi / 6, 0.01, 1.0, AIR["density"], AIR["viscosity"])) * H
+        out.append({"gradient": float(slope), "ergun": ref, "eps": e_in, "moved": moved, "dp_bed": dp,
+                    "ergun_bed": ergun_bed})
+    return out
 
 
 @case("meso-volume", "meso", "Unresolved model: Σ (1 − ε) ΔV = Σ V_p to round-off for 300 random spheres "
@@ -133,12 +142,17 @@ def _momentum_x64(raw, make_meso_step):
 
 @case("meso-ergun", "meso", "Unresolved model, Gidaspow closure: a simple cubic packed bed of 10 mm spheres "
       "(periodic in x, y; 16 layers, 256 spheres) at u_s = 0.1, 0.5, 1.0, 1.5 m/s: interior −dp/dz against Ergun at the "
-      "cells' gas fraction, 10 %")
+      "cells' gas fraction, 3 % (the four velocities as one batch, 0.6 s: the gas step of the 1 m/s scene for all)")
 def _ergun():
+    """Gidaspow is Ergun below ε = 0.8, so the only errors are the discrete gradient and ε's
+    variation between cells. The steady state is reached slowly at low velocity: at 0.1 m/s the
+    interior gradient is −12 % at 0.3 s, −1.0 % at 0.6 s, −0.03 % at 0.9 s with 0.63 ms gas steps
+    (the pressure's incremental correction relaxes at the rate of the drag, which is weakest there),
+    and sooner with larger steps (−2 % at 0.3 s with 6 ms); 1.5 m/s is within 0.03 % by 0.6 s."""
     out = {}
-    for u in (0.1, 0.5, 1.0, 1.5):
-        r = packed_bed_gradient(u)
-        out[f"gradient_over_ergun_u{u:g}"] = Metric(r["gradient"], r["ergun"], 0.10)
+    velocities = (0.1, 0.5, 1.0, 1.5)
+    for u, r in zip(velocities, packed_bed_gradients(velocities, end=0.6)):
+        out[f"gradient_over_ergun_u{u:g}"] = Metric(r["gradient"], r["ergun"], 0.03)
         out[f"bed_stays_packed_u{u:g}"] = bound(r["moved"], 0.5e-3)
     return out
 
