@@ -1,14 +1,15 @@
 """grad-cost: the cost of a gradient through a whole rollout — backward/forward wall-time ratio and
 memory at 1x, 4x and 16x the horizon, checkpointed (``gradients.rollout``) against storing every step.
 
-    python benchmarks/grad_cost.py [--json] [--quick] [--no-bed]
+    python benchmarks/grad_cost.py [--json] [--quick] [--no-bed | --no-dem]
 
 * DEM: the H0 = 50 mm pour (110 cylinders x 21 spheres, float32) from its collapse phase (the
   lattice run 0.15 s first), observable 2<z> after H steps, gradient with respect to (e, mu_pp,
   mu_pw, k_n, k_t); H = 100, 400, 1600 steps (``--quick``: 50, 200, 800).
 * bed: the coupled bed at d_p/dx = 4 from its fluidized state (``bed_h50_fluidized.h5``, made by
   ``benchmarks/bed.py`` when missing), observable the mean pressure drop over H gas steps, gradient
-  with respect to (u_s, gas viscosity, e, mu_pp); H = 25, 100, 400 (``--quick``: 10, 40, 160).
+  with respect to (u_s, gas viscosity, e, mu_pp); H = 25, 100, 400 (``--quick``: 10, 40, 160);
+  8 checkpoints (below the shortest horizon; the DEM's 48 are below its 50 steps).
 
 Time: median of 2 compiled calls of the forward rollout and of ``value_and_grad`` (which includes
 its forward). Memory: XLA's own buffer plan of the compiled gradient (``memory_analysis()``: temp +
@@ -35,7 +36,8 @@ from ibmdem_jax import scenes, simulation  # noqa: E402
 from benchmarks import report  # noqa: E402
 from benchmarks.bed import _median_time  # noqa: E402
 
-CHECKPOINTS = 48
+CHECKPOINTS = 48          # the DEM's: below its shortest horizon (50 steps), as a flat-memory test needs
+BED_CHECKPOINTS = 8       # the bed's shortest horizon is 10 gas steps (--quick): fewer checkpoints than steps
 
 
 def _memory_mb(fn, *args) -> float:
@@ -43,16 +45,19 @@ def _memory_mb(fn, *args) -> float:
     return (ma.temp_size_in_bytes + ma.output_size_in_bytes) / 1e6
 
 
-def measure(objective, theta, horizons, log, label):
-    """objective(theta, n, checkpoints) -> scalar; returns the metrics of one case."""
+def measure(objective, theta, horizons, log, label, checkpoints=CHECKPOINTS):
+    """objective(theta, n, checkpoints) -> scalar; returns the metrics of one case. The checkpoint
+    count must be below the shortest horizon: otherwise that horizon stores every step and the
+    memory ratio compares n stored states with ``checkpoints``."""
+    assert checkpoints < min(horizons), (checkpoints, horizons)
     m = {}
     mem = {}
     for k, n in zip((1, 4, 16), horizons):
-        fwd = jax.jit(lambda th, n=n: objective(th, n, CHECKPOINTS))
-        grad = jax.jit(jax.value_and_grad(lambda th, n=n: objective(th, n, CHECKPOINTS)))
+        fwd = jax.jit(lambda th, n=n: objective(th, n, checkpoints))
+        grad = jax.jit(jax.value_and_grad(lambda th, n=n: objective(th, n, checkpoints)))
         t_f = _median_time(fwd, theta, reps=2)
         t_g = _median_time(grad, theta, reps=2)
-        mem[k] = _memory_mb(jax.value_and_grad(lambda th, n=n: objective(th, n, CHECKPOINTS)), theta)
+        mem[k] = _memory_mb(jax.value_and_grad(lambda th, n=n: objective(th, n, checkpoints)), theta)
         m[f"forward_s_{label}_h{k}"] = {"value": t_f, "unit": "s"}
         m[f"gradient_s_{label}_h{k}"] = {"value": t_g, "unit": "s"}
         m[f"backward_over_forward_{label}_h{k}"] = {"value": t_g / t_f, "unit": "x"}
@@ -63,6 +68,7 @@ def measure(objective, theta, horizons, log, label):
         log(f"{label} H = {n}: forward {t_f:.2f} s, value_and_grad {t_g:.2f} s ({t_g / t_f:.2f}x), "
             f"memory {mem[k]:.1f} MB")
     m[f"peak_memory_ratio_16x_horizon_{label}"] = {"value": mem[16] / mem[1], "unit": "x"}
+    m[f"checkpoints_{label}"] = {"value": checkpoints, "unit": "1"}
     return m
 
 
@@ -95,7 +101,7 @@ def bed_case(quick: bool, log):
                               dem=c.params.dem._replace(restitution=th["e"], friction_pp=th["mu"]))
         _, acc = G.rollout(step, state, p, n, checkpoints=ck, accumulate=lambda s: pressure_drop(s.fluid.p, grid, 0.2))
         return acc / n
-    return measure(objective, theta, (10, 40, 160) if quick else (25, 100, 400), log, "bed")
+    return measure(objective, theta, (10, 40, 160) if quick else (25, 100, 400), log, "bed", BED_CHECKPOINTS)
 
 
 def main(argv=None):
@@ -103,13 +109,16 @@ def main(argv=None):
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--no-bed", action="store_true")
+    ap.add_argument("--no-dem", action="store_true", help="the bed case only")
     a = ap.parse_args(argv)
     log = lambda *x: print(*x, file=sys.stderr)
     t_start = time.perf_counter()
-    m = dem_case(a.quick, log)
-    m["backward_over_forward"] = dict(m["backward_over_forward_dem_h16"])
-    m["peak_memory_ratio_16x_horizon"] = dict(m["peak_memory_ratio_16x_horizon_dem"])
-    m["checkpoints"] = {"value": CHECKPOINTS, "unit": "1"}
+    m = {}
+    if not a.no_dem:
+        m = dem_case(a.quick, log)
+        m["backward_over_forward"] = dict(m["backward_over_forward_dem_h16"])
+        m["peak_memory_ratio_16x_horizon"] = dict(m["peak_memory_ratio_16x_horizon_dem"])
+        m["checkpoints"] = {"value": CHECKPOINTS, "unit": "1"}
     if not a.no_bed:
         m.update(bed_case(a.quick, log))
     out = report.result("grad-cost", m, t_start)

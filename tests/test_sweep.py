@@ -226,3 +226,21 @@ def test_coupled_sweep_members_equal_single_runs(tmp_path):
         np.testing.assert_allclose(force[0, -1], f["particles/fluid_force"][-1], rtol=1e-5, atol=1e-9)
         assert np.array_equal(step[0], f["step"][:])
     assert abs(dp[1, -1] - dp[0, -1]) > 1e-3 * abs(dp[0, -1])      # the viscosity mattered
+
+
+def test_ensemble_spectrum_averages_the_members_welch_spectra():
+    """Fig. 11 of an ensemble: four members with a 2.5 Hz oscillation of random phase in strong
+    noise (each member's own peak can be off by bins); the mean PSD is the bin-wise mean of the
+    members' Welch spectra (the single-run segments), its standard error their spread / √4, and its
+    peak the 2.5 Hz bin."""
+    from ibmdem_jax import analysis
+    from ibmdem_jax.sweep_report import ensemble_spectrum
+    rng = np.random.default_rng(3)
+    t = np.tile(np.arange(0.0, 4.0, 0.002), (4, 1))
+    dp = 300 + 40 * np.sin(2 * np.pi * 2.5 * t + rng.uniform(0, 2 * np.pi, (4, 1))) + rng.normal(0, 60, t.shape)
+    sp = ensemble_spectrum(t, dp, t0=0.5)
+    members = [analysis.spectrum(t[b][t[b] >= 0.5], dp[b][t[b] >= 0.5], segment_s=2.0)[1] for b in range(4)]
+    np.testing.assert_allclose(sp["mean_psd"], np.mean(members, 0), rtol=1e-12)
+    np.testing.assert_allclose(sp["stderr_psd"], np.std(members, 0, ddof=1) / 2, rtol=1e-12)
+    assert sp["members"] == 4 and sp["bin_hz"] == pytest.approx(0.5)
+    assert sp["peak_hz"] == pytest.approx(2.5)

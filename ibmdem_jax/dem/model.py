@@ -400,13 +400,20 @@ def _lists(static: DemStatic, position, orientation, minimum=(0, 0, 0), multipli
     capacity — with room for what it needs (and headroom, ``neighbours.capacities_for``)."""
     N, NS = static.n_bodies, static.n_spheres
     batched = position.ndim == 3
-    need = lambda caps: np.asarray(_build_fn(static, caps, batched)(position, orientation)[0].needed).reshape(-1, 3).max(axis=0)
-    # stage-1 and wall counts are exact at any capacity; stage 2 is exact once stage 1 is not truncated
-    n_b = int(need((1, 1, 1))[0])
-    needed = need((max(n_b, 1), 1, 1))
-    caps = capacities_for(needed, N, NS, static.capacity_multiplier if multiplier is None else multiplier, minimum,
-                          floors)
-    b, xs = _build_fn(static, caps, batched)(position, orientation)
+    mult = static.capacity_multiplier if multiplier is None else multiplier
+    build = lambda caps: _build_fn(static, caps, batched)(position, orientation)
+    need_of = lambda b: np.asarray(b.needed).reshape(-1, 3).max(axis=0)
+    # stage-1 and wall counts are exact at any capacity; stage 2 is exact once stage 1 is not truncated.
+    # The first build is at the floor capacities: a loose pose (most scenes' start) fits them, and that
+    # build is then the answer (one compile instead of three)
+    first = capacities_for((0, 0, 0), N, NS, mult, minimum, floors) if floors else (1, 1, 1)
+    b, xs = build(first)
+    needed = need_of(b)
+    if needed[0] > first[0]:
+        needed = need_of(build((int(needed[0]), 1, 1))[0])
+    caps = capacities_for(needed, N, NS, mult, minimum, floors)
+    if caps != first:
+        b, xs = build(caps)
     return b, PairList(xs, b.body_pairs, b.needed)
 
 
@@ -440,7 +447,7 @@ def init_state(static: DemStatic, params: DemParams, position, orientation=None,
     state = DemState(position, orientation, velocity, omega, jnp.zeros((N, 3)), jnp.zeros((N, 3)),
                      jnp.zeros((N, 3)), idx, _zeros_v3(idx.shape[1]), seg, widx,
                      _zeros_v3(widx.shape[1]), wseg, pairs, jnp.asarray(0.0, FLOAT()), jnp.int32(0), jnp.int32(0))
-    return refresh_loads(static, params, state)
+    return _refresh_one(static)(params, state)
 
 
 def init_batch(static: DemStatic, params: DemParams, position, orientation, velocity=None,
@@ -470,6 +477,13 @@ def init_batch(static: DemStatic, params: DemParams, position, orientation, velo
 @functools.lru_cache(maxsize=16)
 def _refresh_batch(static: DemStatic):
     return jax.jit(jax.vmap(lambda p, s: refresh_loads(static, p, s)))
+
+
+@functools.lru_cache(maxsize=16)
+def _refresh_one(static: DemStatic):
+    """``refresh_loads`` compiled once per static: run eagerly it is ~150 op-by-op compiles (5 s on
+    a 2-core CPU for every scene built); jitted, one program (and the persistent cache's)."""
+    return jax.jit(lambda p, s: refresh_loads(static, p, s))
 
 
 def _all_wall_list(static: DemStatic):
