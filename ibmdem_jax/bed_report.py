@@ -231,7 +231,7 @@ def snapshot_figure(plt, t, x, q, v, sel, scene: dict, title: str, n: int = 6):
     W = dom.get("size", [0.15, 0.02, 0.3])
     top = min(W[2], max(0.16, 1.3 * float(np.max(x[sel][..., 2])) + D))
     frames = np.unique(np.linspace(np.argmax(sel), len(t) - 1, n).astype(int))
-    fig, axs = plt.subplots(1, len(frames), figsize=(2.2 * len(frames) + 1.0, 1.0 + 1.9 * top / W[0]), sharey=True)
+    fig, axs = plt.subplots(1, len(frames), figsize=(2.2 * len(frames) + 1.0, max(3.2, 0.9 + 1.5 * top / W[0])), sharey=True)
     axs = np.atleast_1d(axs)
     for ax, k in zip(axs, frames):
         col = plot_packing(ax, x[k], q[k], D, L, par.get("shape", "cylinder"), colour_by=v[k, :, 2])
