@@ -77,6 +77,7 @@ def test_sphere_drag_re300():
 
 
 @pytest.mark.slow
+@pytest.mark.long
 def test_sphere_packing_re10():
     assert_passed(ibm._packing10())
 

@@ -183,7 +183,9 @@ def packing_resistance(resolutions, energy_at: int | None = None) -> list[dict]:
 
 @case("ibm-sphere-packing-re10", "ibm", "Random packing of 86 fixed spheres (φ ≈ 0.58, periodic, no walls), "
       "Re = 10: −dp/dz vs Beetstra et al. 2007 / Carman–Kozeny; first-order extrapolation from d/Δ = 8, 12 "
-      "within 15 %, error falling, force = pressure slope (5 %), steady energy budget closes (2 %)")
+      "within 15 %, error falling, force = pressure slope (5 %), steady energy budget closes (2 %)", tier="slow",
+      reason="≈ 100 s on 2 cores (two resolutions of the packing), taken out of CI for time on 2026-12-17; the "
+             "default set keeps bed-ergun-viscous, a frozen packing against Ergun in the same viscous regime")
 def _packing10():
     a, b = PACKING["coarse"], PACKING["fine"]
     lo, hi = packing_resistance((a, b), energy_at=a)
@@ -199,8 +201,10 @@ def _packing10():
 
 # ------------------------------------------------------------------ rotating sphere
 
-def rotating_sphere_torque(dp_over_dx: int = 16, box: float = 3.0, nu: float = 10.0, t_end: float = 0.25):
-    """Torque on a sphere spinning at ω = 1 about z in a closed quiescent box (Re = ωa²/ν ≪ 1)."""
+def rotating_sphere_torque(dp_over_dx: int = 16, box: float = 3.0, nu: float = 10.0, t_end: float = 0.15):
+    """Torque on a sphere spinning at ω = 1 about z in a closed quiescent box (Re = ωa²/ν ≪ 1).
+    Steady by t ≈ 0.09 (measured 2026-12-17: −4.29 % of the reference at 0.09, 0.12 and 0.15 and at
+    the earlier default of 0.25; drift over the last fifth 4e-6), so 0.15 suffices."""
     ch = Channel(dp_over_dx, 1.0 / nu, "sphere", width=box, length=box, upstream=box / 2,
                  lateral="wall", inlet_velocity=0.0)
     static, params = ch.build()
