@@ -6,9 +6,11 @@ plateau; U_mf where the rising branch meets the bed weight.
     python experiments/bed_velocity_sweep.py [--u 1.8,2.2,2.8] [--t-end 0.6] [--t0 0.3] [--dp 5]
 
 Each free point is the CPU bed scene (``experiments/bed_h50_cpu.toml``, 110 poured cylinders, DEM
-free) at ``--u`` for ``--t-end`` s, Δp averaged after ``--t0`` minus the gas head (one run per
-velocity: each velocity has its own expected gas step and IBM reference step, so the runs do not
-share one compiled step and are not batched). Writes experiments/out/bed_velocity_sweep.{json,png}.
+free) at ``--u`` for ``--t-end`` s, Δp averaged after ``--t0`` minus the gas head. By default one
+run per velocity, each with its own expected gas step and IBM reference step. ``--batched`` runs
+the free beds as one sweep of ``boundary.inlet_velocity`` instead (``ibmdem run --sweep``: one
+compile, one batch). Its members share the 2.8 m/s scene's static step choices (docs/sweeps.md,
+"Statics shared by all members"). Writes experiments/out/bed_velocity_sweep.{json,png}.
 """
 from __future__ import annotations
 
@@ -33,12 +35,13 @@ def main(argv=None):
     ap.add_argument("--dp", type=int, default=5, help="d_p/Δ of the free beds")
     ap.add_argument("--frozen", default="experiments/out/packed_bed_ergun.json")
     ap.add_argument("--out", default="experiments/out")
+    ap.add_argument("--batched", action="store_true", help="the free beds as one sweep (one compile, one batch)")
     a = ap.parse_args(argv)
     with open(a.frozen) as f:
         frozen = json.load(f)
     weight = frozen["bed_weight_pa"]
-    free = []
-    for u in (float(x) for x in a.u.split(",")):
+    free = _batched(a, weight) if a.batched else []
+    for u in ([] if a.batched else (float(x) for x in a.u.split(","))):
         t0 = time.perf_counter()
         path = bed_run(a.t_end, [f"boundary.inlet_velocity={u}", f"fluid.cells_per_diameter={a.dp}",
                                  "output.interval=0.002"])
@@ -47,6 +50,7 @@ def main(argv=None):
                      "wall_s": time.perf_counter() - t0})
         print(free[-1], file=sys.stderr)
     out = {"bed_weight_pa": weight, "t_end_s": a.t_end, "t0_s": a.t0, "free_dp_over_dx": a.dp, "free": free,
+           "batched": a.batched,
            "umf_wen_yu_m_s": frozen["umf_wen_yu_m_s"], "umf_ergun_m_s": frozen["umf_ergun_m_s"],
            "umf_frozen": {r["dp_over_dx"]: r["umf_m_s"] for r in frozen["resolutions"]}}
     os.makedirs(a.out, exist_ok=True)
@@ -74,6 +78,35 @@ def main(argv=None):
     fig.tight_layout()
     fig.savefig(os.path.join(a.out, "bed_velocity_sweep.png"), dpi=120)
     print(json.dumps(out, indent=1))
+
+
+def _batched(a, weight) -> list[dict]:
+    """The free beds as one sweep through ``ibmdem run`` (the one host loop); Δp/W per member."""
+    import h5py
+    from ibmdem_jax import cli
+    from ibmdem_jax.bed_report import weight_and_head
+    from ibmdem_jax.packed_bed import ensure_packing
+    from ibmdem_jax.validation.bed import BED_SCENE
+    ensure_packing("pour_h50")
+    os.makedirs(a.out, exist_ok=True)
+    path = os.path.join(a.out, "bed_velocity_sweep_members.h5")
+    t0 = time.perf_counter()
+    rc = cli.main(["run", str(BED_SCENE), "--out", path, "--sweep", f"boundary.inlet_velocity={a.u}",
+                   "--set", f"time.end={a.t_end}", "--set", f"fluid.cells_per_diameter={a.dp}",
+                   "--set", "output.interval=0.002", "--set", "output.fields_every=0"])
+    if rc != 0:
+        raise SystemExit(f"the batched sweep failed (exit {rc}); see {path}")
+    wall = time.perf_counter() - t0
+    free = []
+    with h5py.File(path, "r") as f:
+        t, dp = f["time"][:], f["diagnostics/pressure_drop"][:]
+        us = f["members/boundary.inlet_velocity"][:]
+        w, head = weight_and_head(dict(f.attrs), f["particles/position"].shape[2])
+    for b, u in enumerate(us):
+        ratio = float((dp[b][t[b] >= a.t0].mean() - head) / w)
+        free.append({"u_s": float(u), "dp_pa": ratio * weight, "dp_over_weight": ratio, "wall_s": wall / len(us)})
+        print(free[-1], file=sys.stderr)
+    return free
 
 
 if __name__ == "__main__":
