@@ -84,7 +84,6 @@ def _batched(a, weight) -> list[dict]:
     """The free beds as one sweep through ``ibmdem run`` (the one host loop); Δp/W per member."""
     import h5py
     from ibmdem_jax import cli
-    from ibmdem_jax.bed_report import weight_and_head
     from ibmdem_jax.packed_bed import ensure_packing
     from ibmdem_jax.validation.bed import BED_SCENE
     ensure_packing("pour_h50")
@@ -99,11 +98,9 @@ def _batched(a, weight) -> list[dict]:
     wall = time.perf_counter() - t0
     free = []
     with h5py.File(path, "r") as f:
-        t, dp = f["time"][:], f["diagnostics/pressure_drop"][:]
         us = f["members/boundary.inlet_velocity"][:]
-        w, head = weight_and_head(dict(f.attrs), f["particles/position"].shape[2])
     for b, u in enumerate(us):
-        ratio = float((dp[b][t[b] >= a.t0].mean() - head) / w)
+        ratio = weight_balance(path, a.t0, member=b)
         free.append({"u_s": float(u), "dp_pa": ratio * weight, "dp_over_weight": ratio, "wall_s": wall / len(us)})
         print(free[-1], file=sys.stderr)
     return free

@@ -99,21 +99,29 @@ def _window(t, t0: float, t1: float | None = None):
     return sel if sel.sum() >= 2 else t >= t[-1]
 
 
+def window_spectrum(t, x, sel) -> tuple[tuple | None, float | None]:
+    """Welch spectrum of x over the frames ``sel`` with segments of at most MAX_SEGMENT_S (bins of
+    1/segment: 0.5 Hz from a 2 s window on): ((f, psd, dominant f) or None when the window is too
+    short, the segment length)."""
+    window = float(t[sel][-1] - t[sel][0])
+    seg = min(MAX_SEGMENT_S, window) if window > 0 else None
+    if sel.sum() <= 16 or not seg:
+        return None, seg
+    return analysis.spectrum(t[sel], x[sel], segment_s=seg), seg
+
+
 def _window_numbers(t, dp, H, weight: float, head: float, sel) -> tuple[dict, tuple | None]:
     """Bed height, Δp against the weight and the Δp spectrum over the frames ``sel``: the numbers
     the seed compares (and the resolution study follows); returns (numbers, Welch spectrum or None)."""
     window = float(t[sel][-1] - t[sel][0])
-    # Welch segments of at most MAX_SEGMENT_S (bins of 1/segment: 0.5 Hz from a 2 s window on)
-    seg = min(MAX_SEGMENT_S, window) if window > 0 else None
+    spec, seg = window_spectrum(t, dp, sel)
     res = {"bed_height_mean_m": float(H[sel].mean()), "bed_height_std_m": float(H[sel].std()),
            "bed_height_stderr_m": float(analysis.block_standard_error(t[sel], H[sel], 0.5)),
            "dp_mean_minus_head_pa": float(dp[sel].mean() - head),
            "dp_over_weight": float((dp[sel].mean() - head) / weight), "dp_std_pa": float(dp[sel].std()),
            "dp_over_weight_stderr": float(analysis.block_standard_error(t[sel], dp[sel], 0.25) / weight),
            "spectrum_segment_s": seg}
-    spec = None
-    if sel.sum() > 16 and seg:
-        spec = analysis.spectrum(t[sel], dp[sel], segment_s=seg)
+    if spec is not None:
         res["dominant_frequency_hz"] = spec[2]
         res["frequency_resolution_hz"] = float(spec[0][1] - spec[0][0])   # the PSD's bin spacing
         # the least-squares sinusoid (no bins), and on each half of the window for its spread

@@ -400,8 +400,7 @@ def read_members(path, n: int) -> runner.Members:
 def run(raw: dict, spec: SweepSpec, out, *, base_dir=".", text="", name="sweep", resume=False,
         progress=True) -> dict:
     """``ibmdem run`` of a scene with a sweep: build the batch, run it, write ``out``; the summary."""
-    from .coupled_run import EXTRA_DIAGNOSTICS, EXTRA_PARTICLES, CoupledModel
-    from .simulation import DemModel
+    from .coupled_run import EXTRA_DIAGNOSTICS, EXTRA_PARTICLES
     import time as _time
     t_build = _time.perf_counter()
     batch = build(raw, spec, base_dir=base_dir, text=text, name=name)
@@ -409,10 +408,7 @@ def run(raw: dict, spec: SweepSpec, out, *, base_dir=".", text="", name="sweep",
     cfg = sc.config
     coupled = sc.coupled is not None
     B, M = len(batch.active), spec.size
-    if coupled:
-        model = CoupledModel(batch.static, cfg["output"]["pressure_tap_height"], batched=True)
-    else:
-        model = DemModel(batch.static, batched=True)
+    model = _model(batch)
     state, params = batch.state, batch.params
     members = runner.Members.fresh(B, batch.active)
     out = pathlib.Path(out)
@@ -437,9 +433,7 @@ def run(raw: dict, spec: SweepSpec, out, *, base_dir=".", text="", name="sweep",
         writer.flush()
     build_s = _time.perf_counter() - t_build
     state, params = shard(state), shard(params)
-    model._step0 = np.asarray(model.step(state))
-    if coupled:
-        model._dem0 = np.asarray(state.bodies.step)
+    _count_from(model, state, coupled)
     sliced = _Sliced(writer, M)
 
     tim = cfg["time"]
@@ -471,21 +465,31 @@ def run_batch(raw: dict, table: dict, *, base_dir=".", t_end: float | None = Non
     ``t_end`` (the scene's ``time.end``); returns ``(batch, final state, summary)``, member b's final
     state being ``tree_map(lambda a: a[b], state)``. For scripts and validation cases that want the
     states, not a file; a member's hard error raises (there is no file to report it in)."""
-    from .coupled_run import CoupledModel
-    from .simulation import DemModel
     spec = parse(table, schema.validate({k: v for k, v in raw.items() if k != "sweep"}))
     batch = build(raw, spec, base_dir=base_dir)
     cfg = batch.scene.config
-    if batch.scene.coupled is not None:
-        model = CoupledModel(batch.static, cfg["output"]["pressure_tap_height"], batched=True)
-        model._dem0 = np.asarray(batch.state.bodies.step)
-    else:
-        model = DemModel(batch.static, batched=True)
-    model._step0 = np.asarray(model.step(batch.state))
+    model = _model(batch)
+    _count_from(model, batch.state, batch.scene.coupled is not None)
     state, summary, _ = runner.run(model, shard(batch.params), shard(batch.state), t_end or cfg["time"]["end"],
                                    output_interval=cfg["output"]["interval"], chunk_steps=cfg["time"]["chunk_steps"],
                                    progress=False, members=runner.Members.fresh(len(batch.active), batch.active))
     return batch, state, summary
+
+
+def _model(batch: Batch):
+    """The batched model of :func:`runner.run` for the batch's scene (coupled or DEM-only)."""
+    if batch.scene.coupled is not None:
+        from .coupled_run import CoupledModel
+        return CoupledModel(batch.static, batch.scene.config["output"]["pressure_tap_height"], batched=True)
+    from .simulation import DemModel
+    return DemModel(batch.static, batched=True)
+
+
+def _count_from(model, state, coupled: bool) -> None:
+    """The summary's step counts start at ``state`` (a fresh or a resumed batch)."""
+    model._step0 = np.asarray(model.step(state))
+    if coupled:
+        model._dem0 = np.asarray(state.bodies.step)
 
 
 def _read_checkpoint(path, batch: Batch, coupled: bool):

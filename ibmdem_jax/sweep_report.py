@@ -304,7 +304,7 @@ def _plot_ensemble(plt, path, rep: dict, out: pathlib.Path) -> list[str]:
     fig.savefig(files[-1], dpi=120)
     plt.close(fig)
     if "window_s" in rep:
-        files += _plot_ensemble_bed(plt, path, rep, out)
+        files += _plot_ensemble_bed(plt, path, rep, out, t, dp)
     return files
 
 
@@ -315,14 +315,12 @@ def ensemble_spectrum(t, dp, t0: float) -> dict:
     psd, f = [], None
     for b in range(dp.shape[0]):
         sel = bed_report._window(t[b], t0)
-        window = float(t[b][sel][-1] - t[b][sel][0])
-        seg = min(bed_report.MAX_SEGMENT_S, window) if window > 0 else None
-        if sel.sum() <= 16 or not seg or not np.all(np.isfinite(dp[b][sel])):
+        if not np.all(np.isfinite(dp[b][sel])):          # a failed member
             continue
-        fb, pb, _ = analysis.spectrum(t[b][sel], dp[b][sel], segment_s=seg)
-        if f is None or len(fb) == len(f):
-            f = fb
-            psd.append(pb)
+        spec, _ = bed_report.window_spectrum(t[b], dp[b], sel)
+        if spec is not None and (f is None or len(spec[0]) == len(f)):
+            f = spec[0]
+            psd.append(spec[1])
     if not psd:
         return {}
     P = np.asarray(psd)
@@ -334,13 +332,13 @@ def ensemble_spectrum(t, dp, t0: float) -> dict:
             "bin_hz": float(f[1] - f[0]), "members": len(P)}
 
 
-def _plot_ensemble_bed(plt, path, rep: dict, out: pathlib.Path) -> list[str]:
-    """Coupled ensembles: the Δp spectrum of every member with the ensemble mean (Fig. 11), and the
-    snapshots of member 0 over the window (Figs. 9-10: one member, the bed is chaotic)."""
+def _plot_ensemble_bed(plt, path, rep: dict, out: pathlib.Path, t, dp) -> list[str]:
+    """Coupled ensembles (``t``, ``dp``: the members' frame times and Δp): the Δp spectrum of every
+    member with the ensemble mean (Fig. 11), and the snapshots of member 0 over the window (Figs.
+    9-10: one member, the bed is chaotic)."""
     import tomllib
     t0 = rep["window_s"][0]
     with h5py.File(path, "r") as f:
-        t, dp = f["time"][:], f["diagnostics/pressure_drop"][:]
         scene = tomllib.loads(f.attrs.get("scene", ""))
         x0, q0, v0 = (f[f"particles/{k}"][0] for k in ("position", "orientation", "velocity"))
     sp = ensemble_spectrum(t, dp, t0)

@@ -96,11 +96,14 @@ def bed_run(t_end: float, overrides=(), out=None):
     return out
 
 
-def weight_balance(path, t0: float) -> float:
-    """(time-mean Δp after t0 − gas head) / bed weight per area of a bed run file."""
+def weight_balance(path, t0: float, member: int | None = None) -> float:
+    """(time-mean Δp after t0 − gas head) / bed weight per area of a bed run file, or of member
+    ``member`` of a sweep file (leading member axis)."""
     with h5py.File(path, "r") as f:
-        t, dp, n = f["time"][:], f["diagnostics/pressure_drop"][:], f["particles/position"].shape[1]
+        t, dp, n = f["time"][:], f["diagnostics/pressure_drop"][:], f["particles/position"].shape[-2]
         weight, head = weight_and_head(dict(f.attrs), n)
+    if member is not None:
+        t, dp = t[member], dp[member]
     return float((dp[t >= t0].mean() - head) / weight)
 
 
