@@ -64,6 +64,7 @@ def bed_scene(out: pathlib.Path, seeds: int, cells: int, end: float) -> pathlib.
     text = text.replace(f"cells_per_diameter = {raw['fluid']['cells_per_diameter']}", f"cells_per_diameter = {cells}")
     text = text.replace(f"end = {raw['time']['end']}", f"end = {end}")
     text = text.replace("fields_every = 25", "fields_every = 0")
+    text = text.replace("checkpoint_interval = 0.25", "checkpoint_interval = 0.05")   # hours of wall: lose little
     text = text.replace('packing = "../pour_h50.h5"', f'packing = "{ROOT / "pour_h50.h5"}"')
     text += ("\n[sweep]\ncontact.restitution = [0.3, 0.6, 0.9]\ncontact.friction_pp = [0.2, 0.55, 0.9]\n"
              f"seeds = {seeds}\nseed_mode = \"velocity\"\nseed_velocity = 0.05\n")

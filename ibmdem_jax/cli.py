@@ -295,7 +295,8 @@ def _cmd_calibrate(args) -> int:
         if args.baselines:
             cfg.opts["baselines"] = True
         out = pathlib.Path(args.out or cfg.opts["output"])
-        result = calibration.run(cfg, out, log=lambda *a: print(*a, flush=True), progress=not args.quiet)
+        result = calibration.run(cfg, out, log=lambda *a: print(*a, flush=True), progress=not args.quiet,
+                                 resume=args.resume)
     except SceneError as exc:
         print(f"config error: {exc}", file=sys.stderr)
         return 2
@@ -352,6 +353,8 @@ def main(argv=None) -> int:
     c.add_argument("--baselines", action="store_true", help="also run CMA-ES and Nelder-Mead on the same loss")
     c.add_argument("--out", help="trajectory file (default: calibration.output, calibration.h5)")
     c.add_argument("--quiet", action="store_true", help="no progress bar")
+    c.add_argument("--resume", action="store_true",
+                   help="continue the calibration file (--out) from its last iteration (every iteration is saved)")
     c.set_defaults(fn=_cmd_calibrate)
     p = sub.add_parser("plot", help="figures of a run file (PNG)")
     p.add_argument("run")

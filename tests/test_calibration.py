@@ -126,3 +126,88 @@ def test_tiny_twin_calibration_end_to_end(tmp_path, capsys):
         mu = f["parameters/contact.friction_pw"][:]
         assert len(mu) >= 2 and mu[0] == pytest.approx(0.6)
         assert abs(mu[1] - 0.34) < abs(mu[0] - 0.34)
+
+
+BED = ("[domain]\nsize = [0.05, 0.02, 0.08]\n[particles]\ndiameter = 0.01\ndensity = 900.0\ncount = 10\nseed = 1\n"
+       "[time]\nend = 0.0012\n[fluid]\ncells_per_diameter = 5\n[boundary]\ninlet_velocity = 2.8\n"
+       "[output]\ninterval = 0.0003\npressure_tap_height = 0.05\nfields_every = 0\n")
+BED_CONFIG = """
+[calibration]
+parameters = ["contact.restitution"]
+start = {"contact.restitution" = 0.8}
+seeds = 2
+estimator = "windowed"
+iterations = 1
+fd_step = 0.1
+tolerance = 0.0
+
+[[targets]]
+scene = "bed.toml"
+observable = "OBS"
+horizon = 0.0012
+average_from = 0.0006
+
+[twin]
+truth = {"contact.restitution" = 0.59}
+seeds = 2
+"""
+
+
+@pytest.mark.parametrize("edit,msg", [
+    (("OBS", "surface_height"), "targets[0].observable: 'surface_height' is not defined for a fluidized-bed"),
+    (("average_from = 0.0006", "average_from = 0.002"), "targets[0].average_from: 0.002 s must be below"),
+])
+def test_bad_bed_targets_name_the_key(tmp_path, edit, msg):
+    (tmp_path / "bed.toml").write_text(BED)
+    p = tmp_path / "cal.toml"
+    p.write_text(BED_CONFIG.replace("OBS", "bed_height").replace(*edit) if edit[0] != "OBS"
+                 else BED_CONFIG.replace(*edit))
+    with pytest.raises(SceneError) as e:
+        C.load_config(p)
+    assert msg in str(e.value)
+
+
+def test_pour_target_refuses_average_from(tmp_path):
+    p = _write(tmp_path, CONFIG.replace('observable = "bed_height"', 'observable = "bed_height"\naverage_from = 0.01'))
+    with pytest.raises(SceneError, match=r"targets\[0\].average_from: only for fluidized-bed"):
+        C.load_config(p)
+
+
+def test_bed_target_equals_the_sweep_ensemble_and_calibrates(tmp_path, capsys):
+    """A fluidized-bed target: its replicas' time means equal those of `ibmdem run --seeds` (the same
+    replica recipe and window, to float round-off), and one finite-difference iteration runs end to end."""
+    from ibmdem_jax import sweep_report
+    (tmp_path / "bed.toml").write_text(BED)
+    cfg_path = tmp_path / "cal.toml"
+    cfg_path.write_text(BED_CONFIG.replace("OBS", "bed_height"))
+    cfg = C.load_config(cfg_path)
+    ev = C.make_evaluator(cfg, cfg.targets[0], 2)
+    obs = ev.observations({"contact.restitution": 0.59}, ["bed_height", "pressure_drop_std"])
+    run_file = tmp_path / "ens.h5"
+    assert cli.main(["run", str(tmp_path / "bed.toml"), "--seeds", "2", "--set", "contact.restitution=0.59",
+                     "--out", str(run_file), "--quiet"]) == 0
+    ref = sweep_report.member_observables(run_file, 0.0006)
+    assert np.allclose(obs["bed_height"], ref["bed_height_mean"], rtol=1e-6, atol=0)
+    assert np.allclose(obs["pressure_drop_std"], ref["dp_std"], rtol=1e-5, atol=1e-6)
+    assert obs["bed_height"][0] != obs["bed_height"][1]           # replica 1 is jittered
+    capsys.readouterr()
+    # two finite-difference iterations straight through the CLI
+    cfg_path.write_text(BED_CONFIG.replace("OBS", "bed_height").replace("iterations = 1", "iterations = 2"))
+    out = tmp_path / "cal.h5"
+    assert cli.main(["calibrate", str(cfg_path), "--out", str(out), "--quiet"]) == 0
+    res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert 0.05 < res["recovered"]["contact.restitution"] < 0.99 and res["iterations"] == 2
+    # per iteration: its ensemble (2) + the two finite-difference ensembles (4); the last one's 2
+    assert res["simulations"] == 14
+    # a run stopped after iteration 0 (its file as written then) and resumed equals the straight run
+    import h5py
+    cut = tmp_path / "cut.h5"
+    cut.write_bytes(out.read_bytes())
+    with h5py.File(cut, "r+") as f:
+        f.attrs["trajectory"] = json.dumps(json.loads(f.attrs["trajectory"])[:1])
+    assert cli.main(["calibrate", str(cfg_path), "--out", str(cut), "--resume", "--quiet"]) == 0
+    res2 = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert res2["simulations"] == res["simulations"]
+    with h5py.File(out) as a, h5py.File(cut) as b:
+        assert np.allclose(a["parameters/contact.restitution"][:], b["parameters/contact.restitution"][:], rtol=1e-6)
+        assert np.allclose(a["loss"][:], b["loss"][:], rtol=1e-5)
