@@ -356,7 +356,7 @@ class CoupledEvaluator:
     """Replicas of a fluidized-bed target scene (module doc): time means over [average_from, horizon]."""
 
     def __init__(self, scene_path: pathlib.Path, horizon: float, average_from: float, seeds: int, jitter: float,
-                 seed_offset: int = 0):
+                 seed_offset: int = 0, progress: bool = False):
         from . import sweep
         raw, text = scenes.read(scene_path, [f"time.end={horizon}", "output.fields_every=0"])
         spec = sweep.parse({"seeds": seeds, "seed_mode": "velocity", "seed_velocity": jitter}, schema.validate(raw))
@@ -364,6 +364,7 @@ class CoupledEvaluator:
         self.batch = sweep.build(raw, spec, base_dir=scene_path.parent, text=text, name=scene_path.stem)
         self.scene = self.batch.scene
         self.horizon, self.average_from, self.seeds = horizon, average_from, seeds
+        self.progress, self.label = progress, f"{scene_path.stem} x{seeds}"
         self.simulations = 0
 
     def params(self, p: dict):
@@ -381,7 +382,7 @@ class CoupledEvaluator:
         rec = _Frames()
         _, _, members = runner.run(model, sweep.shard(self.params(p)), sweep.shard(b.state), self.horizon,
                                    writer=rec, output_interval=cfg["output"]["interval"],
-                                   chunk_steps=cfg["time"]["chunk_steps"], progress=False,
+                                   chunk_steps=cfg["time"]["chunk_steps"], progress=self.progress, label=self.label,
                                    members=runner.Members.fresh(len(b.active), b.active),
                                    describe_member=b.spec.describe)
         failed = [m for m in members.message if m]
@@ -404,11 +405,13 @@ class CoupledEvaluator:
         return out
 
 
-def make_evaluator(cfg: Config, t: dict, seeds: int, seed_offset: int = 0):
-    """The evaluator of target ``t``: a batch of DEM pours, or of coupled beds."""
+def make_evaluator(cfg: Config, t: dict, seeds: int, seed_offset: int = 0, progress: bool = False):
+    """The evaluator of target ``t``: a batch of DEM pours, or of coupled beds (``progress``: a bar
+    per bed ensemble, which takes minutes to hours)."""
     path = cfg.base_dir / t["scene"]
     if t["coupled"]:
-        return CoupledEvaluator(path, t["horizon"], t["average_from"], seeds, cfg.opts["seed_velocity"], seed_offset)
+        return CoupledEvaluator(path, t["horizon"], t["average_from"], seeds, cfg.opts["seed_velocity"], seed_offset,
+                                progress)
     return Evaluator(path, t["horizon"], seeds, cfg.opts["seed_velocity"], seed_offset)
 
 
@@ -422,14 +425,14 @@ def _eval_key(t: dict) -> tuple:
 class Problem:
     """The loss over all targets, with per-target ensembles (one Evaluator per distinct scene)."""
 
-    def __init__(self, cfg: Config, log=print):
+    def __init__(self, cfg: Config, log=print, progress: bool = False):
         o = cfg.opts
         self.cfg, self.log = cfg, log
         self.evals = {}
         for t in cfg.targets:
             key = _eval_key(t)
             if key not in self.evals:
-                self.evals[key] = make_evaluator(cfg, t, t["seeds"])
+                self.evals[key] = make_evaluator(cfg, t, t["seeds"], progress=progress)
         self.cache = {}
 
     @property
@@ -514,7 +517,7 @@ def optimiser(o: dict):
                        getattr(optax, o["optimizer"])(o["learning_rate"]))
 
 
-def make_twin_targets(cfg: Config, log) -> dict:
+def make_twin_targets(cfg: Config, log, progress: bool = False) -> dict:
     """Target values from replicas at the twin truth whose seeds the calibration does not use."""
     tw = cfg.twin
     out, done = {}, {}
@@ -524,7 +527,7 @@ def make_twin_targets(cfg: Config, log) -> dict:
             continue
         key = _eval_key(t)
         if key not in done:          # one ensemble per scene/horizon/window, all its observables
-            ev = make_evaluator(cfg, t, tw["seeds"], seed_offset=100000)
+            ev = make_evaluator(cfg, t, tw["seeds"], seed_offset=100000, progress=progress)
             names = sorted({u["observable"] for u in cfg.targets if _eval_key(u) == key})
             done[key] = (ev, ev.observations(truth, names))
         ev, obs = done[key]
@@ -574,10 +577,10 @@ def run(cfg: Config, out: pathlib.Path, log=None, progress: bool = True, resume:
         log(f"resuming {out} after iteration {traj[-1]['iteration']} ({traj[-1]['simulations']} simulations)"
             if traj else f"resuming {out} with its twin targets, before iteration 0")
     else:
-        twin = make_twin_targets(cfg, log) if cfg.twin else {}
+        twin = make_twin_targets(cfg, log, progress) if cfg.twin else {}
         if twin:
             write(out, cfg, [], {"partial": True, "twin": twin})      # the twin targets survive an interruption
-    prob = Problem(cfg, log)
+    prob = Problem(cfg, log, progress)
     o = cfg.opts
     opt = optimiser(o)
     u = jnp.asarray(to_u(traj[-1]["params"] if traj else cfg.start, cfg))
