@@ -289,7 +289,7 @@ def _cmd_calibrate(args) -> int:
     """``ibmdem calibrate``: the parameter trajectory on stdout (progress bar on stderr), the
     trajectory in calibration.h5 + a plot, and one JSON object as the last line of stdout."""
     from . import calibration
-    from .errors import SceneError
+    from .errors import SceneError, SimulationError
     try:
         cfg = calibration.load_config(args.config, args.target)
         if args.baselines:
@@ -300,6 +300,9 @@ def _cmd_calibrate(args) -> int:
     except SceneError as exc:
         print(f"config error: {exc}", file=sys.stderr)
         return 2
+    except SimulationError as exc:
+        print(f"simulation error: {exc} (the iterations so far are in the output file: --resume)", file=sys.stderr)
+        return 3
     brief = {k: result.get(k) for k in ("recovered", "loss", "simulations", "baseline_simulations", "wall_s",
                                         "relative_error", "iterations", "noise_floor_loss")}
     brief["baseline_simulations"] = result.get("baseline_simulations", {})
