@@ -240,6 +240,11 @@ def load_config(path, target_overrides: list[str] | None = None) -> Config:
         for n in twin["truth"]:
             if n not in CALIBRATABLE:
                 raise SceneError(f"twin.truth.{n}: not a contact parameter ({', '.join(CALIBRATABLE)})")
+    if opts["estimator"] == "windowed" and "contact.restitution" in names and any(not t["coupled"] for t in tg):
+        import warnings
+        warnings.warn("calibration: the windowed estimator's restitution slope of a pour was measured with the "
+                      "wrong sign (docs/calibration.md, the unresolved-bed twin); use estimator = 'fd' to "
+                      "calibrate contact.restitution from pours", stacklevel=2)
     missing = [t["name"] for t in tg if t["value"] is None]
     if missing and twin is None:
         raise SceneError(f"targets {missing} have no value: give targets[].value, --target NAME=VALUE or a [twin]")
