@@ -211,3 +211,17 @@ def test_bed_target_equals_the_sweep_ensemble_and_calibrates(tmp_path, capsys):
     with h5py.File(out) as a, h5py.File(cut) as b:
         assert np.allclose(a["parameters/contact.restitution"][:], b["parameters/contact.restitution"][:], rtol=1e-6)
         assert np.allclose(a["loss"][:], b["loss"][:], rtol=1e-5)
+
+
+def test_restitution_from_a_pour_with_the_windowed_estimator_warns(tmp_path):
+    """The windowed estimator's e-slope of a pour was measured with the wrong sign (docs/calibration.md):
+    calibrating e from a pour with it warns; with finite differences it does not."""
+    text = CONFIG.replace('parameters = ["contact.friction_pw"]', 'parameters = ["contact.restitution"]')
+    text = text.replace('start = {"contact.friction_pw" = 0.6}', 'start = {"contact.restitution" = 0.8}')
+    text = text.replace('bounds = {"contact.friction_pw" = [0.05, 1.5]}', "")
+    with pytest.warns(UserWarning, match="wrong sign"):
+        C.load_config(_write(tmp_path, text, "windowed"))
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        C.load_config(_write(tmp_path, text, "fd"))
