@@ -1,6 +1,7 @@
 """bed benchmark: wall time per simulated second of the coupled H0 = 50 mm bed on this machine.
 
     python benchmarks/bed.py [--json] [--quick] [--resolutions 5,6,8] [--sim 0.02]
+    python benchmarks/bed.py --json --baseline e50f3cf [--resolutions 6] [--reps 3]
 
 The timed state is a *fluidized* bed, not the start-up: the scene ``experiments/bed_h50_cpu.toml``
 (110 poured cylinders, u_s = 2.8 m/s, air, 21-sphere DEM, IBM on the true cylinders) is run once at
@@ -16,6 +17,16 @@ the final state by timing the bare gas step, the DEM step alone (times the DEM s
 rest. The same state with the seed's fixed
 Δt = 5e-6 s at d_p/Δ = 6 gives ``speedup_vs_fixed_dt_dp6`` = its wall per simulated second / ours.
 Needs ``pour_h50.h5`` (made when missing).
+
+``--baseline COMMIT`` times this checkout against an older commit instead: the commit is checked out
+in a temporary clone (``git clone --shared``; pure Python, nothing to compile), and the same probe —
+that commit's own ``scenes.load`` / ``io.read_checkpoint`` / ``coupled_run.run`` on the same
+fluidized particles (positions, orientations, velocities; the scene's own neighbour lists and
+zero contact histories, since the two checkouts store those differently), 0.01 s untimed, then ``--sim`` s timed (0.01 with ``--quick``; compile excluded)
+— runs in a fresh process per sample, alternating the two checkouts (B C C B B C ...). It prints
+``wall_s_per_sim_s_dpN`` (median of this checkout's samples), ``baseline_wall_s_per_sim_s_dpN`` and
+``speedup_vs_baseline_dpN`` = the ratio of the medians, with the paired ratios' range. The commit
+must be in this clone's history (a shallow clone lacks it: the error says so).
 """
 from __future__ import annotations
 
@@ -122,19 +133,109 @@ def measure(n: int, sim: float, fixed_dt: float | None = None, warm: float = 0.0
     return out
 
 
+# The timing probe run in a fresh process for each checkout: only the calls that the baseline commit
+# and this one share (checked against e50f3cf), and each checkout's own scene file.
+PROBE = r"""
+import json, pathlib, sys, time
+tree, fluidized, n, warm, sim = sys.argv[1], sys.argv[2], int(sys.argv[3]), float(sys.argv[4]), float(sys.argv[5])
+sys.path.insert(0, tree)
+from ibmdem_jax import coupled_run, io, scenes
+scene = scenes.load(pathlib.Path(tree) / "experiments" / "bed_h50_cpu.toml",
+                    [f"fluid.cells_per_diameter={n}", "boundary.ramp_time=0", f"time.end={warm + sim}",
+                     "output.fields_every=0"])
+c = scene.coupled
+read, _ = io.read_checkpoint(fluidized, c.static.dem, c.state.bodies)
+# only the kinematics: the neighbour lists and contact histories are stored differently by the two
+# checkouts, so both start from the scene's own (stale lists rebuild on the first step, histories
+# build up again in the untimed warm-up)
+kin = ("position", "orientation", "velocity", "angular_velocity")
+state = c.state._replace(bodies=c.state.bodies._replace(**{k: getattr(read, k) for k in kin}))
+state, s0 = coupled_run.run(c.static, c.params, state, warm, chunk_steps=500, progress=False)
+state, s1 = coupled_run.run(c.static, c.params, state, warm + sim, chunk_steps=500, progress=False)
+sim_s = s1["sim_time_s"] - s0["sim_time_s"]
+print("PROBE " + json.dumps({"wall_s": s1["wall_s"], "sim_s": sim_s, "gas_steps": s1["gas_steps"],
+                             "wall_s_per_sim_s": s1["wall_s"] / sim_s, "file": __import__("ibmdem_jax").__file__}))
+"""
+
+
+def _baseline_tree(commit: str) -> pathlib.Path:
+    """``commit`` checked out in a temporary clone of this repository, with the packing linked in."""
+    import subprocess
+    import tempfile
+    tree = pathlib.Path(tempfile.mkdtemp(prefix="ibmdem-baseline-"))
+    subprocess.run(["git", "clone", "--quiet", "--no-checkout", "--shared", str(ROOT), str(tree)], check=True)
+    r = subprocess.run(["git", "-C", str(tree), "checkout", "--quiet", "--detach", commit], capture_output=True, text=True)
+    if r.returncode:
+        raise SystemExit(f"--baseline: commit {commit!r} is not in this clone's history "
+                         f"(a shallow clone? `git fetch --unshallow`): {r.stderr.strip()}")
+    (tree / "pour_h50.h5").symlink_to(ROOT / "pour_h50.h5")
+    return tree
+
+
+def _probe(tree: pathlib.Path, n: int, sim: float, warm: float = 0.01) -> dict:
+    import subprocess
+    r = subprocess.run([sys.executable, "-c", PROBE, str(tree), str(FLUIDIZED), str(n), str(warm), str(sim)],
+                       cwd=tree, capture_output=True, text=True)
+    lines = [ln for ln in r.stdout.splitlines() if ln.startswith("PROBE ")]
+    if r.returncode or not lines:
+        raise RuntimeError(f"bed probe in {tree} failed:\n{r.stderr[-2000:]}")
+    return json.loads(lines[-1][6:])
+
+
+def compare_baseline(commit: str, resolutions, sim: float, reps: int, log=None) -> dict:
+    """Metrics of this checkout against ``commit`` (alternated fresh-process probes, medians)."""
+    import shutil
+    tree = _baseline_tree(commit)
+    metrics = {}
+    try:
+        for n in resolutions:
+            runs = {"base": [], "cur": []}
+            for k in range(reps):
+                for which in (("base", "cur") if k % 2 == 0 else ("cur", "base")):
+                    p = _probe(tree if which == "base" else ROOT, n, sim)
+                    runs[which].append(p)
+                    if log:
+                        print(f"d_p/dx = {n} {which}: {p}", file=log)
+            cur = [p["wall_s_per_sim_s"] for p in runs["cur"]]
+            base = [p["wall_s_per_sim_s"] for p in runs["base"]]
+            paired = [b / c for b, c in zip(base, cur)]
+            metrics[f"wall_s_per_sim_s_dp{n}"] = {"value": float(np.median(cur)), "unit": "s/s", "samples": cur}
+            metrics[f"baseline_wall_s_per_sim_s_dp{n}"] = {"value": float(np.median(base)), "unit": "s/s",
+                                                           "samples": base, "commit": commit}
+            metrics[f"speedup_vs_baseline_dp{n}"] = {"value": float(np.median(base) / np.median(cur)), "unit": "x",
+                                                     "paired_min": min(paired), "paired_max": max(paired)}
+            metrics[f"gas_steps_per_sim_s_dp{n}"] = {
+                "value": float(np.median([p["gas_steps"] / p["sim_s"] for p in runs["cur"]])), "unit": "1/s"}
+            metrics[f"baseline_gas_steps_per_sim_s_dp{n}"] = {
+                "value": float(np.median([p["gas_steps"] / p["sim_s"] for p in runs["base"]])), "unit": "1/s"}
+    finally:
+        shutil.rmtree(tree, ignore_errors=True)
+    return metrics
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--quick", action="store_true", help="10 ms simulated per point")
-    ap.add_argument("--resolutions", default="5,6,8")
+    ap.add_argument("--resolutions", default=None, help="d_p/Δ values (default 5,6,8; 6 with --baseline)")
     ap.add_argument("--sim", type=float, default=0.02, help="timed simulated seconds per point")
+    ap.add_argument("--baseline", metavar="COMMIT", default=None,
+                    help="time this checkout against COMMIT instead (alternated fresh processes; "
+                         "default resolution 6): speedup_vs_baseline_dpN")
+    ap.add_argument("--reps", type=int, default=3, help="--baseline: samples per checkout and resolution")
     a = ap.parse_args(argv)
     sim = 0.01 if a.quick else a.sim
     ensure_packing()
     ensure_fluidized()
     t_start = time.perf_counter()
+    if a.baseline:
+        res = [int(x) for x in (a.resolutions or "6").split(",")]
+        metrics = compare_baseline(a.baseline, res, sim, a.reps, log=None if a.json else sys.stderr)
+        out = report.result("bed", metrics, t_start)
+        print(json.dumps(out) if a.json else json.dumps(out, indent=1))
+        return
     metrics, points = {}, {}
-    for n in (int(x) for x in a.resolutions.split(",")):
+    for n in (int(x) for x in (a.resolutions or "5,6,8").split(",")):
         p = measure(n, sim)
         points[n] = p
         metrics[f"wall_s_per_sim_s_dp{n}"] = {"value": p["wall_s_per_sim_s"], "unit": "s/s"}

@@ -261,7 +261,8 @@ def _cmd_bench(args) -> int:
         if name not in scripts:
             print(f"unknown benchmark {name!r}; see `ibmdem bench --list`", file=sys.stderr)
             return 2
-        cmd = [sys.executable, str(scripts[name])] + (["--json"] if args.json else []) + (["--quick"] if args.quick else [])
+        cmd = ([sys.executable, str(scripts[name])] + (["--json"] if args.json else [])
+               + (["--quick"] if args.quick else []) + list(getattr(args, "script_args", [])))
         env = dict(os.environ, PYTHONPATH=str(bdir.parent) + os.pathsep + os.environ.get("PYTHONPATH", ""))
         rc |= subprocess.call(cmd, cwd=bdir.parent, env=env)
     return rc
@@ -346,6 +347,8 @@ def main(argv=None) -> int:
     b.add_argument("--json", action="store_true", help="one JSON object per case")
     b.add_argument("--quick", action="store_true", help="smaller, faster variant where the case has one")
     b.set_defaults(fn=_cmd_bench)
+    b.epilog = ("any other option goes to the case's script, e.g. `ibmdem bench bed --json --baseline e50f3cf` "
+                "(this checkout against an older commit) or `ibmdem bench dem-pour --scaling`")
     c = sub.add_parser("calibrate", help="calibrate contact parameters against measured or twin observables",
                        description=_cmd_calibrate.__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
                        epilog="config format: docs/calibration.md; example: experiments/calibrate_twin_pour.toml")
@@ -367,7 +370,11 @@ def main(argv=None) -> int:
                         "(default: 0.5 s after the start-up plug for runs of 1.5 s and longer, else 0.3 s or "
                         "a third of the run); a frequency is reported only from a window of ≥ 3 periods")
     p.set_defaults(fn=_cmd_plot)
-    args = ap.parse_args(argv)
+    args, extra = ap.parse_known_args(argv)
+    if extra:
+        if getattr(args, "fn", None) is not _cmd_bench:
+            ap.error(f"unrecognized arguments: {' '.join(extra)}")
+        args.script_args = extra
     return args.fn(args)
 
 

@@ -80,6 +80,9 @@ class CoupledStatic:
 class CoupledParams(NamedTuple):
     fluid: FluidParams
     dem: Any          # DemParams, or None for prescribed kinematics
+    # the IBM's time-consistent reference step as a traced value, or None for the static one: a sweep
+    # over fluid.viscosity or boundary.inlet_velocity gives each member its own (sweep.build)
+    ibm_relax_dt: Any = None
 
 
 class CoupledState(NamedTuple):
@@ -159,7 +162,7 @@ def make_coupled_step(static: CoupledStatic):
             u_hat = u_star - dt * gradient_centre_to_face(state.fluid.p / fp.rho, static.fluid)
             boxes = component_boxes(static.ibm, b.position, b.orientation)
             f, F_ibm, T_ibm = direct_forcing(static.ibm, boxes, u_hat, b.velocity, b.angular_velocity,
-                                             dt, fp.rho)
+                                             dt, fp.rho, params.ibm_relax_dt)
         fluid = correct(state.fluid, u_star + dt * f, R, dt, fp)
         with jax.named_scope("ibm_loads"):
             if static.enclosed_fluid:

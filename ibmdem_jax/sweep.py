@@ -28,11 +28,12 @@ scene at each point); seed s ≥ 1 perturbs it with ``numpy.random.default_rng([
 
 Statics shared by all members: what fixes array shapes or compiled code (grid, template, body
 count, capacities, fluid torque on/off, the multirate DEM switch). For coupled sweeps the static
-time-step choices — DEM sub-steps per gas step, the gas step cap, the multirate DEM cap, the IBM
-relaxation reference step — are those of the scene built at the members' smallest DEM step, so
-every member's DEM step stays within its own limit; a member therefore equals a single run of the
-scene at its values only where those statics agree (always for DEM-only sweeps, whose DEM step is
-a per-member parameter).
+time-step choices — DEM sub-steps per gas step, the gas step cap, the multirate DEM cap — are those
+of the scene built at the members' smallest DEM step, so every member's DEM step stays within its
+own limit; a member therefore equals a single run of the scene at its values only where those
+statics agree (always for DEM-only sweeps, whose DEM step is a per-member parameter). The IBM's
+relaxation reference step is each member's own (``CoupledParams.ibm_relax_dt``) where the members'
+differ (sweeps over the viscosity or the inlet velocity).
 """
 from __future__ import annotations
 
@@ -299,7 +300,13 @@ def build(raw: dict, spec: SweepSpec, base_dir=".", text: str = "", name: str = 
     fparams = _stack(pad([c.params.fluid._replace(nu=m.coupled.params.fluid.nu, rho=m.coupled.params.fluid.rho,
                                                   inlet_velocity=m.coupled.params.fluid.inlet_velocity)
                           for m in members]))
-    params = CoupledParams(fparams, dem_params)
+    relax = None
+    ibm = getattr(c.static, "ibm", None)
+    if ibm is not None and ibm.relax_dt > 0:
+        own = np.asarray(pad([m.coupled.static.ibm.relax_dt for m in members]))
+        if np.any(own != ibm.relax_dt):       # members of a viscosity or velocity sweep: their own
+            relax = jnp.asarray(own, jnp.float32)
+    params = CoupledParams(fparams, dem_params, relax)
     fstate = jax.tree_util.tree_map(lambda a: jnp.broadcast_to(jnp.asarray(a), (B,) + jnp.shape(a)), c.state.fluid)
     state = _init_coupled_batch(c.static)(params, fstate, dem_state)
     return Batch(base, spec, c.static, params, state, active, dts)

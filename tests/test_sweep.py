@@ -207,10 +207,11 @@ TINY_BED = ("[domain]\nsize = [0.05, 0.02, 0.08]\n[particles]\ndiameter = 0.01\n
 
 
 def test_coupled_sweep_members_equal_single_runs(tmp_path):
-    """A coupled (IBM-DEM) sweep over the gas viscosity: each member keeps its own adaptive gas step.
-    The statics (IBM relaxation reference step, gas step cap) are the scene's own, so the member at
-    the scene's viscosity equals its single run (7 gas steps: float32 round-off, 1e-6 relative);
-    the other member's viscosity changes its pressure drop."""
+    """A coupled (IBM-DEM) sweep over the gas viscosity: each member keeps its own adaptive gas step
+    and its own IBM relaxation reference step (a traced parameter; until 2026-12-17 the members
+    shared the scene's and the doubled-viscosity member was 2.4e-4 off its single run in Δp after
+    7 steps). Both members equal their single runs (float32 round-off, 1e-6 relative), and the
+    viscosity changes the pressure drop."""
     scene = tmp_path / "bed.toml"
     scene.write_text(TINY_BED + "[sweep]\nfluid.viscosity = [1.81e-5, 3.6e-5]\n")
     out = tmp_path / "bed_sweep.h5"
@@ -225,6 +226,12 @@ def test_coupled_sweep_members_equal_single_runs(tmp_path):
         np.testing.assert_allclose(dp[0], f["diagnostics/pressure_drop"][:], rtol=1e-6, atol=1e-6)
         np.testing.assert_allclose(force[0, -1], f["particles/fluid_force"][-1], rtol=1e-5, atol=1e-9)
         assert np.array_equal(step[0], f["step"][:])
+    scene.write_text(TINY_BED.replace("cells_per_diameter = 5", "cells_per_diameter = 5\nviscosity = 3.6e-5"))
+    assert cli.main(["run", str(scene), "--out", str(single), "--quiet"]) == 0
+    with h5py.File(single) as f:
+        np.testing.assert_allclose(dp[1], f["diagnostics/pressure_drop"][:], rtol=1e-6, atol=1e-6)
+        np.testing.assert_allclose(force[1, -1], f["particles/fluid_force"][-1], rtol=1e-5, atol=1e-9)
+        assert np.array_equal(step[1], f["step"][:])
     assert abs(dp[1, -1] - dp[0, -1]) > 1e-3 * abs(dp[0, -1])      # the viscosity mattered
 
 

@@ -48,9 +48,11 @@ def moments(boxes, values):
     return jnp.stack(F, axis=-1), jnp.stack([tx, ty, tz], axis=-1)
 
 
-def share_factor(static: IbmStatic, A, dt):
+def share_factor(static: IbmStatic, A, dt, relax_dt=None):
     """Per-point factor s with f_i = s α_i (u_p,i − û)/Δt: 1/max(A, 1) (the cap shared in proportion
-    to α_i), or with ``relax_dt`` the time-consistent fraction β(min(A, 1))/A.
+    to α_i), or with ``static.relax_dt`` > 0 the time-consistent fraction β(min(A, 1))/A. A traced
+    ``relax_dt`` (a sweep member's own reference step, ``CoupledParams.ibm_relax_dt``) replaces the
+    static value; the static one still selects the form.
 
     β = 1 − exp((Δt/Δt_ref) ln(1 − a)) uses the plain log and exp (about half the cost of
     log1p/expm1 on CPU, and this runs on every grid point of three components each step): the
@@ -59,12 +61,14 @@ def share_factor(static: IbmStatic, A, dt):
     if static.relax_dt <= 0:
         return 1.0 / jnp.maximum(A, 1.0)
     a = jnp.clip(A, 0.0, 1.0 - 1e-6)
-    beta = jnp.where(A >= 1.0 - 1e-6, 1.0, 1.0 - jnp.exp(dt / static.relax_dt * jnp.log(1.0 - a)))
+    ref = static.relax_dt if relax_dt is None else relax_dt
+    beta = jnp.where(A >= 1.0 - 1e-6, 1.0, 1.0 - jnp.exp(dt / ref * jnp.log(1.0 - a)))
     return beta / jnp.maximum(A, 1e-12)
 
 
-def direct_forcing(static: IbmStatic, boxes, u_hat, velocity, omega, dt, rho_f):
+def direct_forcing(static: IbmStatic, boxes, u_hat, velocity, omega, dt, rho_f, relax_dt=None):
     """The gas forcing field f (3, *shape) per unit mass and the particle loads (F, T), (N, 3) each.
+    ``relax_dt``: see ``share_factor``.
 
     ``u_hat`` (3, *shape): predicted face velocity including the old pressure gradient. Per
     component one two-wide scatter builds A = Σ α_i and B = Σ α_i u_p,i on the grid, the gas force is
@@ -78,7 +82,7 @@ def direct_forcing(static: IbmStatic, boxes, u_hat, velocity, omega, dt, rho_f):
             jnp.stack([box.alpha, box.alpha * up], -1).reshape(-1, 2), mode="drop")
         A, B = AB[:, 0], AB[:, 1]
         uh = u_hat[d].reshape(-1)
-        s = share_factor(static, A, dt)
+        s = share_factor(static, A, dt, relax_dt)
         f_field.append((s * (B - A * uh) / dt).reshape(static.grid.shape))
         back = jnp.take(jnp.stack([s, uh], -1), box.index, axis=0, mode="fill", fill_value=0)
         f_points.append(back[..., 0] * box.alpha * (up - back[..., 1]) / dt)
