@@ -31,8 +31,8 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from ibmdem_jax import analysis, io  # noqa: E402
-from ibmdem_jax.packed_bed import (D_V, MU, PHI, RHO, RHO_P, bed_weight, crossing, fit_quadratic,  # noqa: E402
-                                   frozen_bed, packing_voidage, settle_time)
+from ibmdem_jax.packed_bed import (D_V, MU, PHI, RHO, RHO_P, bed_weight, crossing, ergun_coefficients,  # noqa: E402
+                                   fit_quadratic, frozen_bed, packing_voidage, settle_time)
 
 
 def main(argv=None):
@@ -51,9 +51,7 @@ def main(argv=None):
     eps, H = packing_voidage(packing)
     weight = bed_weight(N)
     us = [float(u) for u in a.u.split(",")]
-    d_e = PHI * D_V
-    a_erg = 150.0 * MU * (1 - eps) ** 2 / (eps ** 3 * d_e ** 2) * H
-    b_erg = 1.75 * RHO * (1 - eps) / (eps ** 3 * d_e) * H
+    a_erg, b_erg = ergun_coefficients(packing)
     umf_wen_yu = float(analysis.wen_yu_umf(D_V, RHO_P, RHO, MU))
     out = {"case": "packed_bed_ergun", "ibm_ramp_cells": a.ramp, "relax": a.relax, "bed_height_m": H,
            "voidage": eps, "n_particles": N, "bed_weight_pa": weight, "ergun_a_pa_s_per_m": a_erg,

@@ -129,6 +129,14 @@ def frozen_bed(packing, dp_over_dx: int, u_s: float, t_end: float | None = None,
             "t": t[::10].tolist(), "dp": (dp[::10] - head).tolist()}
 
 
+def ergun_coefficients(packing) -> tuple[float, float]:
+    """Ergun's Δp = a u + b u² over the packing's height H at its voidage ε: (a, b) in Pa s/m, Pa s²/m²."""
+    eps, H = packing_voidage(packing)
+    d_e = PHI * D_V
+    return (150.0 * MU * (1 - eps) ** 2 / (eps ** 3 * d_e ** 2) * H,
+            1.75 * RHO * (1 - eps) / (eps ** 3 * d_e) * H)
+
+
 def ergun_pressure_drop(u_s: float, packing) -> float:
     """Ergun's Δp (Pa) over the packing's height H at its voidage ε (``packing_voidage``)."""
     eps, H = packing_voidage(packing)
