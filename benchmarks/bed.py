@@ -16,6 +16,9 @@ the final state by timing the bare gas step, the DEM step alone (times the DEM s
 < 1 with the multirate DEM) and the full coupled step (jitted scans, median of 3); the IBM is the
 rest. The same state with the seed's fixed
 Δt = 5e-6 s at d_p/Δ = 6 gives ``speedup_vs_fixed_dt_dp6`` = its wall per simulated second / ours.
+``roofline_fraction_dpN`` = the step's compulsory traffic (the gas state read and written once, 14
+float32 per cell, as in fluid-step) / step time / the triad bandwidth; ``xla_traffic_fraction_dpN``
+the same with XLA's own bytes-accessed estimate of the compiled step (``step_traffic``).
 Needs ``pour_h50.h5`` (made when missing).
 
 ``--baseline COMMIT`` times this checkout against an older commit instead: the commit is checked out
@@ -31,6 +34,7 @@ must be in this clone's history (a shallow clone lacks it: the error says so).
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import pathlib
 import sys
@@ -111,6 +115,22 @@ def shares(c, state, inner=10):
     return t_gas, max(t_full - t_gas - t_dem, 0.0), t_dem, t_full
 
 
+def step_traffic(c, state) -> dict:
+    """Memory traffic of one coupled step, bytes: ``compulsory`` = the gas state read and written
+    once (u, the previous advection term and p: 14 float32 per cell, as the fluid-step roofline) plus
+    the bodies' 3.5k sphere records; ``xla`` = XLA's own estimate for the compiled step
+    (``cost_analysis()['bytes accessed']``: every kernel's operands and results, so it counts the
+    re-reads that fusion did not remove)."""
+    full_step = make_coupled_step(c.static)
+    compiled = jax.jit(full_step).lower(state, c.params).compile()
+    cost = compiled.cost_analysis()
+    cost = cost[0] if isinstance(cost, (list, tuple)) else cost
+    cells = c.static.fluid.grid.n_cells
+    bodies = sum(int(np.size(x)) for x in jax.tree_util.tree_leaves(
+        (state.bodies.position, state.bodies.orientation, state.bodies.velocity, state.bodies.angular_velocity)))
+    return {"compulsory": 4.0 * (14 * cells + 2 * bodies), "xla": float(cost.get("bytes accessed", float("nan")))}
+
+
 def measure(n: int, sim: float, fixed_dt: float | None = None, warm: float = 0.01):
     sets = [f"fluid.cells_per_diameter={n}", "boundary.ramp_time=0", f"time.end={warm + sim}"]
     if fixed_dt:
@@ -130,6 +150,8 @@ def measure(n: int, sim: float, fixed_dt: float | None = None, warm: float = 0.0
     if not fixed_dt:
         g, i, d, full = shares(c, state)
         out.update(gas_ms=1e3 * g, ibm_ms=1e3 * i, dem_ms=1e3 * d, step_ms=1e3 * full)
+        traffic = step_traffic(c, state)
+        out.update(compulsory_bytes=traffic["compulsory"], xla_bytes=traffic["xla"])
     return out
 
 
@@ -213,6 +235,13 @@ def compare_baseline(commit: str, resolutions, sim: float, reps: int, log=None) 
     return metrics
 
 
+@functools.lru_cache(maxsize=1)
+def triad() -> dict:
+    """The machine's triad bandwidth (``fluid_step.triad_gb_s``: triad.c, OpenMP), measured once."""
+    from benchmarks.fluid_step import triad_gb_s
+    return triad_gb_s()
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--json", action="store_true")
@@ -244,6 +273,12 @@ def main(argv=None):
         for k in ("gas", "ibm", "dem"):
             metrics[f"{k}_share_dp{n}"] = {"value": p[f"{k}_ms"] / p["step_ms"], "unit": "1"}
         metrics[f"step_ms_dp{n}"] = {"value": p["step_ms"], "unit": "ms"}
+        bw = triad()["all"] * 1e9
+        metrics[f"roofline_fraction_dp{n}"] = {"value": p["compulsory_bytes"] / (p["step_ms"] * 1e-3) / bw,
+                                               "unit": "fraction", "triad_gb_s": bw / 1e9}
+        metrics[f"xla_bytes_per_step_dp{n}"] = {"value": p["xla_bytes"], "unit": "B"}
+        metrics[f"xla_traffic_fraction_dp{n}"] = {"value": p["xla_bytes"] / (p["step_ms"] * 1e-3) / bw,
+                                                  "unit": "fraction"}
         if not a.json:
             print(f"d_p/dx = {n}: {p}", file=sys.stderr)
     if 6 in points:
