@@ -4,6 +4,7 @@ the windowed estimator compares with finite differences of the ensemble mean (do
     python experiments/gradient_chaos.py pour        # |dH/dθ| against the horizon + trajectory divergence
     python experiments/gradient_chaos.py bed         # the same for the fluidized bed's mean Δp (d_p/dx = 4)
     python experiments/gradient_chaos.py estimator [--seeds 8]   # windowed estimator vs CRN finite differences
+    python experiments/gradient_chaos.py estimator --params restitution --windows 50,200,400,800   # the same for e
     python experiments/gradient_chaos.py report      # figures + tables from the JSON files
 
 Everything goes to experiments/out/gradient_chaos/ (JSON, PNG, a markdown table).
@@ -109,10 +110,16 @@ def chaos_bed():
     return out
 
 
-def estimator(S: int, n_steps: int = 5000):
+STEPS_10PC = {"friction_pw": 0.034, "friction_pp": 0.064, "restitution": 0.059}     # 10 % of the seed's values
+
+
+def estimator(S: int, n_steps: int = 5000, names=("friction_pw", "friction_pp"), windows=(50, 200, 800)):
+    """CRN finite differences and the windowed estimator for ``names``; ``estimator.json`` for the
+    default (μ_pw, μ_pp) study, ``estimator_<names>.json`` (no exact gradient) otherwise."""
     sc = _pour()
     base = sc.params
-    h = {"friction_pw": 0.034, "friction_pp": 0.064}
+    h = {k: STEPS_10PC[k] for k in names}
+    default = tuple(names) == ("friction_pw", "friction_pp")
     points = {"centre": {}}
     for k, d in h.items():
         points[f"{k}+"], points[f"{k}-"] = {k: float(getattr(base, k)) + d}, {k: float(getattr(base, k)) - d}
@@ -132,7 +139,7 @@ def estimator(S: int, n_steps: int = 5000):
         fd[k] = {"mean": float(diff.mean()), "stderr": float(diff.std(ddof=1) / np.sqrt(S)), "members": diff.tolist()}
     res = {"seeds": S, "n_steps": n_steps, "h": h, "finals_m": {k: v.tolist() for k, v in finals.items()},
            "fd_crn": fd, "fd_wall_s": time.perf_counter() - t0, "windowed": {}}
-    for W in (50, 200, 800):
+    for W in windows:
         t0 = time.perf_counter()
         _, starts = ensemble.forward_windows(sc.static, base, start, n_steps, W)
         g = ensemble.windowed_gradient(sc.static, base, starts, tuple(h), W, block=16)
@@ -140,6 +147,12 @@ def estimator(S: int, n_steps: int = 5000):
                                        "members": np.asarray(v).tolist()} for k, v in g.items()}
         res["windowed"][str(W)]["wall_s"] = time.perf_counter() - t0
         print(W, res["windowed"][str(W)], file=sys.stderr)
+    if not default:
+        path = OUT / f"estimator_{'_'.join(names)}.json"
+        path.write_text(json.dumps(res, indent=1))
+        print(json.dumps({k: {W: (round(1e3 * e[k]["mean"], 2), round(1e3 * e[k]["stderr"], 2))
+                              for W, e in [("fd", fd)] + list(res["windowed"].items())} for k in h}), file=sys.stderr)
+        return res
     # the exact (full-horizon) gradient of each replica, for comparison
     step = make_dem_step(sc.static)
     obs = G.dem_observable("bed_height")
@@ -242,6 +255,9 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("part", choices=("pour", "bed", "estimator", "report"))
     ap.add_argument("--seeds", type=int, default=8)
+    ap.add_argument("--params", default="friction_pw,friction_pp",
+                    help="estimator: parameters (of friction_pw, friction_pp, restitution), each at ±10 %%")
+    ap.add_argument("--windows", default="50,200,800", help="estimator: window lengths W, steps")
     a = ap.parse_args(argv)
     OUT.mkdir(parents=True, exist_ok=True)
     if a.part == "pour":
@@ -249,7 +265,7 @@ def main(argv=None):
     elif a.part == "bed":
         chaos_bed()
     elif a.part == "estimator":
-        estimator(a.seeds)
+        estimator(a.seeds, names=tuple(a.params.split(",")), windows=tuple(int(w) for w in a.windows.split(",")))
     report()
 
 
