@@ -87,6 +87,8 @@ def _line_numbers(table, obs, name):
     j = names.index(name)
     others = [i for i, n in enumerate(names) if n != name and n in NOMINAL]
     on = np.all(np.isclose(X[:, others], [NOMINAL[names[i]] for i in others]), axis=1) if others else np.ones(len(X), bool)
+    if not on.any():
+        return _grid_numbers(table, obs, j)
     sub = {"values": X[on][:, [j]], "parameters": [name], "point": table["point"][on], "seed": table["seed"][on]}
     sens = sweep_report.sensitivity(sub, obs[on])
     res = sens[0] if sens else {}
@@ -100,6 +102,29 @@ def _line_numbers(table, obs, name):
         res["local_slope"] = float((means[k + 1] - means[k - 1]) / d)
         res["local_slope_stderr"] = float(np.sqrt(se[k + 1] ** 2 + se[k - 1] ** 2) / d)
     res["points"] = {"x": xs.tolist(), "mean": means.tolist(), "stderr": se.tolist(), "n": pm["n"][order].tolist()}
+    return res
+
+
+def _grid_numbers(table, obs, j):
+    """A grid without the nominal values on it (the bed): parameter j's slope from the fit over all
+    members (a + Σ b_k p_k: the partial slope, the other parameter held), the seed noise pooled over
+    all points, and parameter j's point means averaged over the other parameter's values (standard
+    error from the points' own)."""
+    from ibmdem_jax import sweep_report
+    sens = sweep_report.sensitivity(table, obs)
+    res = dict(sens[j]) if sens else {}
+    pm = sweep_report.point_means(table, obs)
+    col = pm["values"][:, j]
+    xs = np.unique(col)
+    means = np.array([np.nanmean(pm["mean"][col == x]) for x in xs])
+    se = np.array([np.sqrt(np.nansum(pm["stderr"][col == x] ** 2)) / np.sum(col == x) for x in xs])
+    n = np.array([int(np.sum(pm["n"][col == x])) for x in xs])
+    k = len(xs) // 2
+    if 0 < k < len(xs) - 1:
+        d = xs[k + 1] - xs[k - 1]
+        res["local_slope"] = float((means[k + 1] - means[k - 1]) / d)
+        res["local_slope_stderr"] = float(np.sqrt(se[k + 1] ** 2 + se[k - 1] ** 2) / d)
+    res["points"] = {"x": xs.tolist(), "mean": means.tolist(), "stderr": se.tolist(), "n": n.tolist()}
     return res
 
 
@@ -145,12 +170,16 @@ def report(out: pathlib.Path, t0: float | None) -> dict:
         obs = sweep_report.member_observables(h5, t0)
         obs.pop("window_s", None)
         res[part] = {"members": len(table["seed"]), "seeds": int(table["seed"].max() + 1), "observables": {}}
+        res[part]["withheld"] = {}
         for k, v in obs.items():
+            if np.isfinite(v).sum() < 0.5 * len(v):     # e.g. a frequency from windows of < 3 periods
+                res[part]["withheld"][k] = f"{int(np.isfinite(v).sum())} of {len(v)} members have a value"
+                continue
             res[part]["observables"][k] = {n: _line_numbers(table, v, n) for n in table["parameters"]}
         sweep_report.plot(h5, out / f"figures_{part}", t0)
         _plot_lines(res[part], out / f"sensitivity_{part}.png", part)
     (out / "sensitivity.json").write_text(json.dumps(sweep_report.finite(res), indent=1))
-    lines = ["| part | observable | parameter | slope over the range | local slope at the seed's value | seed noise | span / noise |",
+    lines = ["| part | observable | parameter | slope over the range | local slope at the seed's value (bed: the grid's middle) | seed noise | span / noise |",
              "|---|---|---|---|---|---|---|"]
     for part, r in res.items():
         for k, per in r["observables"].items():
@@ -162,6 +191,9 @@ def report(out: pathlib.Path, t0: float | None) -> dict:
                 lines.append(f"| {part} ({r['members']} members, {r['seeds']} seeds) | {label} ({unit}) | {n} | "
                              f"{s['slope'] * scale:.3g} ± {s['slope_stderr'] * scale:.2g} | {loc} | "
                              f"{s['seed_noise'] * scale:.3g} | {s['span_over_noise']:.2f} |")
+        for k, why in r.get("withheld", {}).items():
+            label = sweep_report.UNITS.get(k, (k, "", 1.0))[0]
+            lines.append(f"| {part} ({r['members']} members, {r['seeds']} seeds) | {label} | – | withheld: {why} | | | |")
     (out / "sensitivity.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
     return res
