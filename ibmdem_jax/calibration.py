@@ -17,7 +17,9 @@ Coupled (fluidized-bed) targets: a ``[[targets]]`` scene with ``[fluid]`` is run
 ``seeds`` replicas (the sweep's velocity-jitter recipe, :mod:`sweep`) from its packing to the target's
 ``horizon``; its observable is a time mean over the frames with ``average_from`` <= t <= horizon
 (``bed_height``: the mean of 2<z>; ``pressure_drop_std``: the standard deviation of Δp — the
-single-run report's definitions, :mod:`bed_report`). Its Jacobian row is always central finite
+single-run report's definitions, :mod:`bed_report`; ``mean_abs_omega``: the mean |ω| over the
+particles, frames and axes, as in the sweep report — the bed observable that identifies e,
+docs/sweeps.md). Its Jacobian row is always central finite
 differences with common random numbers (the same replicas on both sides): the windowed adjoint
 through hundreds of thousands of coupled steps costs more than 2 × n_parameters ensembles
 (docs/calibration.md). Pour and bed targets can be mixed; the DEM step is the start point's and
@@ -58,7 +60,7 @@ Config (TOML)::
 
     [[targets]]               # a fluidized bed (a scene with [fluid])
     scene = "bed_h50_run.toml"
-    observable = "bed_height" # time-mean 2<z> | pressure_drop_std, over [average_from, horizon]
+    observable = "bed_height" # time-mean 2<z> | pressure_drop_std | mean_abs_omega, over [average_from, horizon]
     horizon = 1.0
     average_from = 0.3        # s (default: the bed report's start-up rule)
 
@@ -113,10 +115,11 @@ KEYS = {
     "output": schema.Key("str", "calibration.h5", doc="trajectory file (relative to the working directory)"),
 }
 DEM_OBSERVABLES = ("bed_height", "surface_height")
-BED_OBSERVABLES = ("bed_height", "pressure_drop_std")
+UNIT = {"pressure_drop_std": (1.0, "Pa"), "mean_abs_omega": (1.0, "rad/s")}     # (scale, unit) for messages; else mm
+BED_OBSERVABLES = ("bed_height", "pressure_drop_std", "mean_abs_omega")
 TARGET_KEYS = {"scene": schema.Key("str", schema.REQUIRED, doc="scene file, relative to the config"),
                "observable": schema.Key("choice", "bed_height", choices=("bed_height", "surface_height",
-                                                                         "pressure_drop_std"),
+                                                                         "pressure_drop_std", "mean_abs_omega"),
                                         doc="pour: at the end of the horizon; bed: time mean over the window"),
                "horizon": schema.Key("float", None, 0.0, 100.0, lo_open=True,
                                      doc="s simulated (default calibration.horizon)"),
@@ -336,16 +339,18 @@ class Evaluator:
 
 
 class _Frames:
-    """A run writer that keeps the frames' time, bed height and Δp in memory (no file)."""
+    """A run writer that keeps the frames' time, bed height, Δp and mean |ω| (over the particles and
+    the three axes, lab frame) in memory (no file)."""
     path = "(memory)"
 
     def __init__(self):
-        self.t, self.H, self.dp = [], [], []
+        self.t, self.H, self.dp, self.w = [], [], [], []
 
     def append(self, bodies, diag, extra=None):
         self.t.append(np.asarray(bodies.time, np.float64))
         self.H.append(np.asarray(diag["bed_height"], np.float64))
         self.dp.append(np.asarray(diag["pressure_drop"], np.float64))
+        self.w.append(np.mean(np.abs(np.asarray(bodies.angular_velocity, np.float64)), axis=(-2, -1)))
 
     def flush(self):
         pass
@@ -399,7 +404,7 @@ class CoupledEvaluator:
     def observations(self, p: dict, names) -> dict:
         from .bed_report import _window
         rec = self.frames(p)
-        t, H, dp = (np.stack(x, axis=1)[:self.seeds] for x in (rec.t, rec.H, rec.dp))   # (seeds, frames)
+        t, H, dp, w = (np.stack(x, axis=1)[:self.seeds] for x in (rec.t, rec.H, rec.dp, rec.w))   # (seeds, frames)
         out = {n: np.zeros(self.seeds) for n in names}
         for m in range(self.seeds):
             sel = _window(t[m], self.average_from)
@@ -407,6 +412,8 @@ class CoupledEvaluator:
                 out["bed_height"][m] = H[m][sel].mean()
             if "pressure_drop_std" in out:
                 out["pressure_drop_std"][m] = dp[m][sel].std()
+            if "mean_abs_omega" in out:
+                out["mean_abs_omega"][m] = w[m][sel].mean()
         return out
 
 
@@ -540,7 +547,7 @@ def make_twin_targets(cfg: Config, log, progress: bool = False) -> dict:
         t["value"] = float(v.mean())
         t["twin_stderr"] = float(v.std(ddof=1) / np.sqrt(len(v))) if len(v) > 1 else float("nan")
         out[t["name"]] = (t["value"], t["twin_stderr"], ev.simulations)
-        scale, unit = (1.0, "Pa") if t["observable"] == "pressure_drop_std" else (1e3, "mm")
+        scale, unit = UNIT.get(t["observable"], (1e3, "mm"))
         log(f"twin target {t['name']}: {t['value'] * scale:.3f} ± {t['twin_stderr'] * scale:.3f} {unit} "
             f"({tw['seeds']} replicas at the truth)")
     return out

@@ -182,13 +182,15 @@ def test_bed_target_equals_the_sweep_ensemble_and_calibrates(tmp_path, capsys):
     cfg_path.write_text(BED_CONFIG.replace("OBS", "bed_height"))
     cfg = C.load_config(cfg_path)
     ev = C.make_evaluator(cfg, cfg.targets[0], 2)
-    obs = ev.observations({"contact.restitution": 0.59}, ["bed_height", "pressure_drop_std"])
+    obs = ev.observations({"contact.restitution": 0.59}, ["bed_height", "pressure_drop_std", "mean_abs_omega"])
     run_file = tmp_path / "ens.h5"
     assert cli.main(["run", str(tmp_path / "bed.toml"), "--seeds", "2", "--set", "contact.restitution=0.59",
                      "--out", str(run_file), "--quiet"]) == 0
     ref = sweep_report.member_observables(run_file, 0.0006)
     assert np.allclose(obs["bed_height"], ref["bed_height_mean"], rtol=1e-6, atol=0)
     assert np.allclose(obs["pressure_drop_std"], ref["dp_std"], rtol=1e-5, atol=1e-6)
+    assert np.allclose(obs["mean_abs_omega"], ref["mean_abs_omega"], rtol=1e-5, atol=1e-7)
+    assert np.all(obs["mean_abs_omega"] > 0)
     assert obs["bed_height"][0] != obs["bed_height"][1]           # replica 1 is jittered
     capsys.readouterr()
     # two finite-difference iterations straight through the CLI
