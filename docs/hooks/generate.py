@@ -158,22 +158,22 @@ class _Captured(Exception):
 
 
 def _cli_parser() -> argparse.ArgumentParser:
-    """The root parser ``ibmdem_jax.cli.main`` builds, captured at its ``parse_args`` call."""
+    """The root parser ``ibmdem_jax.cli.main`` builds, captured at its ``parse_known_args`` call."""
     from ibmdem_jax import cli
 
-    original = argparse.ArgumentParser.parse_args
+    original = argparse.ArgumentParser.parse_args, argparse.ArgumentParser.parse_known_args
 
     def capture(self, *args, **kwargs):
         raise _Captured(self)
 
-    argparse.ArgumentParser.parse_args = capture
+    argparse.ArgumentParser.parse_args = argparse.ArgumentParser.parse_known_args = capture
     try:
         cli.main([])
     except _Captured as c:
         return c.parser
     finally:
-        argparse.ArgumentParser.parse_args = original
-    raise PluginError("ibmdem_jax.cli.main returned without calling parse_args")
+        argparse.ArgumentParser.parse_args, argparse.ArgumentParser.parse_known_args = original
+    raise PluginError("ibmdem_jax.cli.main returned without calling parse_args or parse_known_args")
 
 
 @contextlib.contextmanager
