@@ -130,6 +130,14 @@ def main():
             us_k, _ = step_time(s2, 5e-6, n=300, repeats=2)
             m[f"scaling_step_us_x{k}"] = {"value": us_k, "unit": "us"}
             m[f"scaling_ns_per_sphere_step_x{k}"] = {"value": us_k * 1e3 / s2.static.n_spheres, "unit": "ns"}
+            if not args.no_peer and liggghts.find_liggghts() is not None:
+                # the peer at the same size over the first 20 ms of its pour (the falling start, as
+                # ours from the initial lattice), at the same Δt
+                with tempfile.TemporaryDirectory() as wd:
+                    lg = liggghts.run_pour(wd, n_bodies=n * k, width=0.15 * k, dt=5e-6, t_max=0.02,
+                                           rest_vrms=0.0, timeout_s=1800)
+                m[f"liggghts_scaling_step_us_x{k}"] = {"value": lg["liggghts_step_us"], "unit": "us"}
+                m[f"scaling_speedup_vs_liggghts_x{k}"] = {"value": lg["liggghts_step_us"] / us_k, "unit": "x"}
     out = result("dem-pour", m, t_start)
     if args.json:
         print(json.dumps(out))
