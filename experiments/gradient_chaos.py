@@ -4,7 +4,7 @@ the windowed estimator compares with finite differences of the ensemble mean (do
     python experiments/gradient_chaos.py pour        # |dH/dθ| against the horizon + trajectory divergence
     python experiments/gradient_chaos.py bed         # the same for the fluidized bed's mean Δp (d_p/dx = 4)
     python experiments/gradient_chaos.py estimator [--seeds 8]   # windowed estimator vs CRN finite differences
-    python experiments/gradient_chaos.py estimator --params restitution --windows 50,200,400,800   # the same for e
+    python experiments/gradient_chaos.py estimator --params restitution --windows 50,200,800   # the same for e
     python experiments/gradient_chaos.py report      # figures + tables from the JSON files
 
 Everything goes to experiments/out/gradient_chaos/ (JSON, PNG, a markdown table).

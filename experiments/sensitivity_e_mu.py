@@ -97,11 +97,17 @@ def _line_numbers(table, obs, name):
     order = np.argsort(xs)
     xs, means, se = xs[order], means[order], se[order]
     k = int(np.argmin(np.abs(xs - NOMINAL.get(name, xs.mean()))))
+    return _with_points(res, xs, means, se, pm["n"][order], k)
+
+
+def _with_points(res, xs, means, se, n, k):
+    """``res`` with the point means along the parameter and, where point k has neighbours on both
+    sides, the central-difference local slope there (with its standard error)."""
     if 0 < k < len(xs) - 1:
         d = xs[k + 1] - xs[k - 1]
         res["local_slope"] = float((means[k + 1] - means[k - 1]) / d)
         res["local_slope_stderr"] = float(np.sqrt(se[k + 1] ** 2 + se[k - 1] ** 2) / d)
-    res["points"] = {"x": xs.tolist(), "mean": means.tolist(), "stderr": se.tolist(), "n": pm["n"][order].tolist()}
+    res["points"] = {"x": xs.tolist(), "mean": means.tolist(), "stderr": se.tolist(), "n": np.asarray(n).tolist()}
     return res
 
 
@@ -119,13 +125,7 @@ def _grid_numbers(table, obs, j):
     means = np.array([np.nanmean(pm["mean"][col == x]) for x in xs])
     se = np.array([np.sqrt(np.nansum(pm["stderr"][col == x] ** 2)) / np.sum(col == x) for x in xs])
     n = np.array([int(np.sum(pm["n"][col == x])) for x in xs])
-    k = len(xs) // 2
-    if 0 < k < len(xs) - 1:
-        d = xs[k + 1] - xs[k - 1]
-        res["local_slope"] = float((means[k + 1] - means[k - 1]) / d)
-        res["local_slope_stderr"] = float(np.sqrt(se[k + 1] ** 2 + se[k - 1] ** 2) / d)
-    res["points"] = {"x": xs.tolist(), "mean": means.tolist(), "stderr": se.tolist(), "n": n.tolist()}
-    return res
+    return _with_points(res, xs, means, se, n, len(xs) // 2)
 
 
 def _plot_lines(r: dict, path: pathlib.Path, part: str) -> None:
