@@ -424,6 +424,8 @@ SWEEPABLE = {
     "fluid.viscosity": "gas dynamic viscosity (coupled scenes)",
     "fluid.density": "gas density (coupled scenes)",
     "boundary.inlet_velocity": "superficial inlet velocity u_s (coupled scenes)",
+    "fluid.cfl": "advective CFL number of the adaptive gas step (coupled scenes without fluid.fixed_dt; "
+                 "the members must share the DEM sub-step count)",
 }
 REFUSED_WHY = {
     "fluid.cells_per_diameter": "it sets the grid's shape",
@@ -434,7 +436,6 @@ REFUSED_WHY = {
     "particles.diameter": "it sets the template and the grid spacing (static)",
     "particles.length": "it sets the template (static)",
     "fluid.fluid_torque": "it compiles the fluid torque in or out (a static choice)",
-    "fluid.cfl": "the gas step rule is static",
     "fluid.fixed_dt": "the gas step rule is static",
     "time.dt": "the DEM step follows each member's parameters (dt = 'auto') or is the scene's",
 }

@@ -33,7 +33,8 @@ of the scene built at the members' smallest DEM step, so every member's DEM step
 own limit; a member therefore equals a single run of the scene at its values only where those
 statics agree (always for DEM-only sweeps, whose DEM step is a per-member parameter). The IBM's
 relaxation reference step is each member's own (``CoupledParams.ibm_relax_dt``) where the members'
-differ (sweeps over the viscosity or the inlet velocity).
+differ (sweeps over the viscosity, the inlet velocity or the CFL number). A sweep over ``fluid.cfl``
+is refused where the members' gas steps would need different DEM sub-step counts (static).
 """
 from __future__ import annotations
 
@@ -142,6 +143,9 @@ def parse(raw_sweep: dict | None, cfg: dict) -> SweepSpec | None:
             if name.split(".")[0] in ("fluid", "boundary") and not coupled:
                 raise SceneError(f"sweep.{name}: the scene is DEM-only (no [fluid]); sweepable here: "
                                  + ", ".join(n for n in SWEEPABLE if n.startswith(("contact", "particles"))))
+            if name == "fluid.cfl" and cfg["fluid"].get("fixed_dt") not in (None, "auto", 0, 0.0):
+                raise SceneError(f"sweep.fluid.cfl: the scene's gas step is fixed (fluid.fixed_dt = "
+                                 f"{cfg['fluid']['fixed_dt']}), so the CFL number does not act; drop fluid.fixed_dt")
             continue
         sec, _, key = name.partition(".")
         if sec in schema.SCHEMA and key in schema.SCHEMA[sec]:
@@ -271,6 +275,12 @@ def build(raw: dict, spec: SweepSpec, base_dir=".", text: str = "", name: str = 
             raise SceneError("sweep: the members' particles.density / fluid.density cross ρ_p/ρ_f = 100, where the "
                              "coupled model switches the enclosed-fluid inertia on or off (a static choice); "
                              "split the sweep there")
+        if "fluid.cfl" in spec.names:
+            rate = lambda s: (s.substeps, s.dem_dt_cap > 0)
+            own = {rate(m.coupled.static) for m in members} | {rate(base.coupled.static)}
+            if len(own) > 1:
+                raise SceneError("sweep.fluid.cfl: the members' gas steps give different DEM sub-step counts "
+                                 f"(substeps, multirate) = {sorted(own)}, a static choice; split the sweep there")
     ndev = jax.device_count()
     M = spec.size
     B = -(-M // ndev) * ndev
@@ -298,7 +308,8 @@ def build(raw: dict, spec: SweepSpec, base_dir=".", text: str = "", name: str = 
     from .coupling import CoupledParams
     c = base.coupled
     fparams = _stack(pad([c.params.fluid._replace(nu=m.coupled.params.fluid.nu, rho=m.coupled.params.fluid.rho,
-                                                  inlet_velocity=m.coupled.params.fluid.inlet_velocity)
+                                                  inlet_velocity=m.coupled.params.fluid.inlet_velocity,
+                                                  cfl=m.coupled.params.fluid.cfl)
                           for m in members]))
     relax = None
     ibm = getattr(c.static, "ibm", None)
