@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
-# GPU check of the gas step, the IBM and the coupled bed (prepared; run it where a GPU and jax[cuda] are available).
-# Runs fluid-step on the fluidized-bed grid at d_p/h = 15 (225 x 30 x 450 = 3.04 M cells) and at
-# d_p/h = 6, plus the 128^3 periodic cube, without peers; a few minutes in all. Prints JSON lines
+# GPU check of every speed goal (prepared; run it where a GPU and jax[cuda] are available): the gas
+# step, the IBM and the coupled bed, batched sweeps, the gradient cost, the DEM pour and the
+# unresolved model's scale. Runs fluid-step on the fluidized-bed grid at d_p/h = 15 (225 x 30 x 450
+# = 3.04 M cells) and at d_p/h = 6, plus the 128^3 periodic cube, without peers; not yet run on a
+# GPU, so its length there is unmeasured (the parts are in order of importance: cut it at any line). Prints JSON lines
 # and a readable table; record the figures in the README's benchmark table with the device name.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -32,3 +34,7 @@ with tempfile.TemporaryDirectory() as td:
                           "sims_per_hour": 3600 * B / wall}), flush=True)
 PY
 "$PY" benchmarks/grad_cost.py --no-bed --json
+# The DEM pour against its step-size and width scaling (issue 17; LIGGGHTS is not on the GPU machine,
+# so the peer columns come from the CPU table), and the unresolved model's scale (issue 19).
+"$PY" benchmarks/dem_pour.py --json --scaling --no-peer
+"$PY" benchmarks/meso_scale.py --json --sizes 110,440,1760,3120
