@@ -13,7 +13,9 @@
 * The loop baseline: single runs (``simulation.run`` / ``coupled_run.run``) in the same process
   on the same machine; a loop of B single runs takes B times one (median of the timed runs).
 * ``sharded4_over_unsharded``: the B = 16 DEM sweep over 4 virtual CPU devices
-  (``XLA_FLAGS=--xla_force_host_platform_device_count=4``, a subprocess) over its one-device time.
+  (``XLA_FLAGS=--xla_force_host_platform_device_count=4``, a subprocess) over its one-device time;
+  ``shardedN_over_unsharded`` and ``speedup_vs_loop_b16_dem_shardedN`` the same with one virtual
+  device per core (N = ``os.cpu_count()``).
 
 Metrics: ``sims_per_hour_dem_bB`` / ``_bed_bB``, ``speedup_vs_loop_bB_dem`` / ``_bed`` = the
 loop's time for B runs over the batch's, ``compile_s_*``, ``sharded4_over_unsharded``.
@@ -126,7 +128,7 @@ def bed_runs(Bs, sim: float) -> dict:
 
 SHARDED = """
 import os, sys, json, time, pathlib
-os.environ["XLA_FLAGS"] = "--xla_force_host_platform_device_count=4"
+os.environ["XLA_FLAGS"] = "--xla_force_host_platform_device_count=" + sys.argv[4]
 sys.path.insert(0, sys.argv[1])
 from benchmarks.sweep_throughput import dem_batch
 wall, comp = dem_batch(int(sys.argv[2]), pathlib.Path(sys.argv[3]))
@@ -161,15 +163,20 @@ def main(argv=None):
                 wall16 = wall
         if not a.no_sharded:
             env = dict(os.environ, PYTHONPATH=str(ROOT))
-            r = subprocess.run([sys.executable, "-c", SHARDED, str(ROOT), "16", td], capture_output=True, text=True,
-                               env=env, timeout=3600)
-            if r.returncode == 0:
-                sh = json.loads(r.stdout.strip().splitlines()[-1])
-                m["sharded4_wall_s_dem_b16"] = {"value": sh["wall"], "unit": "s"}
-                m["sharded4_over_unsharded"] = {"value": sh["wall"] / wall16, "unit": "x"}
-                log(f"DEM batch 16 over 4 virtual devices: {sh['wall']:.2f} s ({sh['wall'] / wall16:.2f}x unsharded)")
-            else:
-                log("sharded run failed:", r.stderr[-1500:])
+            # 4 virtual devices (the sharding test's layout), and one per core: a single DEM run uses
+            # one core (taskset -c 0 times the same step), so a device per core is the layout to use
+            for ndev in sorted({4, os.cpu_count() or 1} - {1}):
+                r = subprocess.run([sys.executable, "-c", SHARDED, str(ROOT), "16", td, str(ndev)], capture_output=True,
+                                   text=True, env=env, timeout=3600)
+                if r.returncode == 0:
+                    sh = json.loads(r.stdout.strip().splitlines()[-1])
+                    m[f"sharded{ndev}_wall_s_dem_b16"] = {"value": sh["wall"], "unit": "s"}
+                    m[f"sharded{ndev}_over_unsharded"] = {"value": sh["wall"] / wall16, "unit": "x"}
+                    m[f"speedup_vs_loop_b16_dem_sharded{ndev}"] = {"value": 16 * single / sh["wall"], "unit": "x"}
+                    log(f"DEM batch 16 over {ndev} virtual devices: {sh['wall']:.2f} s ({sh['wall'] / wall16:.2f}x "
+                        f"unsharded, {16 * single / sh['wall']:.2f}x the loop)")
+                else:
+                    log("sharded run failed:", r.stderr[-1500:])
     if not a.no_bed:
         sim = 0.01 if a.quick else 0.05
         Bs = (4,) if a.quick else (4, 16)
