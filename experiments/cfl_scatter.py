@@ -1,17 +1,20 @@
 """Does a larger gas step hold the bed's answers? CFL 0.4 (the default) against 0.5 (the largest the
 AB2 + QUICK stability index allows, docs/gas.md) in seed ensembles of the fluidized bed (issue 17).
 
-    python experiments/cfl_scatter.py run [--seeds 6] [--cells 4] [--end 1.0] [--resume]
+    python experiments/cfl_scatter.py run [--cfl 0.4,0.5] [--seeds 6] [--cells 4] [--end 1.0] [--resume]
+    python experiments/cfl_scatter.py run --cfl 0.3          # a further value, its own file
     python experiments/cfl_scatter.py report [--t0 0.3]
 
 * ``run``: the H0 = 50 mm bed (``bed_h50_cpu.toml``: u_s = 2.8 m/s, from the poured packing) at
   d_p/dx = ``--cells``, e = 0.6, mu_pp = 0.55 (the middle point of the sensitivity map,
-  ``sensitivity_e_mu.py bed``), ``--end`` s, as one sweep: ``fluid.cfl`` in {0.4, 0.5} x ``--seeds``
+  ``sensitivity_e_mu.py bed``), ``--end`` s, as one sweep: ``fluid.cfl`` over ``--cfl`` x ``--seeds``
   replicas (velocity jitter 0.05 m/s, the map's recipe, so seed s has the same perturbation at both
   CFL numbers and in the map: common random numbers). Checkpoints every 0.05 s; ``--resume``.
-* ``report``: per CFL number the ensemble mean, seed standard deviation and standard error of the
-  time-mean bed height, the Δp standard deviation, Δp / W and mean |omega| over ``--t0`` to the end,
-  the difference 0.5 - 0.4 with its standard error (unpaired: after ~0.1 s the members have
+  The default pair goes to ``cfl_scatter.h5``, any other set to ``cfl_scatter_<values>.h5``.
+* ``report``: over every ``cfl_scatter*.h5``, per CFL number the ensemble mean, seed standard
+  deviation and standard error of the time-mean bed height, the Δp standard deviation, Δp / W and
+  mean |omega| over ``--t0`` to the end, the difference of each CFL number from 0.4 with its
+  standard error (unpaired: after ~0.1 s the members have
   decorrelated) and in units of the seed noise, and the gas steps per simulated second (from the
   frames' gas steps); the map's 4 members at the same point (CFL 0.4) beside them when present.
   Writes ``cfl_scatter.json`` and ``cfl_scatter.md`` in ``experiments/out/cfl_scatter``.
@@ -34,11 +37,16 @@ sys.path.insert(0, str(ROOT))
 OUT = ROOT / "experiments" / "out" / "cfl_scatter"
 MAP = ROOT / "experiments" / "out" / "sensitivity" / "sensitivity_bed.h5"
 CFLS = (0.4, 0.5)
+REF = 0.4
 POINT = {"contact.restitution": 0.6, "contact.friction_pp": 0.55}
 OBS = ("bed_height_mean", "dp_std", "dp_over_weight", "mean_abs_omega")
 
 
-def scene(seeds: int, cells: int, end: float) -> pathlib.Path:
+def _h5(cfls) -> pathlib.Path:
+    return OUT / ("cfl_scatter.h5" if tuple(cfls) == CFLS else f"cfl_scatter_{'_'.join(map(str, cfls))}.h5")
+
+
+def scene(seeds: int, cells: int, end: float, cfls=CFLS) -> pathlib.Path:
     text = (ROOT / "experiments" / "bed_h50_cpu.toml").read_text()
     raw = tomllib.loads(text)
     text = text.replace(f"cells_per_diameter = {raw['fluid']['cells_per_diameter']}", f"cells_per_diameter = {cells}")
@@ -47,10 +55,10 @@ def scene(seeds: int, cells: int, end: float) -> pathlib.Path:
     text = text.replace("checkpoint_interval = 0.25", "checkpoint_interval = 0.05")
     text = text.replace('packing = "../pour_h50.h5"', f'packing = "{ROOT / "pour_h50.h5"}"')
     text += ("\n[sweep]\n" + "".join(f"{k} = [{v}]\n" for k, v in POINT.items())
-             + f"fluid.cfl = [{', '.join(map(str, CFLS))}]\n"
+             + f"fluid.cfl = [{', '.join(map(str, cfls))}]\n"
              + f"seeds = {seeds}\nseed_mode = \"velocity\"\nseed_velocity = 0.05\n")
     OUT.mkdir(parents=True, exist_ok=True)
-    p = OUT / "cfl_scatter.toml"
+    p = _h5(cfls).with_suffix(".toml")
     p.write_text(text)
     return p
 
@@ -76,24 +84,34 @@ def gas_steps_per_s(path) -> np.ndarray:
 
 def report(t0: float) -> dict:
     from ibmdem_jax import sweep_report
-    h5 = OUT / "cfl_scatter.h5"
-    table = sweep_report.members_table(h5)
-    obs = sweep_report.member_observables(h5, t0)
-    obs["gas_steps_per_s"] = gas_steps_per_s(h5)
-    j = table["parameters"].index("fluid.cfl")
-    cfl = table["values"][:, j]
-    res = {"members": len(cfl), "window_s": [t0, float(obs["window_s"][1])], "point": POINT, "by_cfl": {}}
-    for c in CFLS:
+    cfl, obs = [], {k: [] for k in OBS + ("gas_steps_per_s",)}
+    for h5 in sorted(OUT.glob("cfl_scatter*.h5")):
+        table = sweep_report.members_table(h5)
+        o = sweep_report.member_observables(h5, t0)
+        o["gas_steps_per_s"] = gas_steps_per_s(h5)
+        cfl.append(table["values"][:, table["parameters"].index("fluid.cfl")])
+        for k in obs:
+            obs[k].append(o[k])
+        T = float(o["window_s"][1])
+    cfl = np.concatenate(cfl)
+    obs = {k: np.concatenate(v) for k, v in obs.items()}
+    values = sorted({round(float(c), 6) for c in cfl})
+    res = {"members": len(cfl), "window_s": [t0, T], "point": POINT, "reference_cfl": REF, "by_cfl": {}, "difference": {}}
+    for c in values:
         sel = np.isclose(cfl, c)
-        res["by_cfl"][str(c)] = {k: _stats(obs[k][sel]) for k in OBS + ("gas_steps_per_s",)}
-    lo, hi = res["by_cfl"][str(CFLS[0])], res["by_cfl"][str(CFLS[1])]
-    res["difference"] = {}
-    for k in OBS:
-        d = hi[k]["mean"] - lo[k]["mean"]
-        se = float(np.hypot(hi[k]["stderr"], lo[k]["stderr"]))
-        noise = float(np.sqrt(0.5 * (hi[k]["sd"] ** 2 + lo[k]["sd"] ** 2)))
-        res["difference"][k] = {"value": d, "stderr": se, "over_stderr": d / se, "over_seed_sd": d / noise}
-    res["gas_step_ratio"] = hi["gas_steps_per_s"]["mean"] / lo["gas_steps_per_s"]["mean"]
+        res["by_cfl"][str(c)] = {k: _stats(obs[k][sel]) for k in obs}
+    ref = res["by_cfl"][str(REF)]
+    for c in values:
+        if c == REF:
+            continue
+        hi = res["by_cfl"][str(c)]
+        res["difference"][str(c)] = {}
+        for k in OBS:
+            d = hi[k]["mean"] - ref[k]["mean"]
+            se = float(np.hypot(hi[k]["stderr"], ref[k]["stderr"]))
+            noise = float(np.sqrt(0.5 * (hi[k]["sd"] ** 2 + ref[k]["sd"] ** 2)))
+            res["difference"][str(c)][k] = {"value": d, "stderr": se, "over_stderr": d / se, "over_seed_sd": d / noise}
+        res["difference"][str(c)]["gas_step_ratio"] = hi["gas_steps_per_s"]["mean"] / ref["gas_steps_per_s"]["mean"]
     if MAP.is_file():
         mt = sweep_report.members_table(MAP)
         mo = sweep_report.member_observables(MAP, t0)
@@ -104,22 +122,24 @@ def report(t0: float) -> dict:
     OUT.joinpath("cfl_scatter.json").write_text(json.dumps(sweep_report.finite(res), indent=1))
     label = {"bed_height_mean": ("time-mean bed height", "mm", 1e3), "dp_std": ("Δp std", "Pa", 1.0),
              "dp_over_weight": ("mean Δp / W", "", 1.0), "mean_abs_omega": ("mean |ω|", "rad/s", 1.0)}
-    n_lo, n_hi = lo[OBS[0]]["n"], hi[OBS[0]]["n"]
-    head = f"| observable | CFL 0.4 ({n_lo} members) | CFL 0.5 ({n_hi} members) | 0.5 − 0.4 | / its stderr | / seed σ |"
+    f = lambda st, s: f"{st['mean'] * s:.3g} ± {st['stderr'] * s:.2g} (σ {st['sd'] * s:.2g})"
+    cols = [f"CFL {c} ({res['by_cfl'][str(c)][OBS[0]]['n']} members)" for c in values]
+    diffs = [str(c) for c in values if c != REF]
+    head = "| observable | " + " | ".join(cols) + " | " + " | ".join(f"{c} − {REF} (/ stderr)" for c in diffs) + " |"
     if "map_point_cfl_0.4" in res:
         head += f" map, CFL 0.4 ({res['map_point_cfl_0.4'][OBS[0]]['n']} members) |"
     lines = [head, "|" + "---|" * (head.count("|") - 1)]
     for k in OBS:
         name, unit, s = label[k]
-        f = lambda st: f"{st['mean'] * s:.3g} ± {st['stderr'] * s:.2g} (σ {st['sd'] * s:.2g})"
-        d = res["difference"][k]
-        row = (f"| {name}{f' ({unit})' if unit else ''} | {f(lo[k])} | {f(hi[k])} | {d['value'] * s:+.3g} ± "
-               f"{d['stderr'] * s:.2g} | {d['over_stderr']:+.2f} | {d['over_seed_sd']:+.2f} |")
-        if "map_point_cfl_0.4" in res:
-            row += f" {f(res['map_point_cfl_0.4'][k])} |"
+        row = f"| {name}{f' ({unit})' if unit else ''} | " + " | ".join(f(res["by_cfl"][str(c)][k], s) for c in values)
+        for c in diffs:
+            d = res["difference"][c][k]
+            row += f" | {d['value'] * s:+.3g} ± {d['stderr'] * s:.2g} ({d['over_stderr']:+.1f})"
+        row += " |" + (f" {f(res['map_point_cfl_0.4'][k], s)} |" if "map_point_cfl_0.4" in res else "")
         lines.append(row)
-    lines.append(f"| gas steps per simulated s | {lo['gas_steps_per_s']['mean']:.0f} | {hi['gas_steps_per_s']['mean']:.0f} | "
-                 f"ratio {res['gas_step_ratio']:.3f} | | |" + (" |" if "map_point_cfl_0.4" in res else ""))
+    row = "| gas steps per simulated s | " + " | ".join(f"{res['by_cfl'][str(c)]['gas_steps_per_s']['mean']:.0f}" for c in values)
+    row += "".join(f" | ratio {res['difference'][c]['gas_step_ratio']:.3f}" for c in diffs) + " |"
+    lines.append(row + (" |" if "map_point_cfl_0.4" in res else ""))
     OUT.joinpath("cfl_scatter.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
     return res
@@ -128,6 +148,7 @@ def report(t0: float) -> dict:
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("part", choices=("run", "report"))
+    ap.add_argument("--cfl", default=",".join(map(str, CFLS)), help="CFL numbers of the run (comma-separated)")
     ap.add_argument("--seeds", type=int, default=6)
     ap.add_argument("--cells", type=int, default=4)
     ap.add_argument("--end", type=float, default=1.0)
@@ -135,8 +156,9 @@ def main(argv=None):
     ap.add_argument("--resume", action="store_true")
     a = ap.parse_args(argv)
     if a.part == "run":
-        p = scene(a.seeds, a.cells, a.end)
-        cmd = [sys.executable, "-m", "ibmdem_jax.cli", "run", str(p), "--out", str(OUT / "cfl_scatter.h5")]
+        cfls = tuple(float(v) for v in a.cfl.split(","))
+        p = scene(a.seeds, a.cells, a.end, cfls)
+        cmd = [sys.executable, "-m", "ibmdem_jax.cli", "run", str(p), "--out", str(_h5(cfls))]
         t = time.perf_counter()
         rc = subprocess.call(cmd + (["--resume"] if a.resume else []), cwd=ROOT)
         print(f"cfl_scatter: exit {rc}, {time.perf_counter() - t:.0f} s wall", file=sys.stderr)
