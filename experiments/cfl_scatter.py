@@ -141,8 +141,39 @@ def report(t0: float) -> dict:
     row += "".join(f" | ratio {res['difference'][c]['gas_step_ratio']:.3f}" for c in diffs) + " |"
     lines.append(row + (" |" if "map_point_cfl_0.4" in res else ""))
     OUT.joinpath("cfl_scatter.md").write_text("\n".join(lines) + "\n")
+    _plot(res, values, label, OUT / "cfl_scatter.png")
     print("\n".join(lines))
     return res
+
+
+def _plot(res: dict, values, label: dict, path: pathlib.Path) -> None:
+    """Each observable's ensemble mean ± standard error against the CFL number (the map's point beside
+    CFL 0.4), and the gas steps per simulated second."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, axs = plt.subplots(1, len(OBS) + 1, figsize=(3.2 * (len(OBS) + 1), 3.0))
+    for ax, k in zip(axs, OBS):
+        name, unit, s = label[k]
+        m = [res["by_cfl"][str(c)][k]["mean"] * s for c in values]
+        e = [res["by_cfl"][str(c)][k]["stderr"] * s for c in values]
+        ax.errorbar(values, m, yerr=e, fmt="o-", capsize=3, label="ensemble (mean ± s.e.)")
+        if "map_point_cfl_0.4" in res:
+            mp = res["map_point_cfl_0.4"][k]
+            ax.errorbar([REF + 0.01], [mp["mean"] * s], yerr=[mp["stderr"] * s], fmt="s", color="grey", capsize=3,
+                        label="identifiability map")
+        ax.set_xlabel("CFL number")
+        ax.set_title(f"{name}{f' ({unit})' if unit else ''}", fontsize=9)
+    axs[0].legend(fontsize=7)
+    axs[-1].plot(values, [res["by_cfl"][str(c)]["gas_steps_per_s"]["mean"] for c in values], "o-")
+    axs[-1].set_xlabel("CFL number")
+    axs[-1].set_title("gas steps per simulated s", fontsize=9)
+    n = res["by_cfl"][str(REF)][OBS[0]]["n"]
+    fig.suptitle(f"H0 = 50 mm bed, d_p/Δ = 4, {n} seeds per CFL number, window {res['window_s'][0]:g}–"
+                 f"{res['window_s'][1]:.2g} s", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
 
 
 def main(argv=None):
