@@ -253,6 +253,17 @@ def test_coupled_sweep_members_equal_single_runs(tmp_path):
     assert np.nanmean(gas_dt[1]) < 0.85 * np.nanmean(gas_dt[0])     # the CFL number mattered
 
 
+def test_cfl_sweep_needing_different_dem_substeps_is_refused():
+    """At u_s = 0.5 m/s the expected gas step (4.6e-4 s at CFL 0.4) is several DEM steps long, so
+    CFL 0.1 and 0.4 would need different DEM sub-step counts (a static of the coupled step)."""
+    import tomllib
+    raw = tomllib.loads(TINY_BED.replace("inlet_velocity = 2.8", "inlet_velocity = 0.5"))
+    raw["sweep"] = {"fluid": {"cfl": [0.1, 0.4]}}
+    spec = sweep.parse(raw["sweep"], scenes.schema.validate(raw))
+    with pytest.raises(SceneError, match=r"sweep.fluid.cfl: the members' gas steps give different DEM sub-step counts"):
+        sweep.build(raw, spec)
+
+
 def test_ensemble_spectrum_averages_the_members_welch_spectra():
     """Fig. 11 of an ensemble: four members with a 2.5 Hz oscillation of random phase in strong
     noise (each member's own peak can be off by bins); the mean PSD is the bin-wise mean of the
