@@ -218,39 +218,55 @@ TINY_BED = ("[domain]\nsize = [0.05, 0.02, 0.08]\n[particles]\ndiameter = 0.01\n
 
 
 def test_coupled_sweep_members_equal_single_runs(tmp_path):
-    """A coupled (IBM-DEM) sweep over the gas viscosity and, zipped with it, the CFL number: each
-    member keeps its own adaptive gas step and its own IBM relaxation reference step (a traced
-    parameter; until 2026-12-17 the members shared the scene's and the doubled-viscosity member was
-    2.4e-4 off its single run in Δp after 7 steps). Both members equal their single runs (float32
-    round-off: 1e-6 of the largest Δp), the viscosity changes the pressure drop and the smaller CFL number
-    takes more gas steps."""
-    bed = TINY_BED.replace("inlet_velocity = 2.8", "inlet_velocity = 2.8\nramp_time = 0")  # the CFL step acts at once
+    """A coupled (IBM-DEM) sweep over the gas viscosity: each member keeps its own adaptive gas step
+    and its own IBM relaxation reference step (a traced parameter; until 2026-12-17 the members
+    shared the scene's and the doubled-viscosity member was 2.4e-4 off its single run in Δp after
+    7 steps). Both members equal their single runs (float32 round-off, 1e-6 relative), and the
+    viscosity changes the pressure drop."""
     scene = tmp_path / "bed.toml"
-    scene.write_text(bed + "[sweep]\nmode = \"zip\"\nfluid.viscosity = [1.81e-5, 3.6e-5]\nfluid.cfl = [0.4, 0.3]\n")
+    scene.write_text(TINY_BED + "[sweep]\nfluid.viscosity = [1.81e-5, 3.6e-5]\n")
     out = tmp_path / "bed_sweep.h5"
     assert cli.main(["run", str(scene), "--out", str(out), "--quiet"]) == 0
     with h5py.File(out) as f:
         assert f["diagnostics/pressure_drop"].shape == (2, 3) and f["particles/fluid_force"].shape == (2, 3, 10, 3)
         dp, force, step = f["diagnostics/pressure_drop"][:], f["particles/fluid_force"][:], f["step"][:]
     single = tmp_path / "single.h5"
-    scene.write_text(bed)
+    scene.write_text(TINY_BED)
     assert cli.main(["run", str(scene), "--out", str(single), "--quiet"]) == 0
     with h5py.File(single) as f:
-        np.testing.assert_allclose(dp[0], f["diagnostics/pressure_drop"][:], rtol=1e-6, atol=1e-6 * np.abs(dp).max())
-        np.testing.assert_allclose(force[0, -1], f["particles/fluid_force"][-1], rtol=1e-5,
-                                   atol=1e-5 * np.abs(force[0, -1]).max())
+        np.testing.assert_allclose(dp[0], f["diagnostics/pressure_drop"][:], rtol=1e-6, atol=1e-6)
+        np.testing.assert_allclose(force[0, -1], f["particles/fluid_force"][-1], rtol=1e-5, atol=1e-9)
         assert np.array_equal(step[0], f["step"][:])
-    scene.write_text(bed.replace("cells_per_diameter = 5", "cells_per_diameter = 5\nviscosity = 3.6e-5\ncfl = 0.3"))
+    scene.write_text(TINY_BED.replace("cells_per_diameter = 5", "cells_per_diameter = 5\nviscosity = 3.6e-5"))
+    assert cli.main(["run", str(scene), "--out", str(single), "--quiet"]) == 0
+    with h5py.File(single) as f:
+        np.testing.assert_allclose(dp[1], f["diagnostics/pressure_drop"][:], rtol=1e-6, atol=1e-6)
+        np.testing.assert_allclose(force[1, -1], f["particles/fluid_force"][-1], rtol=1e-5, atol=1e-9)
+        assert np.array_equal(step[1], f["step"][:])
+    assert abs(dp[1, -1] - dp[0, -1]) > 1e-3 * abs(dp[0, -1])      # the viscosity mattered
+
+
+def test_coupled_cfl_sweep_member_equals_its_single_run(tmp_path):
+    """A sweep over the CFL number: the CFL 0.3 member equals a single run at CFL 0.3 and takes
+    smaller gas steps than the 0.4 member. Without the inlet ramp (so the CFL step acts from the
+    first step, not the DEM cap) Δp falls from ~53 Pa to ~5.6 Pa between frames; the comparison
+    allows float32 round-off of that scale (1e-6 of the largest Δp, 1e-5 of the largest force)."""
+    bed = TINY_BED.replace("inlet_velocity = 2.8", "inlet_velocity = 2.8\nramp_time = 0")
+    scene = tmp_path / "bed.toml"
+    scene.write_text(bed + "[sweep]\nfluid.cfl = [0.4, 0.3]\n")
+    out = tmp_path / "cfl_sweep.h5"
+    assert cli.main(["run", str(scene), "--out", str(out), "--quiet"]) == 0
+    with h5py.File(out) as f:
+        dp, force, gas_dt = f["diagnostics/pressure_drop"][:], f["particles/fluid_force"][:], f["diagnostics/gas_dt"][:]
+    assert np.nanmean(gas_dt[1]) < 0.85 * np.nanmean(gas_dt[0])     # the CFL number acts
+    single = tmp_path / "single.h5"
+    scene.write_text(bed.replace("cells_per_diameter = 5", "cells_per_diameter = 5\ncfl = 0.3"))
     assert cli.main(["run", str(scene), "--out", str(single), "--quiet"]) == 0
     with h5py.File(single) as f:
         np.testing.assert_allclose(dp[1], f["diagnostics/pressure_drop"][:], rtol=1e-6, atol=1e-6 * np.abs(dp).max())
         np.testing.assert_allclose(force[1, -1], f["particles/fluid_force"][-1], rtol=1e-5,
                                    atol=1e-5 * np.abs(force[1, -1]).max())
-        assert np.array_equal(step[1], f["step"][:])
-    assert abs(dp[1, -1] - dp[0, -1]) > 1e-3 * abs(dp[0, -1])      # the viscosity mattered
-    with h5py.File(out) as f:
-        gas_dt = f["diagnostics/gas_dt"][:]
-    assert np.nanmean(gas_dt[1]) < 0.85 * np.nanmean(gas_dt[0])     # the CFL number mattered
+        np.testing.assert_allclose(gas_dt[1], f["diagnostics/gas_dt"][:], rtol=1e-6)
 
 
 def test_cfl_sweep_needing_different_dem_substeps_is_refused():
