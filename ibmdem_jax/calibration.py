@@ -432,6 +432,15 @@ def _eval_key(t: dict) -> tuple:
     return (t["scene"], t["horizon"], t.get("average_from"), t["seeds"])
 
 
+def _entry_key(key, point) -> str:
+    """A saved evaluation's identity: its ensemble (``_eval_key``) and its point, as JSON."""
+    return json.dumps([list(key), [round(float(x), 12) for x in point]])
+
+
+def _label(key) -> str:
+    return f"{pathlib.Path(key[0]).stem} x{key[3]}"
+
+
 # --- the calibration ---------------------------------------------------------------------------------------
 
 class Problem:
@@ -446,10 +455,20 @@ class Problem:
             if key not in self.evals:
                 self.evals[key] = make_evaluator(cfg, t, t["seeds"], progress=progress)
         self.cache = {}
+        self.restored = {}            # evaluations an interrupted run finished: (key, point) -> entry
+        self.restored_simulations, self.restored_wall = 0, 0.0
+        self.on_evaluation = None     # called with each new evaluation's entry (run() saves it at once)
 
     @property
     def simulations(self) -> int:
-        return sum(e.simulations for e in self.evals.values())
+        return sum(e.simulations for e in self.evals.values()) + self.restored_simulations
+
+    def restore(self, entries) -> None:
+        """Evaluations finished by an interrupted run (``run``'s saved entries): served from the file
+        instead of simulated again (the replicas are deterministic in the point and the seeds), and
+        their simulations and wall time counted as this run's."""
+        for e in entries:
+            self.restored[_entry_key(e["key"], e["point"])] = e
 
     def means(self, p: dict, only=None) -> dict:
         """{target name: (mean, standard error)} at p (the replicas of each evaluator run once, and
@@ -460,12 +479,25 @@ class Problem:
             if only is not None and key not in only:
                 continue
             if (key, pkey) not in self.cache:
-                ts = [t for t in self.cfg.targets if _eval_key(t) == key]
-                obs = ev.observations(p, sorted({t["observable"] for t in ts}))
-                self.cache[(key, pkey)] = {
-                    t["name"]: (float(obs[t["observable"]].mean()),
-                                float(obs[t["observable"]].std(ddof=1) / np.sqrt(len(obs[t["observable"]])))
-                                if len(obs[t["observable"]]) > 1 else float("nan")) for t in ts}
+                saved = self.restored.pop(_entry_key(key, pkey), None)
+                if saved is not None:
+                    self.cache[(key, pkey)] = {n: tuple(v) for n, v in saved["means"].items()}
+                    self.restored_simulations += saved["simulations"]
+                    self.restored_wall += saved["wall_s"]
+                    self.log(f"  {saved['label']} at " + ", ".join(f"{n}={v:.4g}" for n, v in p.items())
+                             + ": from the interrupted run's file")
+                else:
+                    ts = [t for t in self.cfg.targets if _eval_key(t) == key]
+                    sims0, t0 = ev.simulations, time.perf_counter()
+                    obs = ev.observations(p, sorted({t["observable"] for t in ts}))
+                    self.cache[(key, pkey)] = {
+                        t["name"]: (float(obs[t["observable"]].mean()),
+                                    float(obs[t["observable"]].std(ddof=1) / np.sqrt(len(obs[t["observable"]])))
+                                    if len(obs[t["observable"]]) > 1 else float("nan")) for t in ts}
+                    if self.on_evaluation is not None:
+                        self.on_evaluation({"key": list(key), "point": list(pkey), "label": _label(key),
+                                            "means": self.cache[(key, pkey)], "simulations": ev.simulations - sims0,
+                                            "wall_s": time.perf_counter() - t0})
             out.update(self.cache[(key, pkey)])
         return out
 
@@ -553,15 +585,17 @@ def make_twin_targets(cfg: Config, log, progress: bool = False) -> dict:
     return out
 
 
-def read_progress(out: pathlib.Path, cfg: Config) -> tuple[list, dict]:
-    """(trajectory rows, twin targets) of a calibration file written by :func:`run` (every iteration
-    is written as it ends), for ``--resume``; the config must name the same parameters and targets."""
+def read_progress(out: pathlib.Path, cfg: Config) -> tuple[list, dict, list]:
+    """(trajectory rows, twin targets, finished evaluations) of a calibration file written by
+    :func:`run` (every iteration is written as it ends, every ensemble evaluation as it ends), for
+    ``--resume``; the config must name the same parameters and targets."""
     out = pathlib.Path(out)
     if not out.is_file():
         raise SceneError(f"--resume: no calibration file {out} to resume")
     with h5py.File(out, "r") as f:
         saved = json.loads(f.attrs["config"])
         traj = json.loads(f.attrs["trajectory"]) if "trajectory" in f.attrs else None
+        evaluations = json.loads(f.attrs["evaluations"]) if "evaluations" in f.attrs else []
     if traj is None:
         raise SceneError(f"--resume: {out} has no per-iteration trajectory (written before --resume existed)")
     if saved["names"] != cfg.names or [t["name"] for t in saved["targets"]] != [t["name"] for t in cfg.targets]:
@@ -572,33 +606,44 @@ def read_progress(out: pathlib.Path, cfg: Config) -> tuple[list, dict]:
         if t["value"] is None and st.get("value") is not None:      # twin targets: the saved values
             t["value"], t["twin_stderr"] = st["value"], st.get("twin_stderr", float("nan"))
             twin[t["name"]] = (t["value"], t["twin_stderr"], None)
-    return traj, twin
+    return traj, twin, evaluations
 
 
 def run(cfg: Config, out: pathlib.Path, log=None, progress: bool = True, resume: bool = False) -> dict:
     """The gradient calibration (and the baselines when configured); returns the result JSON.
     ``resume``: continue the calibration file ``out`` from its last iteration (the Gauss–Newton step
-    keeps no state; an optax optimiser's moments restart)."""
+    keeps no state; an optax optimiser's moments restart); the ensembles an interrupted iteration
+    had finished are read back, not simulated again."""
     import optax
     from tqdm.auto import tqdm
     log = log or (lambda *a: print(*a, flush=True))
     t0 = time.perf_counter()
-    traj = []
+    traj, evaluations = [], []
     if resume:
-        traj, twin = read_progress(out, cfg)
+        traj, twin, evaluations = read_progress(out, cfg)
         log(f"resuming {out} after iteration {traj[-1]['iteration']} ({traj[-1]['simulations']} simulations)"
             if traj else f"resuming {out} with its twin targets, before iteration 0")
     else:
         twin = make_twin_targets(cfg, log, progress) if cfg.twin else {}
-        if twin:
-            write(out, cfg, [], {"partial": True, "twin": twin})      # the twin targets survive an interruption
+        if twin:                     # the twin targets (and their wall time) survive an interruption
+            evaluations.append({"twin": True, "iteration": -1, "wall_s": time.perf_counter() - t0})
+            write(out, cfg, [], {"partial": True, "twin": twin}, evaluations)
     prob = Problem(cfg, log, progress)
+    partial = {"partial": True, "twin": twin}
+    now = {"iteration": 0}
+
+    def keep(entry):                  # every finished ensemble is saved at once (--resume loses none)
+        evaluations.append({**entry, "iteration": now["iteration"]})
+        write(out, cfg, traj, partial, evaluations)
+    prob.on_evaluation = keep
     o = cfg.opts
     opt = optimiser(o)
     u = jnp.asarray(to_u(traj[-1]["params"] if traj else cfg.start, cfg))
     state = opt.init(u)
     done_sims = traj[-1].get("simulations_with_gradient", traj[-1]["simulations"]) if traj else 0
-    done_wall = traj[-1]["wall_s"] if traj else 0.0
+    done_wall = traj[-1].get("wall_s_with_gradient", traj[-1]["wall_s"]) if traj else 0.0
+    if resume and not traj:
+        done_wall = sum(e["wall_s"] for e in evaluations if e.get("twin"))
     first = traj[-1]["iteration"] if traj else 0
     if traj and "jacobian_u" in traj[-1]:
         # the saved iteration's step, from its saved means and Jacobian: nothing is simulated again
@@ -612,15 +657,19 @@ def run(cfg: Config, out: pathlib.Path, log=None, progress: bool = True, resume:
     elif traj:
         traj.pop()                   # a final row: its point is evaluated again (deterministic)
         done_sims = traj[-1]["simulations_with_gradient"] if traj else 0
+        done_wall = (traj[-1].get("wall_s_with_gradient", traj[-1]["wall_s"]) if traj
+                     else sum(e["wall_s"] for e in evaluations if e.get("twin")))
+    prob.restore([e for e in evaluations if e["iteration"] >= first and not e.get("twin")])   # after the last saved iteration
     bar = tqdm(total=o["iterations"], initial=first, desc="calibrate", file=sys.stderr, disable=not progress)
     best = min(traj, key=lambda r: r["loss"]) if traj else None
     for it in range(first, o["iterations"] + 1):
+        now["iteration"] = it
         p = from_u(u, cfg)
         means = prob.means(p)
         r = prob.residuals(means)
         L = float(r @ r)
         row = {"iteration": it, "params": p, "loss": L, "simulations": done_sims + prob.simulations,
-               "wall_s": done_wall + time.perf_counter() - t0, "means": {k: v[0] for k, v in means.items()},
+               "wall_s": done_wall + prob.restored_wall + time.perf_counter() - t0, "means": {k: v[0] for k, v in means.items()},
                "stderr": {k: v[1] for k, v in means.items()}}
         if best is None or L < best["loss"]:
             best = row
@@ -634,10 +683,12 @@ def run(cfg: Config, out: pathlib.Path, log=None, progress: bool = True, resume:
         row["gradient_u"] = g.tolist()
         row["jacobian_u"] = J.tolist()
         row["simulations_with_gradient"] = done_sims + prob.simulations
+        row["wall_s_with_gradient"] = done_wall + prob.restored_wall + time.perf_counter() - t0
         traj.append(row)
         log(f"iter {it}: " + ", ".join(f"{n}={v:.4g}" for n, v in p.items()) + f"; loss {L:.3e}; "
             f"grad_u [{', '.join(f'{x:.3g}' for x in g)}]; simulations {done_sims + prob.simulations}")
-        write(out, cfg, traj, {"recovered": best["params"], "loss": best["loss"], "partial": True, "twin": twin})
+        partial = {"recovered": best["params"], "loss": best["loss"], "partial": True, "twin": twin}
+        write(out, cfg, traj, partial, evaluations)
         updates, state = opt.update(jnp.asarray(g / 2.0 if o["optimizer"] == "gauss-newton" else g), state, u,
                                     gauss_newton_matrix=jnp.asarray(J.T @ J))
         u = optax.apply_updates(u, updates)
@@ -652,7 +703,8 @@ def run(cfg: Config, out: pathlib.Path, log=None, progress: bool = True, resume:
         result["relative_error"] = {n: abs(best["params"][n] / truth[n] - 1) for n in cfg.names if n in truth}
     if o["baselines"]:
         result["baseline_simulations"], result["baselines"] = baselines(cfg, best["loss"], log)
-    write(out, cfg, traj, result)
+    result["wall_s_total"] = traj[-1]["wall_s"]      # over every run of a resumed calibration
+    write(out, cfg, traj, result, evaluations)
     result["wall_s"] = time.perf_counter() - t0
     return result
 
@@ -716,14 +768,15 @@ def baselines(cfg: Config, reach: float, log) -> tuple[dict, dict]:
     return counts, detail
 
 
-def write(out: pathlib.Path, cfg: Config, traj: list, result: dict) -> None:
-    """calibration.h5 (the trajectory) and calibration.png next to it."""
+def write(out: pathlib.Path, cfg: Config, traj: list, result: dict, evaluations: list | None = None) -> None:
+    """calibration.h5 (the trajectory, and the finished ensemble evaluations) and calibration.png next to it."""
     out = pathlib.Path(out)
     with h5py.File(out, "w") as f:
         f.attrs["config"] = json.dumps({"opts": cfg.opts, "names": cfg.names, "start": cfg.start,
                                         "bounds": cfg.bounds, "targets": cfg.targets, "twin": cfg.twin}, default=str)
         f.attrs["result"] = json.dumps(result, default=str)
         f.attrs["trajectory"] = json.dumps(traj, default=float)      # what --resume continues from
+        f.attrs["evaluations"] = json.dumps(evaluations or [], default=float)   # and within an iteration
         f.create_dataset("iteration", data=[r["iteration"] for r in traj])
         f.create_dataset("loss", data=[r["loss"] for r in traj])
         f.create_dataset("simulations", data=[r["simulations"] for r in traj])

@@ -305,7 +305,7 @@ def _cmd_calibrate(args) -> int:
         print(f"simulation error: {exc} (the iterations so far are in the output file: --resume)", file=sys.stderr)
         return 3
     brief = {k: result.get(k) for k in ("recovered", "loss", "simulations", "baseline_simulations", "wall_s",
-                                        "relative_error", "iterations", "noise_floor_loss")}
+                                        "wall_s_total", "relative_error", "iterations", "noise_floor_loss")}
     brief["baseline_simulations"] = result.get("baseline_simulations", {})
     print(f"wrote {out} and {out.with_suffix('.png')}", file=sys.stderr)
     print(json.dumps(brief))

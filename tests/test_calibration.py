@@ -207,12 +207,32 @@ def test_bed_target_equals_the_sweep_ensemble_and_calibrates(tmp_path, capsys):
     cut.write_bytes(out.read_bytes())
     with h5py.File(cut, "r+") as f:
         f.attrs["trajectory"] = json.dumps(json.loads(f.attrs["trajectory"])[:1])
+        f.attrs["evaluations"] = json.dumps([e for e in json.loads(f.attrs["evaluations"]) if e["iteration"] < 1])
     assert cli.main(["calibrate", str(cfg_path), "--out", str(cut), "--resume", "--quiet"]) == 0
     res2 = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert res2["simulations"] == res["simulations"]
     with h5py.File(out) as a, h5py.File(cut) as b:
         assert np.allclose(a["parameters/contact.restitution"][:], b["parameters/contact.restitution"][:], rtol=1e-6)
         assert np.allclose(a["loss"][:], b["loss"][:], rtol=1e-5)
+    # a run stopped inside iteration 1, after its centre and one finite-difference ensemble: those two
+    # are read back from the file, the other two ensembles are simulated, and the result is the same
+    mid = tmp_path / "mid.h5"
+    mid.write_bytes(out.read_bytes())
+    with h5py.File(mid, "r+") as f:
+        f.attrs["trajectory"] = json.dumps(json.loads(f.attrs["trajectory"])[:1])
+        ev = json.loads(f.attrs["evaluations"])
+        assert [e["iteration"] for e in ev] == [-1, 0, 0, 0, 1, 1, 1, 2]     # -1: the twin targets' wall time
+        f.attrs["evaluations"] = json.dumps(ev[:6])
+    assert cli.main(["calibrate", str(cfg_path), "--out", str(mid), "--resume", "--quiet"]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert sum("from the interrupted run's file" in x for x in lines) == 2
+    res3 = json.loads(lines[-1])
+    assert res3["simulations"] == res["simulations"]
+    assert abs(res3["wall_s_total"] - res["wall_s_total"]) < 0.5 * res["wall_s_total"]
+    with h5py.File(out) as a, h5py.File(mid) as b:
+        assert np.allclose(a["parameters/contact.restitution"][:], b["parameters/contact.restitution"][:], rtol=1e-6)
+        assert np.allclose(a["loss"][:], b["loss"][:], rtol=1e-5)
+        assert len(json.loads(b.attrs["evaluations"])) == 8
 
 
 def test_restitution_from_a_pour_with_the_windowed_estimator_warns(tmp_path):
