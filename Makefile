@@ -32,7 +32,7 @@ test: $(STAMP)
 	JAX_COMPILATION_CACHE_DIR=$$(mktemp -d) JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS=0.5 \
 	  $(BIN)/python -m pytest -q -m "not long" --durations=25 tests
 
-## the slow-tier validation cases' tests (bed-weight-balance, the Re = 20 / 100 drag, the sphere packing, meso-bed-weight; ~17 min)
+## the slow-tier validation cases' tests (bed-weight-balance, the Re = 20 / 100 drag, the sphere packing, meso-bed-weight, meso-umf-deep; ~27 min)
 test-long: $(STAMP)
 	$(BIN)/python -m pytest -q -m long --durations=10 tests
 

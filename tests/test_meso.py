@@ -62,6 +62,13 @@ def test_meso_fluidized_bed_carries_its_weight():
     assert_passed(meso._bed_weight())
 
 
+@pytest.mark.slow
+@pytest.mark.long
+def test_meso_deep_bed_umf_is_ergun_at_its_voidage():
+    """The 190 mm bed: U_mf within 10 % of Ergun's at the packing's voidage (docs/meso.md)."""
+    assert_passed(meso._umf_deep())
+
+
 def test_rotational_drag_spins_a_sphere_down_at_stokes_rate():
     assert_passed(meso._rotational_drag())
 

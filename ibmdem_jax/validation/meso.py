@@ -295,18 +295,27 @@ def bed_balance(path, sc, t0: float) -> dict:
             "dp_mean_pa": float(dp[late_f].mean()), "weight_per_area_pa": W / area}
 
 
-def umf_sweep(velocities=(0.4, 0.8, 1.2, 1.6), t_end: float = 0.3, cell_size=None) -> dict:
-    """The packed branch of the H0 = 50 mm bed's Δp(u_s) with the unresolved model (Gidaspow): one
-    compiled scene, the inlet velocity a parameter; Δp = ⟨p⟩(bottom cell) − ⟨p⟩(0.2 m) − the gas
-    head, time-averaged over the last third; a u + b u² fitted through the points with Δp below
-    the weight meets the buoyant weight per area at U_mf."""
+def umf_sweep(velocities=(0.4, 0.8, 1.2, 1.6), t_end: float = 0.3, cell_size=None, packing: str = "pour_h50",
+              height: float | None = None, tap: float = 0.2) -> dict:
+    """The packed branch of a poured bed's Δp(u_s) with the unresolved model (Gidaspow; default the
+    H0 = 50 mm packing): one compiled scene, the inlet velocity a parameter; Δp = ⟨p⟩(bottom cell)
+    − ⟨p⟩(``tap``) − the gas head, time-averaged over the last third; a u + b u² fitted through the
+    points with Δp below the weight meets the buoyant weight per area at U_mf. ``packing``: the
+    name of ``experiments/<packing>.toml`` (poured when missing), ``height``: the box height (m;
+    default the scene's 0.3); the bed takes the pour's contact springs (``pour_h200`` has stiffer ones
+    than Table 1, so its deepest contacts stay within the file-packing overlap). Also returned: the
+    packing's mean voidage over its settled height 2⟨z⟩ and Ergun's U_mf there (the closure's own value for a bed deep enough to have no surface)."""
     from .. import coupled_run
     from ..packed_bed import ROOT, crossing, ensure_packing, fit_quadratic
     from ..diagnostics import pressure_drop
-    packing = ensure_packing("pour_h50")
+    path = ensure_packing(packing)
     raw, _ = scenes.read(ROOT / "experiments" / "bed_h50_meso.toml")
-    raw["particles"]["packing"] = str(packing)
+    raw["particles"]["packing"] = str(path)
     raw["boundary"]["ramp_time"] = 0.05
+    if height is not None:
+        raw["domain"]["size"][2] = height
+    pour, _ = scenes.read(ROOT / "experiments" / f"{packing}.toml")
+    raw["contact"].update({k: pour["contact"][k] for k in ("k_n", "k_t") if k in pour.get("contact", {})})
     if cell_size is not None:
         raw["fluid"]["cell_size"] = cell_size
     sc = scenes.build(raw, base_dir=ROOT / "experiments")
@@ -324,14 +333,22 @@ def umf_sweep(velocities=(0.4, 0.8, 1.2, 1.6), t_end: float = 0.3, cell_size=Non
         for k in range(6):
             state, _ = coupled_run.run(c.static, params, state, t_end * (k + 1) / 6, output_interval=t_end / 6, progress=False)
             if k >= 4:
-                samples.append(float(pressure_drop(state.fluid.p, g, 0.2)) - rho_f * 9.81 * 0.2)
+                samples.append(float(pressure_drop(state.fluid.p, g, tap)) - rho_f * 9.81 * tap)
         dps.append(float(np.mean(samples)))
     dps = np.asarray(dps)
     packed = dps < 0.95 * W
     a, b = fit_quadratic(np.asarray(velocities)[packed], dps[packed])
     umf = crossing(a, b, W)
-    ref = float(analysis.wen_yu_umf(c.info["equal_volume_diameter"], rho_p, rho_f, rho_f * c.info["nu"]))
-    return {"umf": umf, "wen_yu": ref, "dp": dps.tolist(), "weight_pa": W, "velocities": list(velocities)}
+    d_v, mu = c.info["equal_volume_diameter"], rho_f * c.info["nu"]
+    ref = float(analysis.wen_yu_umf(d_v, rho_p, rho_f, mu))
+    H = 2.0 * float(np.mean(np.asarray(c.state.bodies.position)[:, 2]))
+    eps = 1.0 - n * V / (area * H)
+    psi = float(c.info["sphericity"])
+    us = np.linspace(0.05, 6.0, 4000)       # Ergun's U_mf at that voidage: (1 − ε)(ρ_p − ρ_f) g per metre
+    ergun = float(np.interp((1 - eps) * (rho_p - rho_f) * 9.81,
+                            analysis.ergun_gradient(us, eps, d_v, psi, rho_f, mu), us))
+    return {"umf": umf, "wen_yu": ref, "ergun_at_packing": ergun, "voidage": eps, "bed_height": H,
+            "dp": dps.tolist(), "weight_pa": W, "velocities": list(velocities)}
 
 
 @case("meso-umf", "meso", "Unresolved model (Gidaspow), the H0 = 50 mm packing: U_mf where the packed "
@@ -341,3 +358,14 @@ def umf_sweep(velocities=(0.4, 0.8, 1.2, 1.6), t_end: float = 0.3, cell_size=Non
 def _umf():
     r = umf_sweep()
     return {"umf_over_wen_yu": Metric(r["umf"], r["wen_yu"], 0.10)}
+
+
+@case("meso-umf-deep", "meso", "Unresolved model (Gidaspow), 470 cylinders poured about 190 mm (eight "
+      "cells) deep in the seed's box: U_mf where the packed branch of Δp(u_s) (0.4–1.6 m/s, 0.6 s each) "
+      "meets the buoyant weight per area, against Ergun's U_mf at the packing's mean voidage, 10 % "
+      "(Wen & Yu's, which equals Ergun's at ε = 0.43 for this particle, for information)",
+      tier="slow", reason="≈ 10 min on 2 cores (the 470-cylinder pour, then four 0.6 s runs of the deep bed)")
+def _umf_deep():
+    r = umf_sweep(t_end=0.6, packing="pour_h200", height=0.45, tap=0.3)
+    return {"umf_over_ergun_at_packing": Metric(r["umf"], r["ergun_at_packing"], 0.10),
+            "umf_over_wen_yu": Metric(r["umf"], r["wen_yu"], 0.10, info=True)}
