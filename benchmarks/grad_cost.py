@@ -9,7 +9,8 @@ memory at 1x, 4x and 16x the horizon, checkpointed (``gradients.rollout``) again
 * bed: the coupled bed at d_p/dx = 4 from its fluidized state (``bed_h50_fluidized.h5``, made by
   ``benchmarks/bed.py`` when missing), observable the mean pressure drop over H gas steps, gradient
   with respect to (u_s, gas viscosity, e, mu_pp); H = 25, 100, 400 (``--quick``: 10, 40, 160);
-  8 checkpoints (below the shortest horizon; the DEM's 48 are below its 50 steps).
+  8 checkpoints (below the shortest horizon; the DEM's 48 are below its 50 steps);
+  ``--bed-checkpoints segment:8`` measures the two-level scheme of ``gradients.rollout`` instead.
 
 Time: median of 2 compiled calls of the forward rollout and of ``value_and_grad`` (which includes
 its forward). Memory: XLA's own buffer plan of the compiled gradient (``memory_analysis()``: temp +
@@ -49,7 +50,8 @@ def measure(objective, theta, horizons, log, label, checkpoints=CHECKPOINTS):
     """objective(theta, n, checkpoints) -> scalar; returns the metrics of one case. The checkpoint
     count must be below the shortest horizon: otherwise that horizon stores every step and the
     memory ratio compares n stored states with ``checkpoints``."""
-    assert checkpoints < min(horizons), (checkpoints, horizons)
+    ck_size = int(checkpoints.split(":")[1]) if isinstance(checkpoints, str) else checkpoints
+    assert ck_size < min(horizons), (checkpoints, horizons)
     m = {}
     mem = {}
     for k, n in zip((1, 4, 16), horizons):
@@ -68,7 +70,8 @@ def measure(objective, theta, horizons, log, label, checkpoints=CHECKPOINTS):
         log(f"{label} H = {n}: forward {t_f:.2f} s, value_and_grad {t_g:.2f} s ({t_g / t_f:.2f}x), "
             f"memory {mem[k]:.1f} MB")
     m[f"peak_memory_ratio_16x_horizon_{label}"] = {"value": mem[16] / mem[1], "unit": "x"}
-    m[f"checkpoints_{label}"] = {"value": checkpoints, "unit": "1"}
+    m[f"checkpoints_{label}"] = {"value": ck_size, "unit": "1"}
+    m[f"segment_scheme_{label}"] = {"value": int(isinstance(checkpoints, str)), "unit": "1 = segments of checkpoints_<case> steps, 0 = treeverse"}
     return m
 
 
@@ -86,7 +89,7 @@ def dem_case(quick: bool, log):
     return measure(objective, theta, (50, 200, 800) if quick else (100, 400, 1600), log, "dem")
 
 
-def bed_case(quick: bool, log):
+def bed_case(quick: bool, log, checkpoints=BED_CHECKPOINTS):
     from benchmarks.bed import fluidized_coupled
     from ibmdem_jax.coupling import make_coupled_step
     from ibmdem_jax.diagnostics import pressure_drop
@@ -101,7 +104,7 @@ def bed_case(quick: bool, log):
                               dem=c.params.dem._replace(restitution=th["e"], friction_pp=th["mu"]))
         _, acc = G.rollout(step, state, p, n, checkpoints=ck, accumulate=lambda s: pressure_drop(s.fluid.p, grid, 0.2))
         return acc / n
-    return measure(objective, theta, (10, 40, 160) if quick else (25, 100, 400), log, "bed", BED_CHECKPOINTS)
+    return measure(objective, theta, (10, 40, 160) if quick else (25, 100, 400), log, "bed", checkpoints)
 
 
 def main(argv=None):
@@ -110,6 +113,8 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--no-bed", action="store_true")
     ap.add_argument("--no-dem", action="store_true", help="the bed case only")
+    ap.add_argument("--bed-checkpoints", default=str(BED_CHECKPOINTS),
+                    help="the bed's scheme: a treeverse checkpoint count (default 8) or 'segment:S'")
     a = ap.parse_args(argv)
     log = lambda *x: print(*x, file=sys.stderr)
     t_start = time.perf_counter()
@@ -120,7 +125,8 @@ def main(argv=None):
         m["peak_memory_ratio_16x_horizon"] = dict(m["peak_memory_ratio_16x_horizon_dem"])
         m["checkpoints"] = {"value": CHECKPOINTS, "unit": "1"}
     if not a.no_bed:
-        m.update(bed_case(a.quick, log))
+        ck = a.bed_checkpoints if a.bed_checkpoints.startswith("segment:") else int(a.bed_checkpoints)
+        m.update(bed_case(a.quick, log, ck))
     out = report.result("grad-cost", m, t_start)
     print(json.dumps(out) if a.json else json.dumps(out, indent=1))
 

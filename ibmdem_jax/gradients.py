@@ -7,7 +7,10 @@ checkpointing of Stumm & Walther (2010) that ``diffrax.RecursiveCheckpointAdjoin
 call that engine directly instead of wrapping the DEM step as a diffrax ODE solver: the state
 carries integer pair lists and host bookkeeping that diffrax's ``y`` must not hold, and the step is
 already a discrete map. Reverse mode then stores ``checkpoints`` states (default ~ √n, at least
-16) and recomputes the rest: memory O(checkpoints), work O(n log n).
+16) and recomputes the rest: memory O(checkpoints), work O(n log n). ``checkpoints="segment:S"``
+is the two-level alternative (segment starts stored, each segment recomputed once with its
+residuals kept): work 2n forward steps plus the VJPs at any n, memory S step residuals + n/S
+states; measured against treeverse in benchmarks/README.md (grad-cost, 2026-12-20).
 
 **Why a windowed estimator.** A pour or a slugging bed is chaotic: a perturbation of the state grows
 like exp(λ t), so the exact (pathwise) gradient of one trajectory's observable grows exponentially
@@ -46,8 +49,12 @@ def rollout(step: Callable, state, params, n_steps: int, *, checkpoints: int | s
             accumulate: Callable | None = None):
     """(state after ``n_steps``, Σ over the steps of ``accumulate(state)`` or 0), reverse-mode
     differentiable with checkpointed memory (module doc). ``step(state, params) -> state``.
-    ``checkpoints``: the number of stored states (default ~√n), or ``"all"``: a plain ``lax.scan``
-    that stores every step (fastest to compile and run, memory linear in n; short horizons)."""
+    ``checkpoints``: the number of stored states for treeverse (default ~√n); ``"all"``: a plain
+    ``lax.scan`` that stores every step (fastest, memory linear in n; short horizons); or
+    ``"segment:S"``: two levels — the state at the start of every S-step segment is stored, and the
+    backward pass recomputes one segment at a time with every step's residuals kept (each step run
+    forward twice in all, whatever n: the cheapest flat-memory scheme when S step residuals fit;
+    memory S residuals + n/S states)."""
     def body(carry, _):
         s, acc = carry
         s = step(s, params)
@@ -56,6 +63,19 @@ def rollout(step: Callable, state, params, n_steps: int, *, checkpoints: int | s
     if checkpoints == "all":
         (s, acc), _ = jax.lax.scan(body, (state, zero), None, length=n_steps)
         return s, acc
+    if isinstance(checkpoints, str) and checkpoints.startswith("segment:"):
+        seg = int(checkpoints.split(":", 1)[1])
+        if seg < 1:
+            raise ValueError(f"checkpoints={checkpoints!r}: the segment length must be >= 1")
+        n_seg, rest = divmod(n_steps, seg)
+
+        @jax.checkpoint
+        def segment(carry, _):
+            return jax.lax.scan(body, carry, None, length=seg)[0], None
+        carry, _ = jax.lax.scan(segment, (state, zero), None, length=n_seg)
+        if rest:
+            carry, _ = jax.lax.scan(jax.checkpoint(body), carry, None, length=rest)
+        return carry
     ck = default_checkpoints(n_steps) if checkpoints is None else checkpoints
     (s, acc), _ = eqxi.scan(body, (state, zero), None, length=n_steps, kind="checkpointed",
                             checkpoints=min(ck, max(n_steps, 1)))

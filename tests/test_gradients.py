@@ -58,6 +58,30 @@ def test_whole_small_pour_gradient_matches_finite_differences(x64):
     assert abs(float(g["friction_pw"])) > 1e-5           # m s per unit mu: the walls' friction matters
 
 
+def test_checkpoint_schemes_give_the_same_gradient(x64):
+    """The two-level segment scheme (with a remainder) differentiates the same function as storing
+    every step: value and gradient agree to round-off (1e-10) over 40 steps of the four-cylinder
+    drop (treeverse, the default, is checked against finite differences above)."""
+    from ibmdem_jax.dem.model import make_dem_step
+    sc = scenes.build(POUR4)
+    step = make_dem_step(sc.static)
+    names = ("restitution", "friction_pw", "k_n")
+    theta = {k: getattr(sc.params, k) for k in names}
+
+    def obj(th, ck):
+        _, acc = G.rollout(step, sc.state, G.with_params(sc.params, th), 40, checkpoints=ck,
+                           accumulate=lambda s: jnp.mean(s.position[:, 0]) + 2 * jnp.mean(s.position[:, 2]))
+        return acc
+    ref_v, ref_g = jax.jit(jax.value_and_grad(lambda th: obj(th, "all")))(theta)
+    for ck in ("segment:16",):
+        v, g = jax.jit(jax.value_and_grad(lambda th: obj(th, ck)))(theta)
+        assert float(v) == pytest.approx(float(ref_v), rel=1e-10), ck
+        for k in names:
+            assert float(g[k]) == pytest.approx(float(ref_g[k]), rel=1e-10, abs=1e-14), (ck, k)
+    with pytest.raises(ValueError, match="segment length"):
+        G.rollout(step, sc.state, sc.params, 10, checkpoints="segment:0")
+
+
 TINY = {"domain": {"size": [0.05, 0.02, 0.08]},
         "particles": {"diameter": 0.01, "density": 900.0, "count": 10, "seed": 1},
         "time": {"end": 0.01}, "fluid": {"cells_per_diameter": 4},
