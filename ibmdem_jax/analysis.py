@@ -13,11 +13,24 @@ import numpy as np
 from scipy import signal
 
 
-def ergun_gradient(u, voidage, d_v, sphericity, rho_f, mu):
-    """Ergun's −dp/dz (Pa/m) at superficial velocity u through a packing of voidage ε."""
+def ergun_coefficients(voidage, d_v, sphericity, rho_f, mu):
+    """(A, B) of Ergun's −dp/dz = A u + B u² (Pa/m) for a packing of voidage ε."""
     d = sphericity * d_v
     e = np.asarray(voidage, float)
-    return (150.0 * mu * (1 - e) ** 2 * u / (e ** 3 * d * d) + 1.75 * rho_f * (1 - e) * u * u / (e ** 3 * d))
+    return 150.0 * mu * (1 - e) ** 2 / (e ** 3 * d * d), 1.75 * rho_f * (1 - e) / (e ** 3 * d)
+
+
+def ergun_gradient(u, voidage, d_v, sphericity, rho_f, mu):
+    """Ergun's −dp/dz (Pa/m) at superficial velocity u through a packing of voidage ε."""
+    a, b = ergun_coefficients(voidage, d_v, sphericity, rho_f, mu)
+    return a * u + b * u * u
+
+
+def ergun_umf(voidage, d_v, sphericity, rho_p, rho_f, mu, g=9.81):
+    """Ergun's minimum fluidization velocity (m/s) at voidage ε: A u + B u² = (1 − ε)(ρ_p − ρ_f) g."""
+    a, b = ergun_coefficients(voidage, d_v, sphericity, rho_f, mu)
+    w = (1 - np.asarray(voidage, float)) * (rho_p - rho_f) * g
+    return (-a + np.sqrt(a * a + 4 * b * w)) / (2 * b)
 
 
 def beetstra_gradient(u, voidage, d, rho_f, mu):

@@ -152,3 +152,14 @@ def test_report_withholds_a_frequency_from_a_window_of_under_three_periods():
             assert t0 == pytest.approx(0.3) and "dominant_frequency_hz" not in res
             assert "3 needed" in res["frequency_withheld"] and "no frequency" in text
         assert res["dp_over_weight"] == pytest.approx(1.0, abs=0.05)
+
+
+def test_ergun_umf_is_where_ergun_carries_the_buoyant_weight():
+    """At Ergun's U_mf the gradient equals (1 − ε)(ρ_p − ρ_f) g (to round-off), and a looser packing
+    needs more gas."""
+    args = (11.447e-3, 0.874, 900.0, 1.2, 1.81e-5)
+    for eps in (0.358, 0.43):
+        u = analysis.ergun_umf(eps, *args)
+        w = (1 - eps) * (900.0 - 1.2) * 9.81
+        assert analysis.ergun_gradient(u, eps, 11.447e-3, 0.874, 1.2, 1.81e-5) == pytest.approx(w, rel=1e-12)
+    assert analysis.ergun_umf(0.43, *args) > analysis.ergun_umf(0.358, *args)

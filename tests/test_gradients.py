@@ -73,11 +73,10 @@ def test_checkpoint_schemes_give_the_same_gradient(x64):
                            accumulate=lambda s: jnp.mean(s.position[:, 0]) + 2 * jnp.mean(s.position[:, 2]))
         return acc
     ref_v, ref_g = jax.jit(jax.value_and_grad(lambda th: obj(th, "all")))(theta)
-    for ck in ("segment:16",):
-        v, g = jax.jit(jax.value_and_grad(lambda th: obj(th, ck)))(theta)
-        assert float(v) == pytest.approx(float(ref_v), rel=1e-10), ck
-        for k in names:
-            assert float(g[k]) == pytest.approx(float(ref_g[k]), rel=1e-10, abs=1e-14), (ck, k)
+    v, g = jax.jit(jax.value_and_grad(lambda th: obj(th, "segment:16")))(theta)
+    assert float(v) == pytest.approx(float(ref_v), rel=1e-10)
+    for k in names:
+        assert float(g[k]) == pytest.approx(float(ref_g[k]), rel=1e-10, abs=1e-14), k
     with pytest.raises(ValueError, match="segment length"):
         G.rollout(step, sc.state, sc.params, 10, checkpoints="segment:0")
 

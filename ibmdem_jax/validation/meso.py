@@ -304,7 +304,8 @@ def umf_sweep(velocities=(0.4, 0.8, 1.2, 1.6), t_end: float = 0.3, cell_size=Non
     name of ``experiments/<packing>.toml`` (poured when missing), ``height``: the box height (m;
     default the scene's 0.3); the bed takes the pour's contact springs (``pour_h200`` has stiffer ones
     than Table 1, so its deepest contacts stay within the file-packing overlap). Also returned: the
-    packing's mean voidage over its settled height 2⟨z⟩ and Ergun's U_mf there (the closure's own value for a bed deep enough to have no surface)."""
+    packing's mean voidage over its settled height 2⟨z⟩ and Ergun's U_mf there (the closure's own
+    value for a bed deep enough to have no surface)."""
     from .. import coupled_run
     from ..packed_bed import ROOT, crossing, ensure_packing, fit_quadratic
     from ..diagnostics import pressure_drop
@@ -343,10 +344,7 @@ def umf_sweep(velocities=(0.4, 0.8, 1.2, 1.6), t_end: float = 0.3, cell_size=Non
     ref = float(analysis.wen_yu_umf(d_v, rho_p, rho_f, mu))
     H = 2.0 * float(np.mean(np.asarray(c.state.bodies.position)[:, 2]))
     eps = 1.0 - n * V / (area * H)
-    psi = float(c.info["sphericity"])
-    us = np.linspace(0.05, 6.0, 4000)       # Ergun's U_mf at that voidage: (1 − ε)(ρ_p − ρ_f) g per metre
-    ergun = float(np.interp((1 - eps) * (rho_p - rho_f) * 9.81,
-                            analysis.ergun_gradient(us, eps, d_v, psi, rho_f, mu), us))
+    ergun = float(analysis.ergun_umf(eps, d_v, float(c.info["sphericity"]), rho_p, rho_f, mu))
     return {"umf": umf, "wen_yu": ref, "ergun_at_packing": ergun, "voidage": eps, "bed_height": H,
             "dp": dps.tolist(), "weight_pa": W, "velocities": list(velocities)}
 
