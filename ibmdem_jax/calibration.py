@@ -698,6 +698,9 @@ def run(cfg: Config, out: pathlib.Path, log=None, progress: bool = True, resume:
               "iterations": len(traj) - 1, "wall_s": time.perf_counter() - t0,
               "targets": {t["name"]: t["value"] for t in cfg.targets}, "twin": twin}
     result["noise_floor_loss"] = noise_floor(cfg, traj[-1])
+    with_j = [r for r in traj if "jacobian_u" in r]
+    if with_j:                        # the best point's Jacobian (else the last one) and standard errors
+        result["uncertainty"] = parameter_uncertainty(cfg, best, best if "jacobian_u" in best else with_j[-1])
     if cfg.twin:
         truth = cfg.twin["truth"]
         result["relative_error"] = {n: abs(best["params"][n] / truth[n] - 1) for n in cfg.names if n in truth}
@@ -720,6 +723,33 @@ def noise_floor(cfg: Config, row: dict) -> float:
         st = t.get("twin_stderr", 0.0)
         total += t["weight"] * ((0.0 if se != se else se) ** 2 + (0.0 if st != st else st) ** 2) / t["value"] ** 2
     return float(total)
+
+
+def parameter_uncertainty(cfg: Config, row: dict, jac_row: dict) -> dict:
+    """The recovered parameters' linearised sampling uncertainty: how far the least-squares point
+    moves when the ensemble means and the targets are redrawn with their standard errors.
+
+    With residual noise δr (independent across targets, variance w_t (σ_eval² + σ_target²)/y_t², the
+    terms of :func:`noise_floor`) and the Jacobian J_p = ∂r/∂p, the solution moves by
+    δp = −J_p⁺ δr, so Cov(p) = J_p⁺ Σ_r J_p⁺ᵀ (J_p⁺ the pseudo-inverse). J_p is ``jac_row``'s
+    ``jacobian_u`` divided by dp/du at ``jac_row``'s point; σ_eval are ``row``'s standard errors.
+    The noise in J itself (finite differences of ensemble means) is not propagated: this is the
+    floor on the recovery error at these replica counts, not its bound. Returns {"sigma": {name:
+    1σ}, "relative": {name: 1σ / p}, "correlation": matrix, "point": row's params}."""
+    J = np.asarray(jac_row["jacobian_u"], float) / dp_du(to_u(jac_row["params"], cfg), cfg)[None, :]
+    var = []
+    for t in cfg.targets:
+        se = row["stderr"].get(t["name"], float("nan"))
+        st = t.get("twin_stderr", 0.0)
+        var.append(t["weight"] * ((0.0 if se != se else se) ** 2 + (0.0 if st != st else st) ** 2) / t["value"] ** 2)
+    Jp = np.linalg.pinv(J)
+    cov = Jp @ np.diag(var) @ Jp.T
+    sig = np.sqrt(np.diag(cov))
+    corr = cov / np.outer(sig, sig) if np.all(sig > 0) else np.full_like(cov, np.nan)
+    p = row["params"]
+    return {"sigma": {n: float(s) for n, s in zip(cfg.names, sig)},
+            "relative": {n: float(s / abs(p[n])) for n, s in zip(cfg.names, sig)},
+            "correlation": corr.tolist(), "point": dict(p), "jacobian_iteration": jac_row["iteration"]}
 
 
 def baselines(cfg: Config, reach: float, log) -> tuple[dict, dict]:
@@ -798,8 +828,13 @@ def plot(out: pathlib.Path, cfg: Config, traj: list, result: dict) -> None:
     n = len(cfg.names)
     fig, axes = plt.subplots(1, n + 1, figsize=(4 * (n + 1), 3.4))
     sims = [r["simulations"] for r in traj]
+    unc = result.get("uncertainty")
     for ax, name in zip(axes, cfg.names):
         ax.plot(sims, [r["params"][name] for r in traj], "o-", label="gradient")
+        if unc:                       # the best point with its linearised 1σ (parameter_uncertainty)
+            b = min(traj, key=lambda r: r["loss"])
+            ax.errorbar([b["simulations"]], [b["params"][name]], yerr=[unc["sigma"][name]], fmt="s",
+                        color="C3", capsize=4, label="best ± 1σ (sampling)")
         if cfg.twin and name in cfg.twin["truth"]:
             ax.axhline(cfg.twin["truth"][name], color="k", ls=":", label="truth")
         ax.set_xlabel("simulations")

@@ -247,3 +247,33 @@ def test_restitution_from_a_pour_with_the_windowed_estimator_warns(tmp_path):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         C.load_config(_write(tmp_path, text, "fd"))
+
+
+def test_parameter_uncertainty_is_the_spread_of_redrawn_least_squares_solutions():
+    """A linear twin: means m(p) = y0 + A (p - p0), targets drawn at p0 with their twin errors,
+    evaluations with theirs. Redrawing both and solving r(p) = 0 scatters p with the covariance
+    parameter_uncertainty predicts (1σ to 3 %, the correlation to 0.02), from a Jacobian stored in
+    u as run() stores it. A non-symmetric, ill-conditioned A (the bed twin's shape) so that a
+    transposed or inverted formula fails."""
+    from types import SimpleNamespace
+    names = ["contact.restitution", "contact.friction_pp"]
+    cfg = SimpleNamespace(names=names, bounds={names[0]: (0.1, 0.95), names[1]: (0.05, 1.5)},
+                          targets=[{"name": "w", "value": 10.7, "weight": 1.0, "twin_stderr": 0.21},
+                                   {"name": "h", "value": 47.1e-3, "weight": 2.0, "twin_stderr": 0.53e-3}])
+    p0 = {names[0]: 0.59, names[1]: 0.64}
+    A = np.asarray([[6.75, -11.0], [-10.0e-3, 10.8e-3]])          # d mean / d p (rad/s, m per unit)
+    se = {"w": 0.3, "h": 0.37e-3}
+    scale = np.asarray([np.sqrt(t["weight"]) / t["value"] for t in cfg.targets])
+    u0 = C.to_u(p0, cfg)
+    jac_u = (A * scale[:, None]) * C.dp_du(u0, cfg)[None, :]
+    row = {"params": p0, "stderr": se, "iteration": 3, "jacobian_u": jac_u.tolist()}
+    unc = C.parameter_uncertainty(cfg, row, row)
+    rng = np.random.default_rng(1)
+    n = 100000
+    y = np.asarray([10.7, 47.1e-3])[:, None]
+    targets = y + np.asarray([0.21, 0.53e-3])[:, None] * rng.normal(size=(2, n))
+    evals = y + np.asarray([0.3, 0.37e-3])[:, None] * rng.normal(size=(2, n))
+    dp = np.linalg.solve(A, targets - evals)                     # where r = 0 for each redraw
+    np.testing.assert_allclose([unc["sigma"][k] for k in names], dp.std(axis=1), rtol=0.03)
+    assert unc["correlation"][0][1] == pytest.approx(np.corrcoef(dp)[0, 1], abs=0.02)
+    assert unc["relative"][names[0]] == pytest.approx(unc["sigma"][names[0]] / 0.59)
