@@ -307,6 +307,10 @@ def _cmd_calibrate(args) -> int:
     brief = {k: result.get(k) for k in ("recovered", "loss", "simulations", "baseline_simulations", "wall_s",
                                         "wall_s_total", "relative_error", "iterations", "noise_floor_loss")}
     brief["baseline_simulations"] = result.get("baseline_simulations", {})
+    if result.get("uncertainty"):     # the recovered point's sampling 1σ (calibration.parameter_uncertainty)
+        brief["uncertainty"] = result["uncertainty"]["sigma"]
+        print("recovered: " + ", ".join(f"{n} = {v:.4g} ± {result['uncertainty']['sigma'][n]:.2g} (1σ from the "
+                                        "ensembles' sampling error)" for n, v in result["recovered"].items()))
     print(f"wrote {out} and {out.with_suffix('.png')}", file=sys.stderr)
     print(json.dumps(brief))
     return 0

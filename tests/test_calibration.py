@@ -120,6 +120,7 @@ def test_tiny_twin_calibration_end_to_end(tmp_path, capsys):
     res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert set(res) >= {"recovered", "loss", "simulations", "baseline_simulations", "wall_s", "noise_floor_loss"}
     assert 0.05 < res["recovered"]["contact.friction_pw"] < 1.5 and res["simulations"] > 0
+    assert res["uncertainty"]["contact.friction_pw"] > 0       # the sampling 1σ from the last Jacobian
     assert out.is_file() and out.with_suffix(".png").is_file()
     import h5py
     with h5py.File(out) as f:
