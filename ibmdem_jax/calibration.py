@@ -826,7 +826,8 @@ def plot(out: pathlib.Path, cfg: Config, traj: list, result: dict) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     n = len(cfg.names)
-    fig, axes = plt.subplots(1, n + 1, figsize=(4 * (n + 1), 3.4))
+    plane = n == 2                    # two parameters: also their plane (the path, truth, 1σ ellipse)
+    fig, axes = plt.subplots(1, n + 1 + plane, figsize=(4 * (n + 1 + plane), 3.4))
     sims = [r["simulations"] for r in traj]
     unc = result.get("uncertainty")
     for ax, name in zip(axes, cfg.names):
@@ -839,6 +840,22 @@ def plot(out: pathlib.Path, cfg: Config, traj: list, result: dict) -> None:
             ax.axhline(cfg.twin["truth"][name], color="k", ls=":", label="truth")
         ax.set_xlabel("simulations")
         ax.set_ylabel(name)
+        ax.legend(fontsize=7)
+    if plane:
+        ax, (a, b) = axes[n], cfg.names
+        ax.plot([r["params"][a] for r in traj], [r["params"][b] for r in traj], "o-", label="iterates")
+        ax.plot([traj[0]["params"][a]], [traj[0]["params"][b]], "o", color="C0", mfc="w", label="start")
+        if cfg.twin and a in cfg.twin["truth"] and b in cfg.twin["truth"]:
+            ax.plot([cfg.twin["truth"][a]], [cfg.twin["truth"][b]], "k*", ms=10, label="truth")
+        if unc:
+            best = min(traj, key=lambda r: r["loss"])["params"]
+            sa, sb, c = unc["sigma"][a], unc["sigma"][b], unc["correlation"][0][1]
+            w, v = np.linalg.eigh(np.asarray([[sa * sa, c * sa * sb], [c * sa * sb, sb * sb]]))
+            t = np.linspace(0, 2 * np.pi, 100)
+            ell = v @ (np.sqrt(np.maximum(w, 0))[:, None] * np.vstack([np.cos(t), np.sin(t)]))
+            ax.plot(best[a] + ell[0], best[b] + ell[1], color="C3", label="best, 1σ (sampling)")
+        ax.set_xlabel(a)
+        ax.set_ylabel(b)
         ax.legend(fontsize=7)
     ax = axes[-1]
     ax.semilogy(sims, [r["loss"] for r in traj], "o-", label="gradient")
