@@ -717,12 +717,18 @@ def noise_floor(cfg: Config, row: dict) -> float:
     Σ_t w_t (σ_target² + σ_eval²) / y_t², σ_eval the standard error of the last evaluation's mean
     and σ_target the twin target's (0 for a measured value, whose error the user knows). Iterates
     below it are statistically indistinguishable from the truth (docs/calibration.md)."""
-    total = 0.0
+    return float(sum(_residual_variances(cfg, row)))
+
+
+def _residual_variances(cfg: Config, row: dict) -> list:
+    """Per target, the sampling variance of its residual: w_t (σ_eval² + σ_target²) / y_t² (an
+    unknown standard error counts as 0)."""
+    out = []
     for t in cfg.targets:
         se = row["stderr"].get(t["name"], float("nan"))
         st = t.get("twin_stderr", 0.0)
-        total += t["weight"] * ((0.0 if se != se else se) ** 2 + (0.0 if st != st else st) ** 2) / t["value"] ** 2
-    return float(total)
+        out.append(t["weight"] * ((0.0 if se != se else se) ** 2 + (0.0 if st != st else st) ** 2) / t["value"] ** 2)
+    return out
 
 
 def parameter_uncertainty(cfg: Config, row: dict, jac_row: dict) -> dict:
@@ -737,13 +743,8 @@ def parameter_uncertainty(cfg: Config, row: dict, jac_row: dict) -> dict:
     floor on the recovery error at these replica counts, not its bound. Returns {"sigma": {name:
     1σ}, "relative": {name: 1σ / p}, "correlation": matrix, "point": row's params}."""
     J = np.asarray(jac_row["jacobian_u"], float) / dp_du(to_u(jac_row["params"], cfg), cfg)[None, :]
-    var = []
-    for t in cfg.targets:
-        se = row["stderr"].get(t["name"], float("nan"))
-        st = t.get("twin_stderr", 0.0)
-        var.append(t["weight"] * ((0.0 if se != se else se) ** 2 + (0.0 if st != st else st) ** 2) / t["value"] ** 2)
     Jp = np.linalg.pinv(J)
-    cov = Jp @ np.diag(var) @ Jp.T
+    cov = Jp @ np.diag(_residual_variances(cfg, row)) @ Jp.T
     sig = np.sqrt(np.diag(cov))
     corr = cov / np.outer(sig, sig) if np.all(sig > 0) else np.full_like(cov, np.nan)
     p = row["params"]
