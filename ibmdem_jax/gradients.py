@@ -29,6 +29,7 @@ numbers are measured in docs/calibration.md.
 """
 from __future__ import annotations
 
+import functools
 import math
 from typing import Callable
 
@@ -69,7 +70,9 @@ def rollout(step: Callable, state, params, n_steps: int, *, checkpoints: int | s
             raise ValueError(f"checkpoints={checkpoints!r}: the segment length must be >= 1")
         n_seg, rest = divmod(n_steps, seg)
 
-        @jax.checkpoint
+        # prevent_cse=False: scan already keeps the recomputation apart (the JAX docs' advice for
+        # checkpoint inside scan); 11 % faster, the same gradient (benchmarks/checkpoint_schemes.py)
+        @functools.partial(jax.checkpoint, prevent_cse=False)
         def segment(carry, _):
             return jax.lax.scan(body, carry, None, length=seg)[0], None
         carry, _ = jax.lax.scan(segment, (state, zero), None, length=n_seg)
