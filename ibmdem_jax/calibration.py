@@ -831,11 +831,11 @@ def plot(out: pathlib.Path, cfg: Config, traj: list, result: dict) -> None:
     fig, axes = plt.subplots(1, n + 1 + plane, figsize=(4 * (n + 1 + plane), 3.4))
     sims = [r["simulations"] for r in traj]
     unc = result.get("uncertainty")
+    best = min(traj, key=lambda r: r["loss"])        # the point the uncertainty is of
     for ax, name in zip(axes, cfg.names):
         ax.plot(sims, [r["params"][name] for r in traj], "o-", label="gradient")
         if unc:                       # the best point with its linearised 1σ (parameter_uncertainty)
-            b = min(traj, key=lambda r: r["loss"])
-            ax.errorbar([b["simulations"]], [b["params"][name]], yerr=[unc["sigma"][name]], fmt="s",
+            ax.errorbar([best["simulations"]], [best["params"][name]], yerr=[unc["sigma"][name]], fmt="s",
                         color="C3", capsize=4, label="best ± 1σ (sampling)")
         if cfg.twin and name in cfg.twin["truth"]:
             ax.axhline(cfg.twin["truth"][name], color="k", ls=":", label="truth")
@@ -849,12 +849,11 @@ def plot(out: pathlib.Path, cfg: Config, traj: list, result: dict) -> None:
         if cfg.twin and a in cfg.twin["truth"] and b in cfg.twin["truth"]:
             ax.plot([cfg.twin["truth"][a]], [cfg.twin["truth"][b]], "k*", ms=10, label="truth")
         if unc:
-            best = min(traj, key=lambda r: r["loss"])["params"]
             sa, sb, c = unc["sigma"][a], unc["sigma"][b], unc["correlation"][0][1]
             w, v = np.linalg.eigh(np.asarray([[sa * sa, c * sa * sb], [c * sa * sb, sb * sb]]))
             t = np.linspace(0, 2 * np.pi, 100)
             ell = v @ (np.sqrt(np.maximum(w, 0))[:, None] * np.vstack([np.cos(t), np.sin(t)]))
-            ax.plot(best[a] + ell[0], best[b] + ell[1], color="C3", label="best, 1σ (sampling)")
+            ax.plot(best["params"][a] + ell[0], best["params"][b] + ell[1], color="C3", label="best, 1σ (sampling)")
         ax.set_xlabel(a)
         ax.set_ylabel(b)
         ax.legend(fontsize=7)

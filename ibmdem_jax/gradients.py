@@ -71,13 +71,16 @@ def rollout(step: Callable, state, params, n_steps: int, *, checkpoints: int | s
         n_seg, rest = divmod(n_steps, seg)
 
         # prevent_cse=False: scan already keeps the recomputation apart (the JAX docs' advice for
-        # checkpoint inside scan); 11 % faster, the same gradient (benchmarks/checkpoint_schemes.py)
-        @functools.partial(jax.checkpoint, prevent_cse=False)
+        # checkpoint inside scan); the same gradient, median 1.11x faster over three noisy runs
+        # (benchmarks/checkpoint_schemes.py)
+        remat = functools.partial(jax.checkpoint, prevent_cse=False)
+
+        @remat
         def segment(carry, _):
             return jax.lax.scan(body, carry, None, length=seg)[0], None
         carry, _ = jax.lax.scan(segment, (state, zero), None, length=n_seg)
         if rest:
-            carry, _ = jax.lax.scan(jax.checkpoint(body), carry, None, length=rest)
+            carry, _ = jax.lax.scan(remat(body), carry, None, length=rest)
         return carry
     ck = default_checkpoints(n_steps) if checkpoints is None else checkpoints
     (s, acc), _ = eqxi.scan(body, (state, zero), None, length=n_steps, kind="checkpointed",
