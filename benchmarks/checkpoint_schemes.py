@@ -25,6 +25,7 @@ sys.path.insert(0, str(ROOT))
 from ibmdem_jax import gradients as G, scenes, simulation  # noqa: E402
 from ibmdem_jax.dem.model import make_dem_step  # noqa: E402
 from benchmarks import report  # noqa: E402
+from benchmarks.bed import _median_time  # noqa: E402
 
 
 def main(argv=None):
@@ -56,20 +57,11 @@ def main(argv=None):
             return G.dem_observable("bed_height")(s)
         return f
 
-    def median_time(fn):
-        jax.block_until_ready(fn(theta))
-        ts = []
-        for _ in range(a.reps):
-            t = time.perf_counter()
-            jax.block_until_ready(fn(theta))
-            ts.append(time.perf_counter() - t)
-        return sorted(ts)[len(ts) // 2]
-
     fwd = jax.jit(objective("all"))
     m, grads = {}, {}
     for kind in ("all", "treeverse_48", "segment_8", "segment_8_prevent_cse"):
         g = jax.jit(jax.value_and_grad(objective(kind)))
-        t_g, t_f = median_time(g), median_time(fwd)        # the forward again beside each, for the ratio
+        t_g, t_f = _median_time(g, theta, reps=a.reps), _median_time(fwd, theta, reps=a.reps)        # the forward again beside each, for the ratio
         grads[kind] = g(theta)[1]
         m[f"gradient_s_{kind}"] = {"value": t_g, "unit": "s"}
         m[f"backward_over_forward_{kind}"] = {"value": t_g / t_f, "unit": "x"}
