@@ -93,7 +93,7 @@ plugins:
             show_signature_annotations: true
             separate_signature: true
             merge_init_into_class: true
-            show_if_no_docstring: false
+            show_if_no_docstring: true
             show_submodules: false
 
 nav:

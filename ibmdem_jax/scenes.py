@@ -27,6 +27,9 @@ FILE_OVERLAP = 0.25
 
 @dataclasses.dataclass
 class Scene:
+    """A validated scene: its config (every key with its default filled in), the static model
+    choices (``static``), the differentiable parameters (``params``, a ``DemParams``), the initial
+    state and the time-step report. Build one with :meth:`from_dict` or :meth:`from_file`."""
     config: dict
     text: str
     static: DemStatic
@@ -35,6 +38,17 @@ class Scene:
     dt_info: dict
     name: str = "scene"
     coupled: object = None     # bed.Coupled for a scene with [fluid], else None (DEM-only)
+
+    @classmethod
+    def from_dict(cls, raw: dict, base_dir=".", name: str = "scene") -> "Scene":
+        """The scene of a table with a scene file's sections (``{"domain": {...}, "particles": {...},
+        ...}``), validated as a file is (a bad key or value: :class:`SceneError` naming it)."""
+        return build(raw, base_dir=base_dir, name=name)
+
+    @classmethod
+    def from_file(cls, path, overrides=None) -> "Scene":
+        """The scene of a TOML file, ``overrides`` as ``--set`` takes them (``["particles.count=12"]``)."""
+        return load(path, overrides)
 
 
 def read(path, overrides=None) -> tuple[dict, str]:

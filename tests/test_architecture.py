@@ -61,3 +61,15 @@ def test_a_dem_only_scene_loads_no_fluid_ibm_or_meso_module():
             "'ibmdem_jax.coupling', 'ibmdem_jax.bed', 'ibmdem_jax.fluid'))))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]", out
+
+
+def test_every_module_is_in_the_api_reference():
+    """docs/api.md renders each module of the package (mkdocstrings ``:::``), so no public name
+    is missing from the reference (``show_if_no_docstring: true`` in mkdocs.yml)."""
+    text = (ROOT.parent / "docs" / "api.md").read_text()
+    listed = {line.split()[1] for line in text.splitlines() if line.startswith("::: ")}
+    packages = {".".join(p.relative_to(ROOT.parent).parent.parts) for p in ROOT.rglob("__init__.py")}
+    modules = {m for m in _graph() if m not in packages and not m.rsplit(".", 1)[-1].startswith("_")}
+    missing = sorted(m for m in modules if m not in listed)
+    assert not missing, f"add to docs/api.md: {missing}"
+    assert "show_if_no_docstring: true" in (ROOT.parent / "mkdocs.yml").read_text()
