@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: run test test-long test-fast docs install clean
+.PHONY: run test test-long test-fast lint docs install clean
 
 $(STAMP): pyproject.toml constraints.txt
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "need $(PYTHON) on PATH"; exit 1; }
@@ -35,6 +35,11 @@ test: $(STAMP)
 ## the slow-tier validation cases' tests (bed-weight-balance, the Re = 20 / 100 drag, the sphere packing, meso-bed-weight, meso-umf-deep; ~27 min)
 test-long: $(STAMP)
 	$(BIN)/python -m pytest -q -m long --durations=10 tests
+
+## lint and format check (ruff; the rules and why some are left out: pyproject.toml [tool.ruff])
+lint: $(STAMP)
+	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
 
 ## build the documentation site into site/ (mkdocs-material; generated scene, CLI and validation pages)
 docs: $(STAMP)

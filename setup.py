@@ -4,6 +4,7 @@ The kernels are a plain shared library loaded with ctypes (no Python C API): the
 from the jaxlib that pip puts into the build environment (``[build-system] requires``). Everything
 else about the package is in pyproject.toml.
 """
+
 import importlib.util
 import os
 
@@ -24,17 +25,23 @@ class BuildKernels(build_ext):
             ext.include_dirs.append(_jaxlib_include())
         super().build_extensions()
 
-    def get_export_symbols(self, ext):   # a plain library: no PyInit_ symbol to export
+    def get_export_symbols(self, ext):  # a plain library: no PyInit_ symbol to export
         return []
 
 
 KERNELS = Extension(
     "ibmdem_jax.native._kernels",
-    sources=["ibmdem_jax/native/dem_contact.cc", "ibmdem_jax/native/dem_neighbours.cc",
-             "ibmdem_jax/native/ibm.cc"],
+    sources=["ibmdem_jax/native/dem_contact.cc", "ibmdem_jax/native/dem_neighbours.cc", "ibmdem_jax/native/ibm.cc"],
     depends=["ibmdem_jax/native/common.h"],
     language="c++",
-    extra_compile_args=["-std=c++17", "-O3", "-march=native", "-ffp-contract=fast", "-fno-math-errno", "-fno-trapping-math"],
+    extra_compile_args=[
+        "-std=c++17",
+        "-O3",
+        "-march=native",
+        "-ffp-contract=fast",
+        "-fno-math-errno",
+        "-fno-trapping-math",
+    ],
 )
 
 setup(ext_modules=[KERNELS], cmdclass={"build_ext": BuildKernels})

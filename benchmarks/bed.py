@@ -31,6 +31,7 @@ zero contact histories, since the two checkouts store those differently), 0.01 s
 ``speedup_vs_baseline_dpN`` = the ratio of the medians, with the paired ratios' range. The commit
 must be in this clone's history (a shallow clone lacks it: the error says so).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -100,7 +101,7 @@ def shares(c, state, inner=10):
     full_step = make_coupled_step(c.static)
     dem_step = make_dem_step(c.static.dem)
     scan = lambda f: jax.jit(lambda s, p: jax.lax.scan(lambda x, _: (f(x, p), None), s, None, length=inner)[0])
-    full = scan(full_step)             # compiled once: its first call gives the DEM step count
+    full = scan(full_step)  # compiled once: its first call gives the DEM step count
     end = full(state, c.params)
     dem_per_gas = max(float(end.bodies.step - state.bodies.step) / inner, 1.0 / inner)
     # the DEM alone at the step length it takes in the coupled scan (multirate: several gas steps;
@@ -108,8 +109,10 @@ def shares(c, state, inner=10):
     dem_dt = float(end.fluid.t - state.fluid.t) / (inner * dem_per_gas)
     dem_p = c.params.dem._replace(dt=jnp.asarray(dem_dt, c.params.dem.dt.dtype))
     t_gas = _median_time(scan(gas_step), state.fluid, c.params.fluid) / inner
-    t_dem = _median_time(scan(lambda b, p: dem_step(b, p, state.fluid_force, state.fluid_torque)),
-                         state.bodies, dem_p) / inner
+    t_dem = (
+        _median_time(scan(lambda b, p: dem_step(b, p, state.fluid_force, state.fluid_torque)), state.bodies, dem_p)
+        / inner
+    )
     t_full = _median_time(full, state, c.params) / inner
     t_dem *= dem_per_gas
     return t_gas, max(t_full - t_gas - t_dem, 0.0), t_dem, t_full
@@ -126,8 +129,12 @@ def step_traffic(c, state) -> dict:
     cost = compiled.cost_analysis()
     cost = cost[0] if isinstance(cost, (list, tuple)) else cost
     cells = c.static.fluid.grid.n_cells
-    bodies = sum(int(np.size(x)) for x in jax.tree_util.tree_leaves(
-        (state.bodies.position, state.bodies.orientation, state.bodies.velocity, state.bodies.angular_velocity)))
+    bodies = sum(
+        int(np.size(x))
+        for x in jax.tree_util.tree_leaves(
+            (state.bodies.position, state.bodies.orientation, state.bodies.velocity, state.bodies.angular_velocity)
+        )
+    )
     return {"compulsory": 4.0 * (14 * cells + 2 * bodies), "xla": float(cost.get("bytes accessed", float("nan")))}
 
 
@@ -143,9 +150,16 @@ def measure(n: int, sim: float, fixed_dt: float | None = None, warm: float = 0.0
     state, s0 = coupled_run.run(c.static, c.params, state, warm, chunk_steps=500, progress=False)
     warm_wall = time.perf_counter() - t0
     state, s1 = coupled_run.run(c.static, c.params, state, warm + sim, chunk_steps=500, progress=False)
-    out = {"wall_s": s1["wall_s"], "sim_s": s1["sim_time_s"] - s0["sim_time_s"], "gas_steps": s1["gas_steps"],
-           "substeps": c.static.substeps, "warmup_wall_s": warm_wall, "cells": c.static.fluid.grid.n_cells,
-           "pressure_drop_pa": s1["pressure_drop"], "bed_height_mm": 1e3 * s1["bed_height"]}
+    out = {
+        "wall_s": s1["wall_s"],
+        "sim_s": s1["sim_time_s"] - s0["sim_time_s"],
+        "gas_steps": s1["gas_steps"],
+        "substeps": c.static.substeps,
+        "warmup_wall_s": warm_wall,
+        "cells": c.static.fluid.grid.n_cells,
+        "pressure_drop_pa": s1["pressure_drop"],
+        "bed_height_mm": 1e3 * s1["bed_height"],
+    }
     out["wall_s_per_sim_s"] = out["wall_s"] / out["sim_s"]
     if not fixed_dt:
         g, i, d, full = shares(c, state)
@@ -184,20 +198,30 @@ def _baseline_tree(commit: str) -> pathlib.Path:
     """``commit`` checked out in a temporary clone of this repository, with the packing linked in."""
     import subprocess
     import tempfile
+
     tree = pathlib.Path(tempfile.mkdtemp(prefix="ibmdem-baseline-"))
     subprocess.run(["git", "clone", "--quiet", "--no-checkout", "--shared", str(ROOT), str(tree)], check=True)
-    r = subprocess.run(["git", "-C", str(tree), "checkout", "--quiet", "--detach", commit], capture_output=True, text=True)
+    r = subprocess.run(
+        ["git", "-C", str(tree), "checkout", "--quiet", "--detach", commit], capture_output=True, text=True
+    )
     if r.returncode:
-        raise SystemExit(f"--baseline: commit {commit!r} is not in this clone's history "
-                         f"(a shallow clone? `git fetch --unshallow`): {r.stderr.strip()}")
+        raise SystemExit(
+            f"--baseline: commit {commit!r} is not in this clone's history "
+            f"(a shallow clone? `git fetch --unshallow`): {r.stderr.strip()}"
+        )
     (tree / "pour_h50.h5").symlink_to(ROOT / "pour_h50.h5")
     return tree
 
 
 def _probe(tree: pathlib.Path, n: int, sim: float, warm: float = 0.01) -> dict:
     import subprocess
-    r = subprocess.run([sys.executable, "-c", PROBE, str(tree), str(FLUIDIZED), str(n), str(warm), str(sim)],
-                       cwd=tree, capture_output=True, text=True)
+
+    r = subprocess.run(
+        [sys.executable, "-c", PROBE, str(tree), str(FLUIDIZED), str(n), str(warm), str(sim)],
+        cwd=tree,
+        capture_output=True,
+        text=True,
+    )
     lines = [ln for ln in r.stdout.splitlines() if ln.startswith("PROBE ")]
     if r.returncode or not lines:
         raise RuntimeError(f"bed probe in {tree} failed:\n{r.stderr[-2000:]}")
@@ -207,13 +231,14 @@ def _probe(tree: pathlib.Path, n: int, sim: float, warm: float = 0.01) -> dict:
 def compare_baseline(commit: str, resolutions, sim: float, reps: int, log=None) -> dict:
     """Metrics of this checkout against ``commit`` (alternated fresh-process probes, medians)."""
     import shutil
+
     tree = _baseline_tree(commit)
     metrics = {}
     try:
         for n in resolutions:
             runs = {"base": [], "cur": []}
             for k in range(reps):
-                for which in (("base", "cur") if k % 2 == 0 else ("cur", "base")):
+                for which in ("base", "cur") if k % 2 == 0 else ("cur", "base"):
                     p = _probe(tree if which == "base" else ROOT, n, sim)
                     runs[which].append(p)
                     if log:
@@ -222,14 +247,26 @@ def compare_baseline(commit: str, resolutions, sim: float, reps: int, log=None) 
             base = [p["wall_s_per_sim_s"] for p in runs["base"]]
             paired = [b / c for b, c in zip(base, cur)]
             metrics[f"wall_s_per_sim_s_dp{n}"] = {"value": float(np.median(cur)), "unit": "s/s", "samples": cur}
-            metrics[f"baseline_wall_s_per_sim_s_dp{n}"] = {"value": float(np.median(base)), "unit": "s/s",
-                                                           "samples": base, "commit": commit}
-            metrics[f"speedup_vs_baseline_dp{n}"] = {"value": float(np.median(base) / np.median(cur)), "unit": "x",
-                                                     "paired_min": min(paired), "paired_max": max(paired)}
+            metrics[f"baseline_wall_s_per_sim_s_dp{n}"] = {
+                "value": float(np.median(base)),
+                "unit": "s/s",
+                "samples": base,
+                "commit": commit,
+            }
+            metrics[f"speedup_vs_baseline_dp{n}"] = {
+                "value": float(np.median(base) / np.median(cur)),
+                "unit": "x",
+                "paired_min": min(paired),
+                "paired_max": max(paired),
+            }
             metrics[f"gas_steps_per_sim_s_dp{n}"] = {
-                "value": float(np.median([p["gas_steps"] / p["sim_s"] for p in runs["cur"]])), "unit": "1/s"}
+                "value": float(np.median([p["gas_steps"] / p["sim_s"] for p in runs["cur"]])),
+                "unit": "1/s",
+            }
             metrics[f"baseline_gas_steps_per_sim_s_dp{n}"] = {
-                "value": float(np.median([p["gas_steps"] / p["sim_s"] for p in runs["base"]])), "unit": "1/s"}
+                "value": float(np.median([p["gas_steps"] / p["sim_s"] for p in runs["base"]])),
+                "unit": "1/s",
+            }
     finally:
         shutil.rmtree(tree, ignore_errors=True)
     return metrics
@@ -239,6 +276,7 @@ def compare_baseline(commit: str, resolutions, sim: float, reps: int, log=None) 
 def triad() -> dict:
     """The machine's triad bandwidth (``fluid_step.triad_gb_s``: triad.c, OpenMP), measured once."""
     from benchmarks.fluid_step import triad_gb_s
+
     return triad_gb_s()
 
 
@@ -248,9 +286,13 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true", help="10 ms simulated per point")
     ap.add_argument("--resolutions", default=None, help="d_p/Δ values (default 5,6,8; 6 with --baseline)")
     ap.add_argument("--sim", type=float, default=0.02, help="timed simulated seconds per point")
-    ap.add_argument("--baseline", metavar="COMMIT", default=None,
-                    help="time this checkout against COMMIT instead (alternated fresh processes; "
-                         "default resolution 6): speedup_vs_baseline_dpN")
+    ap.add_argument(
+        "--baseline",
+        metavar="COMMIT",
+        default=None,
+        help="time this checkout against COMMIT instead (alternated fresh processes; "
+        "default resolution 6): speedup_vs_baseline_dpN",
+    )
     ap.add_argument("--reps", type=int, default=3, help="--baseline: samples per checkout and resolution")
     a = ap.parse_args(argv)
     sim = 0.01 if a.quick else a.sim
@@ -274,18 +316,25 @@ def main(argv=None):
             metrics[f"{k}_share_dp{n}"] = {"value": p[f"{k}_ms"] / p["step_ms"], "unit": "1"}
         metrics[f"step_ms_dp{n}"] = {"value": p["step_ms"], "unit": "ms"}
         bw = triad()["all"] * 1e9
-        metrics[f"roofline_fraction_dp{n}"] = {"value": p["compulsory_bytes"] / (p["step_ms"] * 1e-3) / bw,
-                                               "unit": "fraction", "triad_gb_s": bw / 1e9}
+        metrics[f"roofline_fraction_dp{n}"] = {
+            "value": p["compulsory_bytes"] / (p["step_ms"] * 1e-3) / bw,
+            "unit": "fraction",
+            "triad_gb_s": bw / 1e9,
+        }
         metrics[f"xla_bytes_per_step_dp{n}"] = {"value": p["xla_bytes"], "unit": "B"}
-        metrics[f"xla_traffic_fraction_dp{n}"] = {"value": p["xla_bytes"] / (p["step_ms"] * 1e-3) / bw,
-                                                  "unit": "fraction"}
+        metrics[f"xla_traffic_fraction_dp{n}"] = {
+            "value": p["xla_bytes"] / (p["step_ms"] * 1e-3) / bw,
+            "unit": "fraction",
+        }
         if not a.json:
             print(f"d_p/dx = {n}: {p}", file=sys.stderr)
     if 6 in points:
         f = measure(6, min(sim, 0.002), fixed_dt=5e-6)
         metrics["fixed_dt_wall_s_per_sim_s_dp6"] = {"value": f["wall_s_per_sim_s"], "unit": "s/s"}
-        metrics["speedup_vs_fixed_dt_dp6"] = {"value": f["wall_s_per_sim_s"] / points[6]["wall_s_per_sim_s"],
-                                              "unit": "x"}
+        metrics["speedup_vs_fixed_dt_dp6"] = {
+            "value": f["wall_s_per_sim_s"] / points[6]["wall_s_per_sim_s"],
+            "unit": "x",
+        }
     out = report.result("bed", metrics, t_start)
     print(json.dumps(out) if a.json else json.dumps(out, indent=1))
 

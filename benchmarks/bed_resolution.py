@@ -12,6 +12,7 @@ observable a CPU can converge: the fluidized bed's height and dominant frequency
 point (≈ 40 min at d_p/Δ = 5, hours beyond), see the README. ``--quick``: d_p/Δ = 4, 5, 6, 8.
 Writes benchmarks/out/bed_resolution.{json,png}; prints the JSON envelope.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -43,19 +44,30 @@ def main(argv=None):
     pts = []
     for n in res:
         r = frozen_bed(pk, n, a.u, 0.05)
-        pts.append({"dp_over_dx": n, "dp_pa": r["dp_mean_pa"], "wall_s": r["wall_s"], "steps": r["steps"],
-                    "cells": r["cells"], "interior_gradient_pa_m": r["interior_gradient_pa_m"],
-                    "interior_ergun_pa_m": r["interior_ergun_pa_m"], "interior_voidage": r["interior_voidage"],
-                    "interior_over_ergun": r["interior_gradient_pa_m"] / r["interior_ergun_pa_m"]})
+        pts.append(
+            {
+                "dp_over_dx": n,
+                "dp_pa": r["dp_mean_pa"],
+                "wall_s": r["wall_s"],
+                "steps": r["steps"],
+                "cells": r["cells"],
+                "interior_gradient_pa_m": r["interior_gradient_pa_m"],
+                "interior_ergun_pa_m": r["interior_ergun_pa_m"],
+                "interior_voidage": r["interior_voidage"],
+                "interior_over_ergun": r["interior_gradient_pa_m"] / r["interior_ergun_pa_m"],
+            }
+        )
         if not a.json:
             print(f"d_p/dx = {n}: {pts[-1]}", file=sys.stderr)
     ref = pts[-1]["dp_pa"]
     (n1, p1), (n2, p2) = [(p["dp_over_dx"], p["dp_pa"]) for p in pts[-2:]]
-    extrap = p2 + (p2 - p1) * n1 / (n2 - n1)          # first order in Δ: p(Δ) = p0 + c Δ
+    extrap = p2 + (p2 - p1) * n1 / (n2 - n1)  # first order in Δ: p(Δ) = p0 + c Δ
     ergun = ergun_pressure_drop(a.u, pk)
-    metrics = {"ergun_pa": {"value": ergun, "unit": "Pa"},
-               "extrapolated_dp_pa": {"value": extrap, "unit": "Pa"},
-               "extrapolated_over_ergun": {"value": extrap / ergun, "unit": "1"}}
+    metrics = {
+        "ergun_pa": {"value": ergun, "unit": "Pa"},
+        "extrapolated_dp_pa": {"value": extrap, "unit": "Pa"},
+        "extrapolated_over_ergun": {"value": extrap / ergun, "unit": "1"},
+    }
     for p in pts:
         n = p["dp_over_dx"]
         p["error_vs_finest"] = abs(p["dp_pa"] - ref) / ref
@@ -68,8 +80,10 @@ def main(argv=None):
     with open(os.path.join(a.out, "bed_resolution.json"), "w") as f:
         json.dump({"u_s": a.u, "ergun_pa": ergun, "extrapolated_dp_pa": extrap, "points": pts}, f, indent=1)
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     fig, ax = plt.subplots(1, 2, figsize=(10, 3.8))
     ax[0].plot([p["dp_over_dx"] for p in pts], [p["dp_pa"] for p in pts], "o-", label="frozen packing")
     ax[0].axhline(extrap, color="C0", ls=":", label=f"extrapolated {extrap:.0f} Pa")

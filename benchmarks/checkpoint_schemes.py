@@ -9,6 +9,7 @@ Schemes: ``all`` (every step stored), ``treeverse`` (48 checkpoints), ``segment:
 ``prevent_cse=True``. Prints JSON: median seconds per scheme, the ratio to the forward, and the
 largest relative gradient difference between the two segment variants (equal up to rounding).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -41,7 +42,7 @@ def main(argv=None):
     theta = {k: getattr(sc.params, k) for k in names}
     n = a.steps
 
-    def segment_cse(params, S=8):       # the segment scheme with JAX's default prevent_cse=True
+    def segment_cse(params, S=8):  # the segment scheme with JAX's default prevent_cse=True
         body = lambda s, _: (step(s, params), None)
         seg = jax.checkpoint(lambda s, _: (jax.lax.scan(body, s, None, length=S)[0], None))
         return jax.lax.scan(seg, state, None, length=n // S)[0]
@@ -55,22 +56,32 @@ def main(argv=None):
                 ck = {"all": "all", "treeverse_48": 48, "segment_8": "segment:8"}[kind]
                 s, _ = G.rollout(step, state, p, n, checkpoints=ck)
             return G.dem_observable("bed_height")(s)
+
         return f
 
     fwd = jax.jit(objective("all"))
     m, grads = {}, {}
     for kind in ("all", "treeverse_48", "segment_8", "segment_8_prevent_cse"):
         g = jax.jit(jax.value_and_grad(objective(kind)))
-        t_g, t_f = _median_time(g, theta, reps=a.reps), _median_time(fwd, theta, reps=a.reps)        # the forward again beside each, for the ratio
+        t_g, t_f = (
+            _median_time(g, theta, reps=a.reps),
+            _median_time(fwd, theta, reps=a.reps),
+        )  # the forward again beside each, for the ratio
         grads[kind] = g(theta)[1]
         m[f"gradient_s_{kind}"] = {"value": t_g, "unit": "s"}
         m[f"backward_over_forward_{kind}"] = {"value": t_g / t_f, "unit": "x"}
         print(f"{kind}: value_and_grad {t_g:.3f} s, forward {t_f:.3f} s ({t_g / t_f:.2f}x)", file=sys.stderr)
-    m["segment_cse_speedup"] = {"value": m["gradient_s_segment_8_prevent_cse"]["value"] / m["gradient_s_segment_8"]["value"],
-                                "unit": "x (prevent_cse=True time / rollout's)"}
-    m["segment_variants_max_rel_diff"] = {"value": max(
-        float(abs(grads["segment_8"][k] - grads["segment_8_prevent_cse"][k]) / (abs(grads["segment_8"][k]) + 1e-30))
-        for k in names), "unit": "1"}
+    m["segment_cse_speedup"] = {
+        "value": m["gradient_s_segment_8_prevent_cse"]["value"] / m["gradient_s_segment_8"]["value"],
+        "unit": "x (prevent_cse=True time / rollout's)",
+    }
+    m["segment_variants_max_rel_diff"] = {
+        "value": max(
+            float(abs(grads["segment_8"][k] - grads["segment_8_prevent_cse"][k]) / (abs(grads["segment_8"][k]) + 1e-30))
+            for k in names
+        ),
+        "unit": "1",
+    }
     m["steps"] = {"value": n, "unit": "1"}
     print(json.dumps(report.result("checkpoint-schemes", m, t_start)))
 

@@ -11,6 +11,7 @@ error of the rebound velocity against dt and wall time (normal sphere-wall impac
 
   python benchmarks/dem_pour.py [--json] [--quick] [--scaling] [--no-peer]
 """
+
 from __future__ import annotations
 
 import argparse
@@ -52,18 +53,23 @@ def step_time(sc, dt: float, n: int = 1000, repeats: int = 3) -> tuple[float, fl
 
 
 ENSEMBLE_B = 16
-ENSEMBLE_STEPS = 4000          # 20 ms at 5e-6 s: the falling start, as the scaling runs
+ENSEMBLE_STEPS = 4000  # 20 ms at 5e-6 s: the falling start, as the scaling runs
 
 
 def ensemble_rate(sc, over, B: int = ENSEMBLE_B, n: int = ENSEMBLE_STEPS, repeats: int = 3) -> tuple[float, float]:
     """(member-steps per wall second, compile s) of a vmapped batch of B pours, member b from its
     scene's lattice with particles.seed = b, at dt = 5e-6 s; median of ``repeats`` timed batches."""
     from ibmdem_jax.dem.model import init_batch
+
     scs = [scenes.load(SCENE, [f"particles.seed={b}"] + over) for b in range(B)]
     st = sc.static
-    params = jax.tree_util.tree_map(lambda a: jnp.broadcast_to(a, (B,) + a.shape), sc.params._replace(dt=jnp.float32(5e-6)))
+    params = jax.tree_util.tree_map(
+        lambda a: jnp.broadcast_to(a, (B,) + a.shape), sc.params._replace(dt=jnp.float32(5e-6))
+    )
     stack = lambda f: jnp.stack([getattr(x.state, f) for x in scs])
-    state0 = init_batch(st, params, stack("position"), stack("orientation"), stack("velocity"), stack("angular_velocity"))
+    state0 = init_batch(
+        st, params, stack("position"), stack("orientation"), stack("velocity"), stack("angular_velocity")
+    )
     chunk = simulation._chunk(st, True)
     go = lambda s: chunk(s, params, (np.asarray(s.step) + n).astype(np.int32), np.ones(B, bool), jnp.int32(n))
     t0 = time.perf_counter()
@@ -85,27 +91,34 @@ def liggghts_ensemble_rate(n_bodies: int, B: int = ENSEMBLE_B, n: int = ENSEMBLE
     from the runs' loop times (setup excluded, as ours excludes compile) and end to end."""
     from concurrent.futures import ThreadPoolExecutor
 
-    def primes(start, count):          # LIGGGHTS wants insertion seeds that are primes above 10,000
+    def primes(start, count):  # LIGGGHTS wants insertion seeds that are primes above 10,000
         out, k = [], start
         while len(out) < count:
-            if all(k % d for d in range(2, int(k ** 0.5) + 1)):
+            if all(k % d for d in range(2, int(k**0.5) + 1)):
                 out.append(k)
             k += 1
         return out
+
     seeds = primes(32452843, B)
 
     def one(b):
         with tempfile.TemporaryDirectory() as wd:
-            return liggghts.run_pour(wd, n_bodies=n_bodies, dt=5e-6, t_max=n * 5e-6, rest_vrms=0.0,
-                                     seed=seeds[b], timeout_s=1800)
+            return liggghts.run_pour(
+                wd, n_bodies=n_bodies, dt=5e-6, t_max=n * 5e-6, rest_vrms=0.0, seed=seeds[b], timeout_s=1800
+            )
+
     t0 = time.perf_counter()
     with ThreadPoolExecutor(workers) as ex:
         runs = list(ex.map(one, range(B)))
     wall = time.perf_counter() - t0
     loop_s = sum(r["liggghts_step_us_mean"] * 1e-6 * r["n_steps"] for r in runs)
     steps = sum(r["n_steps"] for r in runs)
-    return {"rate": steps / (loop_s / workers), "wall_rate": steps / wall, "steps": steps,
-            "step_us_concurrent": float(np.median([r["liggghts_step_us"] for r in runs]))}
+    return {
+        "rate": steps / (loop_s / workers),
+        "wall_rate": steps / wall,
+        "steps": steps,
+        "step_us_concurrent": float(np.median([r["liggghts_step_us"] for r in runs])),
+    }
 
 
 def pour_to_rest(sc, rest_velocity: float):
@@ -114,9 +127,18 @@ def pour_to_rest(sc, rest_velocity: float):
     t0 = time.perf_counter()
     simulation.advance(sc.static, sc.params, sc.state, min(tim["chunk_steps"], 250))
     compile_s = time.perf_counter() - t0
-    state, summ = simulation.run(sc.static, sc.params, sc.state, tim["end"], output_interval=0.01,
-                                 chunk_steps=250, stop_at_rest=True, rest_velocity=rest_velocity,
-                                 rest_min_time=tim["rest_min_time"], progress=False)
+    state, summ = simulation.run(
+        sc.static,
+        sc.params,
+        sc.state,
+        tim["end"],
+        output_interval=0.01,
+        chunk_steps=250,
+        stop_at_rest=True,
+        rest_velocity=rest_velocity,
+        rest_min_time=tim["rest_min_time"],
+        progress=False,
+    )
     return summ, compile_s
 
 
@@ -124,6 +146,7 @@ def error_vs_dt():
     """Rebound-velocity error of a sphere–wall impact (e = 0.59) against dt and wall time."""
     from ibmdem_jax.validation.dem import SPHERE, _runner, _static
     from ibmdem_jax.dem.walls import box_walls
+
     static = _static(SPHERE, 1, box_walls((0.2, 0.2, 0.2), faces=("z-",)))
     base = make_params(dt=1e-5, restitution=0.59, gravity=(0, 0, 0))
     tc = collision_time(base, static, 1, wall=True)
@@ -137,8 +160,9 @@ def error_vs_dt():
         s1, _ = run(s0, p)
         e = float(s1.velocity[0, 2])
         wall = time.perf_counter() - t
-        rows.append({"steps_per_collision": spc, "dt_s": tc / spc, "rebound_error_rel": abs(e / 0.59 - 1),
-                     "wall_s": wall})
+        rows.append(
+            {"steps_per_collision": spc, "dt_s": tc / spc, "rebound_error_rel": abs(e / 0.59 - 1), "wall_s": wall}
+        )
     return rows
 
 
@@ -149,8 +173,12 @@ def main():
     ap.add_argument("--scaling", action="store_true", help="also 1x, 4x, 16x wider beds")
     ap.add_argument("--no-peer", action="store_true", help="skip LIGGGHTS")
     ap.add_argument("--no-ensemble", action="store_true", help="skip the B = 16 ensemble throughput")
-    ap.add_argument("--kernels", default="auto", choices=("auto", "native", "reference"),
-                    help="the DEM kernels (contact.kernels): the native CPU custom calls or the pure-JAX reference")
+    ap.add_argument(
+        "--kernels",
+        default="auto",
+        choices=("auto", "native", "reference"),
+        help="the DEM kernels (contact.kernels): the native CPU custom calls or the pure-JAX reference",
+    )
     args = ap.parse_args()
     over = (["particles.count=40"] if args.quick else []) + [f"contact.kernels={args.kernels}"]
     sc = scenes.load(SCENE, over)
@@ -184,8 +212,14 @@ def main():
         print(liggghts.skip_message(), file=sys.stderr)
     else:
         with tempfile.TemporaryDirectory() as wd:
-            lg = liggghts.run_pour(wd, n_bodies=n, dt=5e-6, rest_vrms=rest_v,
-                                   rest_min_time=sc.config["time"]["rest_min_time"], timeout_s=1800)
+            lg = liggghts.run_pour(
+                wd,
+                n_bodies=n,
+                dt=5e-6,
+                rest_vrms=rest_v,
+                rest_min_time=sc.config["time"]["rest_min_time"],
+                timeout_s=1800,
+            )
         m["liggghts_step_us"] = {"value": lg["liggghts_step_us"], "unit": "us"}
         m["liggghts_time_to_rest_s"] = {"value": lg["liggghts_time_to_rest_s"], "unit": "s"}
         m["liggghts_sim_time_to_rest_s"] = {"value": lg["liggghts_sim_time_to_rest_s"], "unit": "s"}
@@ -208,8 +242,9 @@ def main():
                 # the peer at the same size over the first 20 ms of its pour (the falling start, as
                 # ours from the initial lattice), at the same Δt
                 with tempfile.TemporaryDirectory() as wd:
-                    lg = liggghts.run_pour(wd, n_bodies=n * k, width=0.15 * k, dt=5e-6, t_max=0.02,
-                                           rest_vrms=0.0, timeout_s=1800)
+                    lg = liggghts.run_pour(
+                        wd, n_bodies=n * k, width=0.15 * k, dt=5e-6, t_max=0.02, rest_vrms=0.0, timeout_s=1800
+                    )
                 m[f"liggghts_scaling_step_us_x{k}"] = {"value": lg["liggghts_step_us"], "unit": "us"}
                 m[f"scaling_speedup_vs_liggghts_x{k}"] = {"value": lg["liggghts_step_us"] / us_k, "unit": "x"}
     out = result("dem-pour", m, t_start)

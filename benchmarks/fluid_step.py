@@ -14,6 +14,7 @@ on the periodic grid), and OpenFOAM icoFoam (PISO, PCG/DIC, one core) on the 64^
 ``speedup_vs_<peer>`` = peer time / our time. The roofline fraction is (compulsory traffic of a
 step: read u, rhs_prev, p and write them, 14 floats per cell) / step time / triad bandwidth.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -30,8 +31,15 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from ibmdem_jax.fluid import (FluidStatic, divergence_face_to_centre, gradient_centre_to_face,  # noqa: E402
-                              init_state, make_fluid_step, make_params, make_poisson_solver)
+from ibmdem_jax.fluid import (
+    FluidStatic,
+    divergence_face_to_centre,
+    gradient_centre_to_face,  # noqa: E402
+    init_state,
+    make_fluid_step,
+    make_params,
+    make_poisson_solver,
+)
 from ibmdem_jax.fluid.solver import advection_tendency, diffusion_tendency  # noqa: E402
 from ibmdem_jax.fluid.timestep import time_step  # noqa: E402
 from ibmdem_jax.grid import Grid  # noqa: E402
@@ -50,8 +58,12 @@ def grid_case(name: str):
         x, y, z = st.grid.mesh()
         rng = np.random.default_rng(0)
         u = 0.5 * rng.standard_normal((3,) + st.grid.shape).astype(np.float32)
-        u0 = np.stack([np.sin(x) * np.cos(y) * np.cos(z) + 0 * u[0], -np.cos(x) * np.sin(y) * np.cos(z) + 0 * u[1],
-                       0 * u[2]]) + 0.05 * u
+        u0 = (
+            np.stack(
+                [np.sin(x) * np.cos(y) * np.cos(z) + 0 * u[0], -np.cos(x) * np.sin(y) * np.cos(z) + 0 * u[1], 0 * u[2]]
+            )
+            + 0.05 * u
+        )
         return st, p, u0
     if name == "walls64":
         st = FluidStatic(Grid.from_extent((0.1,) * 3, (64,) * 3), (WALLS, WALLS, WALLS))
@@ -90,9 +102,14 @@ def bench_ours(name: str, inner: int, reps: int, breakdown: bool = True) -> dict
     state = jax.block_until_ready(run(state, p))  # compile, and develop a non-trivial field
     compile_s = time.perf_counter() - t0
     _, t = timed(run, state, p, reps=reps)
-    out = {"step_ms": 1e3 * t / inner, "compile_s": compile_s, "cells": st.grid.n_cells,
-           "mcups": st.grid.n_cells / (t / inner) / 1e6, "shape": st.grid.shape,
-           "dt": float(time_step(state.u, st, p))}
+    out = {
+        "step_ms": 1e3 * t / inner,
+        "compile_s": compile_s,
+        "cells": st.grid.n_cells,
+        "mcups": st.grid.n_cells / (t / inner) / 1e6,
+        "shape": st.grid.shape,
+        "dt": float(time_step(state.u, st, p)),
+    }
     if breakdown:
         u = jax.block_until_ready(run(state, p)).u
         solve = make_poisson_solver(st)
@@ -102,8 +119,9 @@ def bench_ours(name: str, inner: int, reps: int, breakdown: bool = True) -> dict
             "advect": jax.jit(lambda u: advection_tendency(u, st, p)),
             "diffuse": jax.jit(lambda u: diffusion_tendency(u, st, p)),
             "pressure": jax.jit(solve),
-            "correct": jax.jit(lambda u, phi: (divergence_face_to_centre(u, st, p),
-                                               u - dt * gradient_centre_to_face(phi, st))),
+            "correct": jax.jit(
+                lambda u, phi: (divergence_face_to_centre(u, st, p), u - dt * gradient_centre_to_face(phi, st))
+            ),
         }
         args = {"advect": (u,), "diffuse": (u,), "pressure": (rhs,), "correct": (u, rhs)}
         for k, f in parts.items():
@@ -122,6 +140,7 @@ def triad_gb_s() -> dict:
     system C compiler, for 1 thread and all threads; falls back to a jitted XLA triad without one."""
     import shutil
     import tempfile
+
     src = os.path.join(os.path.dirname(os.path.abspath(__file__)), "triad.c")
     cc = shutil.which("gcc") or shutil.which("cc")
     if cc:
@@ -131,14 +150,15 @@ def triad_gb_s() -> dict:
                 subprocess.run([cc, "-O2", "-fopenmp", src, "-o", exe], check=True, capture_output=True)
                 out = {}
                 for label, threads in (("one", "1"), ("all", str(os.cpu_count() or 1))):
-                    r = subprocess.run([exe], env=dict(os.environ, OMP_NUM_THREADS=threads), check=True,
-                                       capture_output=True, text=True)
+                    r = subprocess.run(
+                        [exe], env=dict(os.environ, OMP_NUM_THREADS=threads), check=True, capture_output=True, text=True
+                    )
                     out[label] = float(r.stdout.split()[0])
                 out["source"] = "triad.c"
                 return out
             except Exception:  # noqa: BLE001 - fall back to XLA below
                 pass
-    n = 32 * 2 ** 20
+    n = 32 * 2**20
     b, c = jnp.ones(n, jnp.float32), jnp.full(n, 2.0, jnp.float32)
     _, t = timed(jax.jit(lambda b, c: b + 3.0 * c), b, c, reps=10)
     bw = 3 * 4 * n / t / 1e9
@@ -155,14 +175,16 @@ def bench_jaxcfd(n: int, solver: str, inner: int, reps: int):
     grid = cfd.grids.Grid((n,) * 3, domain=[(0, 2 * np.pi)] * 3)
     dt = cfd.equations.stable_time_step(2.0, 0.5, 1e-3, grid)
     v0 = cfd.initial_conditions.filtered_velocity_field(jax.random.PRNGKey(0), grid, 2.0, 4)
-    v0 = tuple(cfd.grids.GridVariable(cfd.grids.GridArray(u.data.astype(jnp.float32), u.offset, u.grid), u.bc)
-               for u in v0)
+    v0 = tuple(
+        cfd.grids.GridVariable(cfd.grids.GridArray(u.data.astype(jnp.float32), u.offset, u.grid), u.bc) for u in v0
+    )
     if solver == "cg":
         psolve = functools.partial(pressure.solve_cg, rtol=1e-5, atol=1e-5, maxiter=1000)
     else:
         psolve = functools.partial(pressure.solve_fast_diag, implementation="rfft")
-    step = cfd.equations.semi_implicit_navier_stokes(density=1.0, viscosity=1e-3, dt=dt, grid=grid,
-                                                     pressure_solve=psolve)
+    step = cfd.equations.semi_implicit_navier_stokes(
+        density=1.0, viscosity=1e-3, dt=dt, grid=grid, pressure_solve=psolve
+    )
     run = jax.jit(funcutils.repeated(step, inner))
     v = run(v0)
     _, t = timed(run, v, reps=reps)
@@ -176,6 +198,7 @@ def bench_icofoam(n: int, steps: int):
     here = os.path.dirname(os.path.abspath(__file__))
     sys.path.insert(0, here)
     import icofoam_cavity
+
     if not icofoam_cavity.available():
         return "OpenFOAM icoFoam not found on PATH (Debian: apt-get install openfoam)"
     try:
@@ -186,8 +209,9 @@ def bench_icofoam(n: int, steps: int):
 
 def one_thread_step_ms(name: str, inner: int, reps: int):
     """Our step with XLA limited to one thread (subprocess), for the per-core comparison."""
-    env = dict(os.environ, XLA_FLAGS="--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1",
-               OMP_NUM_THREADS="1")
+    env = dict(
+        os.environ, XLA_FLAGS="--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1", OMP_NUM_THREADS="1"
+    )
     cmd = [sys.executable, os.path.abspath(__file__), "--_one", name, "--inner", str(inner), "--reps", str(reps)]
     try:
         out = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True, timeout=900).stdout
@@ -262,8 +286,11 @@ def main(argv=None):
                 # icoFoam is implicit in diffusion (dt = 5e-4 s here); our explicit step is limited by
                 # the viscous number at this low cell Reynolds number, so also compare per simulated second
                 m("dt_walls64", ours["walls64"]["dt"], "s")
-                m("speedup_vs_icofoam_n64_per_simulated_time",
-                  (r / ICOFOAM_DT) / (ours["walls64"]["step_ms"] / ours["walls64"]["dt"]), "x")
+                m(
+                    "speedup_vs_icofoam_n64_per_simulated_time",
+                    (r / ICOFOAM_DT) / (ours["walls64"]["step_ms"] / ours["walls64"]["dt"]),
+                    "x",
+                )
                 one = one_thread_step_ms("walls64", a.inner, a.reps)
                 if isinstance(one, str):
                     notes.append(one)
@@ -277,13 +304,19 @@ def main(argv=None):
         print(json.dumps(result))
         return
     print(f"fluid-step on {result['device']} ({result['runtime_s']} s)")
-    print(f"{'grid':>8} {'cells':>9} {'ms/step':>9} {'Mcell/s':>8} {'advect':>7} {'diffuse':>7} "
-          f"{'pressure':>8} {'correct':>7} {'compile s':>9}")
+    print(
+        f"{'grid':>8} {'cells':>9} {'ms/step':>9} {'Mcell/s':>8} {'advect':>7} {'diffuse':>7} "
+        f"{'pressure':>8} {'correct':>7} {'compile s':>9}"
+    )
     for g, r in ours.items():
-        print(f"{g:>8} {r['cells']:>9} {r['step_ms']:>9.2f} {r['mcups']:>8.1f} {r['advect_ms']:>7.2f} "
-              f"{r['diffuse_ms']:>7.2f} {r['pressure_ms']:>8.2f} {r['correct_ms']:>7.2f} {r['compile_s']:>9.2f}")
+        print(
+            f"{g:>8} {r['cells']:>9} {r['step_ms']:>9.2f} {r['mcups']:>8.1f} {r['advect_ms']:>7.2f} "
+            f"{r['diffuse_ms']:>7.2f} {r['pressure_ms']:>8.2f} {r['correct_ms']:>7.2f} {r['compile_s']:>9.2f}"
+        )
     for k, v in metrics.items():
-        if not k.split("_ms_")[0] in ("advect", "diffuse", "pressure", "correct", "step") and not k.startswith(("mcups", "compile")):
+        if k.split("_ms_")[0] not in ("advect", "diffuse", "pressure", "correct", "step") and not k.startswith(
+            ("mcups", "compile")
+        ):
             print(f"  {k:<34} {v['value']:>10.4g} {v['unit']}")
 
 

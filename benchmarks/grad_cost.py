@@ -19,6 +19,7 @@ Metrics: ``backward_over_forward_<case>_h<k>``, ``grad_memory_mb_<case>_h<k>`` (
 ``_all`` = every step stored), ``peak_memory_ratio_16x_horizon_<case>``, and for the README the
 headline ``backward_over_forward`` and ``peak_memory_ratio_16x_horizon`` (the DEM's).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -37,8 +38,8 @@ from ibmdem_jax import scenes, simulation  # noqa: E402
 from benchmarks import report  # noqa: E402
 from benchmarks.bed import _median_time  # noqa: E402
 
-CHECKPOINTS = 48          # the DEM's: below its shortest horizon (50 steps), as a flat-memory test needs
-BED_CHECKPOINTS = 8       # the bed's shortest horizon is 10 gas steps (--quick): fewer checkpoints than steps
+CHECKPOINTS = 48  # the DEM's: below its shortest horizon (50 steps), as a flat-memory test needs
+BED_CHECKPOINTS = 8  # the bed's shortest horizon is 10 gas steps (--quick): fewer checkpoints than steps
 
 
 def _memory_mb(fn, *args) -> float:
@@ -64,14 +65,21 @@ def measure(objective, theta, horizons, log, label, checkpoints=CHECKPOINTS):
         m[f"gradient_s_{label}_h{k}"] = {"value": t_g, "unit": "s"}
         m[f"backward_over_forward_{label}_h{k}"] = {"value": t_g / t_f, "unit": "x"}
         m[f"grad_memory_mb_{label}_h{k}"] = {"value": mem[k], "unit": "MB"}
-        if k < 16:      # every step stored (no checkpointing): linear in the horizon
+        if k < 16:  # every step stored (no checkpointing): linear in the horizon
             m[f"grad_memory_mb_{label}_h{k}_all"] = {
-                "value": _memory_mb(jax.value_and_grad(lambda th, n=n: objective(th, n, "all")), theta), "unit": "MB"}
-        log(f"{label} H = {n}: forward {t_f:.2f} s, value_and_grad {t_g:.2f} s ({t_g / t_f:.2f}x), "
-            f"memory {mem[k]:.1f} MB")
+                "value": _memory_mb(jax.value_and_grad(lambda th, n=n: objective(th, n, "all")), theta),
+                "unit": "MB",
+            }
+        log(
+            f"{label} H = {n}: forward {t_f:.2f} s, value_and_grad {t_g:.2f} s ({t_g / t_f:.2f}x), "
+            f"memory {mem[k]:.1f} MB"
+        )
     m[f"peak_memory_ratio_16x_horizon_{label}"] = {"value": mem[16] / mem[1], "unit": "x"}
     m[f"checkpoints_{label}"] = {"value": ck_size, "unit": "1"}
-    m[f"segment_scheme_{label}"] = {"value": int(isinstance(checkpoints, str)), "unit": "1 = segments of checkpoints_<case> steps, 0 = treeverse"}
+    m[f"segment_scheme_{label}"] = {
+        "value": int(isinstance(checkpoints, str)),
+        "unit": "1 = segments of checkpoints_<case> steps, 0 = treeverse",
+    }
     return m
 
 
@@ -79,6 +87,7 @@ def dem_case(quick: bool, log):
     sc = scenes.load(ROOT / "experiments" / "pour_h50.toml", ["time.stop_at_rest=false"])
     state = simulation.advance(sc.static, sc.params, sc.state, int(0.15 / float(sc.params.dt)))
     from ibmdem_jax.dem.model import make_dem_step
+
     step = make_dem_step(sc.static)
     names = ("restitution", "friction_pp", "friction_pw", "k_n", "k_t")
     theta = {k: getattr(sc.params, k) for k in names}
@@ -86,6 +95,7 @@ def dem_case(quick: bool, log):
     def objective(th, n, ck):
         s, _ = G.rollout(step, state, G.with_params(sc.params, th), n, checkpoints=ck)
         return G.dem_observable("bed_height")(s)
+
     return measure(objective, theta, (50, 200, 800) if quick else (100, 400, 1600), log, "dem")
 
 
@@ -93,17 +103,25 @@ def bed_case(quick: bool, log, checkpoints=BED_CHECKPOINTS):
     from benchmarks.bed import fluidized_coupled
     from ibmdem_jax.coupling import make_coupled_step
     from ibmdem_jax.diagnostics import pressure_drop
+
     c, state = fluidized_coupled(0.005)
     step = make_coupled_step(c.static)
     grid = c.static.fluid.grid
-    theta = {"u_s": c.params.fluid.inlet_velocity, "nu": c.params.fluid.nu,
-             "e": c.params.dem.restitution, "mu": c.params.dem.friction_pp}
+    theta = {
+        "u_s": c.params.fluid.inlet_velocity,
+        "nu": c.params.fluid.nu,
+        "e": c.params.dem.restitution,
+        "mu": c.params.dem.friction_pp,
+    }
 
     def objective(th, n, ck):
-        p = c.params._replace(fluid=c.params.fluid._replace(inlet_velocity=th["u_s"], nu=th["nu"]),
-                              dem=c.params.dem._replace(restitution=th["e"], friction_pp=th["mu"]))
+        p = c.params._replace(
+            fluid=c.params.fluid._replace(inlet_velocity=th["u_s"], nu=th["nu"]),
+            dem=c.params.dem._replace(restitution=th["e"], friction_pp=th["mu"]),
+        )
         _, acc = G.rollout(step, state, p, n, checkpoints=ck, accumulate=lambda s: pressure_drop(s.fluid.p, grid, 0.2))
         return acc / n
+
     return measure(objective, theta, (10, 40, 160) if quick else (25, 100, 400), log, "bed", checkpoints)
 
 
@@ -113,8 +131,11 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--no-bed", action="store_true")
     ap.add_argument("--no-dem", action="store_true", help="the bed case only")
-    ap.add_argument("--bed-checkpoints", default=str(BED_CHECKPOINTS),
-                    help="the bed's scheme: a treeverse checkpoint count (default 8) or 'segment:S'")
+    ap.add_argument(
+        "--bed-checkpoints",
+        default=str(BED_CHECKPOINTS),
+        help="the bed's scheme: a treeverse checkpoint count (default 8) or 'segment:S'",
+    )
     a = ap.parse_args(argv)
     log = lambda *x: print(*x, file=sys.stderr)
     t_start = time.perf_counter()

@@ -37,6 +37,7 @@ times. ``coupled_overhead_fraction_155`` is that at d_p/Δ = 6 (the CPU bed defa
 adds to the gas step; ``ibm_isolated_fraction_155`` the IBM stage timed alone / gas. The goal of
 issue 31 is ≤ 0.30 (``goal_met_155``: 1 or 0).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -52,10 +53,15 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-import dataclasses  # noqa: E402
 
-from ibmdem_jax.coupling import (Bodies, CoupledParams, CoupledStatic, ibm_stage, init_coupled_state,  # noqa: E402
-                                 make_coupled_step)
+from ibmdem_jax.coupling import (
+    Bodies,
+    CoupledParams,
+    CoupledStatic,
+    ibm_stage,
+    init_coupled_state,  # noqa: E402
+    make_coupled_step,
+)
 from ibmdem_jax.fluid import FluidStatic, init_state, make_fluid_step, make_params  # noqa: E402
 from ibmdem_jax.grid import Grid  # noqa: E402
 from ibmdem_jax.ibm import Geometry, IbmStatic  # noqa: E402
@@ -74,8 +80,14 @@ def quat_axis_angle(axis, angle):
 def quat_mul(a, b):
     w1, x1, y1, z1 = a
     w2, x2, y2, z2 = b
-    return np.array([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-                     w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
+    return np.array(
+        [
+            w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
+            w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+            w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
+            w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
+        ]
+    )
 
 
 def packing(n: int, seed: int = 0):
@@ -85,8 +97,11 @@ def packing(n: int, seed: int = 0):
     sx, sy, sz = BOX[0] / nx, BOX[1] / ny, 0.100 / nz
     slots = rng.choice(nx * ny * nz, size=n, replace=False)
     pos, quats = [], []
-    to_axis = {0: quat_axis_angle((0, 1, 0), math.pi / 2), 1: quat_axis_angle((1, 0, 0), -math.pi / 2),
-               2: np.array([1.0, 0.0, 0.0, 0.0])}             # body z -> lab x / y / z
+    to_axis = {
+        0: quat_axis_angle((0, 1, 0), math.pi / 2),
+        1: quat_axis_angle((1, 0, 0), -math.pi / 2),
+        2: np.array([1.0, 0.0, 0.0, 0.0]),
+    }  # body z -> lab x / y / z
     for s in slots:
         i, j, k = np.unravel_index(s, (nx, ny, nz))
         c = np.array([(i + 0.5) * sx, (j + 0.5) * sy, (k + 0.5) * sz])
@@ -136,7 +151,7 @@ def bench_resolution(n_res: int, counts, inner: int, reps: int, kernels: str = "
         out[n_p] = {}
         for path in (kernels, "reference"):
             ibm = IbmStatic(fs.grid, (False, False, False), geom, n_p, kernels=path)
-            cs = CoupledStatic(fs, ibm, enclosed_fluid=False)   # as the bed builder (ρ_p/ρ_f = 747 > 100)
+            cs = CoupledStatic(fs, ibm, enclosed_fluid=False)  # as the bed builder (ρ_p/ρ_f = 747 > 100)
             cp = CoupledParams(fp, None)
             tag = "" if path == kernels else "_reference"
 
@@ -150,11 +165,21 @@ def bench_resolution(n_res: int, counts, inner: int, reps: int, kernels: str = "
             calls[f"ibm{tag}_{n_p}"] = (run_ibm, (fluid1.u, pos_j))
             step = make_coupled_step(cs)
             state = init_coupled_state(cs, cp, fluid1, Bodies(pos_j, q_j, zero, zero))
-            moving = [("", lambda s, p, step=step: jax.lax.scan(lambda c, _: (step(drift(c), p), None), s, None,
-                                                                 length=inner)[0])]
+            moving = [
+                (
+                    "",
+                    lambda s, p, step=step: jax.lax.scan(lambda c, _: (step(drift(c), p), None), s, None, length=inner)[
+                        0
+                    ],
+                )
+            ]
             if path == kernels:
-                moving.append(("_fixed", lambda s, p, step=step: jax.lax.scan(lambda c, _: (step(c, p), None), s,
-                                                                               None, length=inner)[0]))
+                moving.append(
+                    (
+                        "_fixed",
+                        lambda s, p, step=step: jax.lax.scan(lambda c, _: (step(c, p), None), s, None, length=inner)[0],
+                    )
+                )
             for kind, fn in moving:
                 run_c = jax.jit(fn)
                 c_cpl, st_out = compile_once(run_c, state, cp)
@@ -175,8 +200,14 @@ def bench_resolution(n_res: int, counts, inner: int, reps: int, kernels: str = "
     out["gas_ms_spread"] = [1e3 * min(times["gas"]) / inner, 1e3 * max(times["gas"]) / inner]
     for n_p in counts:
         t_ibm = med[f"ibm_{n_p}"]
-        out[n_p].update({"ibm_ms": 1e3 * t_ibm, "ibm_reference_ms": 1e3 * med[f"ibm_reference_{n_p}"],
-                         "us_per_particle_step": 1e6 * t_ibm / n_p, "ibm_fraction": t_ibm / med["gas"]})
+        out[n_p].update(
+            {
+                "ibm_ms": 1e3 * t_ibm,
+                "ibm_reference_ms": 1e3 * med[f"ibm_reference_{n_p}"],
+                "us_per_particle_step": 1e6 * t_ibm / n_p,
+                "ibm_fraction": t_ibm / med["gas"],
+            }
+        )
         for kind in ("coupled", "coupled_fixed", "coupled_reference"):
             t = med[f"{kind}_{n_p}"]
             out[n_p][f"{kind}_ms"] = 1e3 * t
@@ -191,8 +222,12 @@ def main(argv=None):
     ap.add_argument("--resolutions", default=None, help="comma list of d_p/Δ (default 5,6,8,10,15)")
     ap.add_argument("--inner", type=int, default=5)
     ap.add_argument("--reps", type=int, default=5)
-    ap.add_argument("--kernels", default="auto", choices=("auto", "native", "reference"),
-                    help="the IBM path timed as 'ibm' and 'coupled' (the reference is always timed beside it)")
+    ap.add_argument(
+        "--kernels",
+        default="auto",
+        choices=("auto", "native", "reference"),
+        help="the IBM path timed as 'ibm' and 'coupled' (the reference is always timed beside it)",
+    )
     a = ap.parse_args(argv)
     res = [int(r) for r in (a.resolutions or ("5,6,8" if a.quick else "5,6,8,10,15")).split(",")]
     t_start = time.perf_counter()
@@ -221,11 +256,14 @@ def main(argv=None):
                 if k.endswith("_compile_s"):
                     m(f"{k[:-10]}_compile_s_dp{n}_{n_p}", v, "s")
         if not a.json:
-            print(f"d_p/dx={n:>3} cells={r['cells']:>8} gas {r['gas_ms']:8.2f} ms | 1: ibm {r[1]['ibm_ms']:7.3f} ms "
-                  f"({r[1]['us_per_particle_step']:8.1f} us/part) coupled {r[1]['coupled_ms']:8.2f} | 155: ibm "
-                  f"{r[155]['ibm_ms']:8.2f} ms ({r[155]['us_per_particle_step']:7.1f} us/part, "
-                  f"{100 * r[155]['ibm_fraction']:5.1f} % of gas) coupled {r[155]['coupled_ms']:8.2f} ms "
-                  f"(+{100 * r[155]['coupled_fraction']:5.1f} %)", flush=True)
+            print(
+                f"d_p/dx={n:>3} cells={r['cells']:>8} gas {r['gas_ms']:8.2f} ms | 1: ibm {r[1]['ibm_ms']:7.3f} ms "
+                f"({r[1]['us_per_particle_step']:8.1f} us/part) coupled {r[1]['coupled_ms']:8.2f} | 155: ibm "
+                f"{r[155]['ibm_ms']:8.2f} ms ({r[155]['us_per_particle_step']:7.1f} us/part, "
+                f"{100 * r[155]['ibm_fraction']:5.1f} % of gas) coupled {r[155]['coupled_ms']:8.2f} ms "
+                f"(+{100 * r[155]['coupled_fraction']:5.1f} %)",
+                flush=True,
+            )
     if 6 in rows:
         # what the IBM adds to the gas step inside the coupled step, particles moving as in a bed
         frac = rows[6][155]["coupled_fraction"]

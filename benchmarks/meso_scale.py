@@ -20,6 +20,7 @@ neighbour keys (3,120 cylinders). Metrics: ``wall_s_per_sim_s_N`` (N cylinders),
 steps)), ``speedup_vs_resolved_dp5`` (resolved wall per simulated second over the unresolved one,
 110 cylinders), ``cost_per_particle_ratio_2000`` (2,000 over 110), ``wall_s_per_sim_s_2000``.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -55,6 +56,7 @@ def meso_raw(k: int, pos, ori, height: float, workdir: pathlib.Path) -> dict:
     contacts' small overlaps are accepted as for any packing read from a run)."""
     import tomllib
     import h5py
+
     packing = workdir / f"tiled_{len(pos)}.h5"
     with h5py.File(packing, "w") as f:
         f["particles/position"] = pos[None]
@@ -70,9 +72,15 @@ def meso_raw(k: int, pos, ori, height: float, workdir: pathlib.Path) -> dict:
 
 def time_run(c, warm: float, timed: float, state=None) -> dict:
     from ibmdem_jax import coupled_run
-    state, _ = coupled_run.run(c.static, c.params, c.state if state is None else state,
-                               float(np.asarray(c.state.fluid.t if state is None else state.fluid.t)) + warm,
-                               output_interval=warm, progress=False)
+
+    state, _ = coupled_run.run(
+        c.static,
+        c.params,
+        c.state if state is None else state,
+        float(np.asarray(c.state.fluid.t if state is None else state.fluid.t)) + warm,
+        output_interval=warm,
+        progress=False,
+    )
     t_start = float(np.asarray(state.fluid.t))
     d0 = int(np.asarray(state.bodies.step))
     t0 = time.perf_counter()
@@ -86,15 +94,19 @@ def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--quick", action="store_true")
-    ap.add_argument("--sizes", default="110,440,1760,2000",
-                    help="comma-separated bed sizes to time; the first must be 110. Any N >= 110: k x k tiles "
-                         "(k = floor(sqrt(N / 110))) plus the rest in one more row of tiles (N <= 110 k (k + 1)); "
-                         "at most 3120 cylinders of 21 spheres (the neighbour list's 65,535-sphere key limit)")
+    ap.add_argument(
+        "--sizes",
+        default="110,440,1760,2000",
+        help="comma-separated bed sizes to time; the first must be 110. Any N >= 110: k x k tiles "
+        "(k = floor(sqrt(N / 110))) plus the rest in one more row of tiles (N <= 110 k (k + 1)); "
+        "at most 3120 cylinders of 21 spheres (the neighbour list's 65,535-sphere key limit)",
+    )
     args = ap.parse_args(argv)
     sizes = {int(v) for v in args.sizes.split(",")}
     t_start = time.perf_counter()
     from ibmdem_jax import io, scenes
     from ibmdem_jax.packed_bed import ensure_packing
+
     frame = io.read_final_frame(ensure_packing("pour_h50"))
     timed = 0.05 if args.quick else 0.1
     metrics, table = {}, []
@@ -105,6 +117,7 @@ def main(argv=None) -> dict:
             ap.error(f"--sizes: {n} cannot be tiled (110 <= N <= 110 k (k + 1) with k = floor(sqrt(N / 110)))")
         beds.append((k, n - 110 * k * k))
     import tempfile
+
     workdir = pathlib.Path(tempfile.mkdtemp())
     for k, extra in beds:
         pos, ori, top = tiled(frame, k, extra)
@@ -117,13 +130,16 @@ def main(argv=None) -> dict:
         metrics[f"cost_per_particle_step_us_{n}"] = {"value": cost, "unit": "us"}
         print(json.dumps(table[-1]), file=sys.stderr, flush=True)
     from benchmarks.bed import fluidized_coupled
+
     c, state = fluidized_coupled(0.005, cells=5)
     rr = time_run(c, 0.002, 0.01, state)
     metrics["wall_s_per_sim_s_resolved_dp5"] = {"value": rr["wall_s_per_sim_s"], "unit": "s/s"}
     metrics["speedup_vs_resolved_dp5"] = {"value": rr["wall_s_per_sim_s"] / table[0]["wall_s_per_sim_s"], "unit": "x"}
     if table[-1]["cylinders"] == 2000:
-        metrics["cost_per_particle_ratio_2000"] = {"value": table[-1]["cost_per_particle_step_us"]
-                                                   / table[0]["cost_per_particle_step_us"], "unit": "x"}
+        metrics["cost_per_particle_ratio_2000"] = {
+            "value": table[-1]["cost_per_particle_step_us"] / table[0]["cost_per_particle_step_us"],
+            "unit": "x",
+        }
         metrics["wall_s_per_sim_s_2000"] = {"value": table[-1]["wall_s_per_sim_s"], "unit": "s/s"}
     out = result("meso-scale", metrics, t_start)
     out["table"] = table

@@ -1,4 +1,5 @@
 """The JSON envelope every benchmark prints (DESIGN §5): ``{"case", "device", "runtime_s", "metrics"}``."""
+
 from __future__ import annotations
 
 import os
@@ -17,5 +18,4 @@ def device() -> str:
 
 def result(case: str, metrics: dict, t_start: float) -> dict:
     """The benchmark's result object; ``metrics`` maps name -> {"value", "unit"}."""
-    return {"case": case, "device": device(), "runtime_s": round(time.perf_counter() - t_start, 2),
-            "metrics": metrics}
+    return {"case": case, "device": device(), "runtime_s": round(time.perf_counter() - t_start, 2), "metrics": metrics}

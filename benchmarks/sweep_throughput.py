@@ -20,6 +20,7 @@
 Metrics: ``sims_per_hour_dem_bB`` / ``_bed_bB``, ``speedup_vs_loop_bB_dem`` / ``_bed`` = the
 loop's time for B runs over the batch's, ``compile_s_*``, ``sharded4_over_unsharded``.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -83,11 +84,14 @@ def dem_single(workdir: pathlib.Path, reps: int = 3) -> float:
 
 def _bed_setup(sim: float, n: int = 4):
     from benchmarks.bed import ensure_fluidized
+
     ensure_packing()
     ensure_fluidized()
     from benchmarks.bed import FLUIDIZED
-    scene = scenes.load(BED, [f"fluid.cells_per_diameter={n}", "boundary.ramp_time=0", f"time.end={sim}",
-                              "output.fields_every=0"])
+
+    scene = scenes.load(
+        BED, [f"fluid.cells_per_diameter={n}", "boundary.ramp_time=0", f"time.end={sim}", "output.fields_every=0"]
+    )
     c = scene.coupled
     bodies, _ = io.read_checkpoint(FLUIDIZED, c.static.dem)
     return c, c.state._replace(bodies=bodies)
@@ -104,6 +108,7 @@ def _replicate(state, B: int, jitter: float = 0.05):
 def bed_runs(Bs, sim: float) -> dict:
     """Wall of the compiled runs: single (median of 2) and each batch size."""
     from ibmdem_jax import runner
+
     c, state = _bed_setup(sim)
     out = {}
     walls = []
@@ -166,15 +171,22 @@ def main(argv=None):
             # 4 virtual devices (the sharding test's layout), and one per core: a single DEM run uses
             # one core (taskset -c 0 times the same step), so a device per core is the layout to use
             for ndev in sorted({4, os.cpu_count() or 1} - {1}):
-                r = subprocess.run([sys.executable, "-c", SHARDED, str(ROOT), "16", td, str(ndev)], capture_output=True,
-                                   text=True, env=env, timeout=3600)
+                r = subprocess.run(
+                    [sys.executable, "-c", SHARDED, str(ROOT), "16", td, str(ndev)],
+                    capture_output=True,
+                    text=True,
+                    env=env,
+                    timeout=3600,
+                )
                 if r.returncode == 0:
                     sh = json.loads(r.stdout.strip().splitlines()[-1])
                     m[f"sharded{ndev}_wall_s_dem_b16"] = {"value": sh["wall"], "unit": "s"}
                     m[f"sharded{ndev}_over_unsharded"] = {"value": sh["wall"] / wall16, "unit": "x"}
                     m[f"speedup_vs_loop_b16_dem_sharded{ndev}"] = {"value": 16 * single / sh["wall"], "unit": "x"}
-                    log(f"DEM batch 16 over {ndev} virtual devices: {sh['wall']:.2f} s ({sh['wall'] / wall16:.2f}x "
-                        f"unsharded, {16 * single / sh['wall']:.2f}x the loop)")
+                    log(
+                        f"DEM batch 16 over {ndev} virtual devices: {sh['wall']:.2f} s ({sh['wall'] / wall16:.2f}x "
+                        f"unsharded, {16 * single / sh['wall']:.2f}x the loop)"
+                    )
                 else:
                     log("sharded run failed:", r.stderr[-1500:])
     if not a.no_bed:

@@ -5,6 +5,7 @@ and CFL numbers. Writes benchmarks/out/taylor_green_error.{json,png}; prints one
 
 Run time is the median of 3 runs after a warm-up (compile excluded; compile reported apart).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -46,8 +47,7 @@ def run_point(n, cfl, nu=0.01, t_end=1.0, reps=3):
     f = np.exp(-2 * nu * t_end)
     err = float(np.abs(np.asarray(s, float) - sample_velocity(st, lambda x, y: tg(x, y, f))).max() / f)
     run = float(np.median(ts))
-    return {"n": n, "cfl": cfl, "steps": steps, "dt": dt, "error": err, "runtime_s": run,
-            "compile_s": first - run}
+    return {"n": n, "cfl": cfl, "steps": steps, "dt": dt, "error": err, "runtime_s": run, "compile_s": first - run}
 
 
 def main(argv=None):
@@ -55,7 +55,9 @@ def main(argv=None):
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--ns", default="16,32,64,128")
     ap.add_argument("--cfls", default="0.1,0.2,0.4")
-    ap.add_argument("--quick", action="store_true", help="n = 16, 32 at CFL 0.4 only (what `ibmdem bench --quick` passes)")
+    ap.add_argument(
+        "--quick", action="store_true", help="n = 16, 32 at CFL 0.4 only (what `ibmdem bench --quick` passes)"
+    )
     ap.add_argument("--out", default=os.path.join(os.path.dirname(os.path.abspath(__file__)), "out"))
     a = ap.parse_args(argv)
     t_start = time.perf_counter()
@@ -67,8 +69,10 @@ def main(argv=None):
         json.dump(pts, f, indent=1)
     try:
         import matplotlib
+
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
+
         fig, ax = plt.subplots(figsize=(5, 4))
         for c in sorted({p["cfl"] for p in pts}):
             q = [p for p in pts if p["cfl"] == c]
@@ -94,7 +98,9 @@ def main(argv=None):
     else:
         print(f"{'n':>5} {'CFL':>5} {'steps':>6} {'error':>10} {'run s':>8} {'compile s':>9}")
         for p in pts:
-            print(f"{p['n']:>5} {p['cfl']:>5} {p['steps']:>6} {p['error']:>10.3e} {p['runtime_s']:>8.3f} {p['compile_s']:>9.2f}")
+            print(
+                f"{p['n']:>5} {p['cfl']:>5} {p['steps']:>6} {p['error']:>10.3e} {p['runtime_s']:>8.3f} {p['compile_s']:>9.2f}"
+            )
 
 
 if __name__ == "__main__":

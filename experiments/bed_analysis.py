@@ -11,6 +11,7 @@ profiles (Fig. 13) and the mid-plane gas field (Fig. 12) — the definitions are
 ``ibmdem_jax/bed_report.py``; ``ibmdem plot`` makes the same figures. Writes
 ``<name>_report.json`` and ``<name>_*.png``; prints the JSON (profiles left out).
 """
+
 from __future__ import annotations
 
 import argparse

@@ -16,6 +16,7 @@ file times, marked ``wall_estimated``). The "error" of each quantity is its diff
 finest run's. Writes ``<out>/bed_resolution.json`` and ``bed_resolution.png`` (values against d_p/Δ
 with the statistical bars, and the differences against wall time per simulated second).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -63,23 +64,45 @@ def make_runs(resolutions, t_end: float, out_dir: pathlib.Path) -> list[pathlib.
     for n in resolutions:
         path = out_dir / f"bed_h50_dp{n}_t{t_end:g}.h5"
         if not path.is_file():
-            subprocess.run([sys.executable, "-m", "ibmdem_jax.cli", "run", str(SCENE), "--out", str(path),
-                            "--set", f"fluid.cells_per_diameter={n}", "--set", f"time.end={t_end}",
-                            "--set", "output.fields_every=0"], check=True, cwd=ROOT)
+            subprocess.run(
+                [
+                    sys.executable,
+                    "-m",
+                    "ibmdem_jax.cli",
+                    "run",
+                    str(SCENE),
+                    "--out",
+                    str(path),
+                    "--set",
+                    f"fluid.cells_per_diameter={n}",
+                    "--set",
+                    f"time.end={t_end}",
+                    "--set",
+                    "output.fields_every=0",
+                ],
+                check=True,
+                cwd=ROOT,
+            )
         paths.append(path)
     return paths
 
 
 def plot(points: list[dict], fn: pathlib.Path):
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     n = np.array([p["cells_per_diameter"] for p in points])
     H = np.array([1e3 * p["bed_height_mean_m"] for p in points])
     Hs = np.array([1e3 * p["bed_height_stderr_m"] for p in points])
     f = np.array([p.get("sinusoid_frequency_hz", np.nan) for p in points])
-    df = np.array([abs(np.diff(p["sinusoid_frequency_halves_hz"])[0]) if "sinusoid_frequency_halves_hz" in p
-                   else np.nan for p in points])      # spread between the window's halves
+    df = np.array(
+        [
+            abs(np.diff(p["sinusoid_frequency_halves_hz"])[0]) if "sinusoid_frequency_halves_hz" in p else np.nan
+            for p in points
+        ]
+    )  # spread between the window's halves
     fw = np.array([p.get("dominant_frequency_hz", np.nan) for p in points])
     dpw = np.array([p["dp_over_weight"] for p in points])
     dpws = np.array([p["dp_over_weight_stderr"] for p in points])
@@ -99,7 +122,7 @@ def plot(points: list[dict], fn: pathlib.Path):
     ax[4].axhline(0.0, color="k", ls="--", lw=0.8)
     ax[4].set_xlabel("d_p/Δ"), ax[4].set_ylabel("⟨T_f · ω⟩ per particle (µW)")
     ref = int(np.argmax(n))
-    for y, ys, lab in ((H, Hs, "|H̄ − H̄_finest| (mm)"), (f, 0.5 * df, "|f − f_finest| (Hz)")):
+    for y, _err, lab in ((H, Hs, "|H̄ − H̄_finest| (mm)"), (f, 0.5 * df, "|f − f_finest| (Hz)")):
         others = np.arange(len(n)) != ref
         ax[3].plot(wall[others], np.abs(y - y[ref])[others], "o-", label=lab)
     for k in range(len(n)):
@@ -108,8 +131,11 @@ def plot(points: list[dict], fn: pathlib.Path):
     ax[3].set_xscale("log"), ax[3].set_xlabel("wall s per simulated s (2 CPU cores)")
     ax[3].set_ylabel(f"difference from d_p/Δ = {n[ref]}"), ax[3].legend(fontsize=7)
     t0, t1 = points[0]["t0_s"], points[0]["t1_s"]
-    fig.suptitle(f"H0 = 50 mm bed, u_s = 2.8 m/s: window {t0:.2f}–{t1:.2f} s (bars: block standard error; "
-                 f"frequency: half the spread between the window's halves)", fontsize=9)
+    fig.suptitle(
+        f"H0 = 50 mm bed, u_s = 2.8 m/s: window {t0:.2f}–{t1:.2f} s (bars: block standard error; "
+        f"frequency: half the spread between the window's halves)",
+        fontsize=9,
+    )
     fig.tight_layout()
     fig.savefig(fn, dpi=120)
     plt.close(fig)
@@ -141,8 +167,12 @@ def main(argv=None):
             p["frequency_diff_hz"] = p["sinusoid_frequency_hz"] - ref["sinusoid_frequency_hz"]
     out = pathlib.Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-    result = {"case": "bed-resolution-study", "window_s": [a.t0, a.t1], "reference_cells_per_diameter":
-              ref["cells_per_diameter"], "points": points}
+    result = {
+        "case": "bed-resolution-study",
+        "window_s": [a.t0, a.t1],
+        "reference_cells_per_diameter": ref["cells_per_diameter"],
+        "points": points,
+    }
     (out / "bed_resolution.json").write_text(json.dumps(result, indent=1))
     plot(points, out / "bed_resolution.png")
     print(json.dumps(result, indent=1))

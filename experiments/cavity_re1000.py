@@ -6,6 +6,7 @@ Writes cavity_re1000.png (centreline u vs Ghia, and the stream-function-like spe
 cavity_re1000.json (resolution, simulated time, wall time, steps, max/mean error in U_lid, and
 the per-point comparison). Acceptance (issue 3): max |u - u_Ghia| <= 0.03 U_lid at 128^2.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -35,21 +36,35 @@ def main(argv=None):
     err = np.abs(u - ref)
     # steadiness: change of the centreline over one more lid time unit
     from ibmdem_jax.fluid import make_fluid_step, make_params, simulate_until
+
     lid = np.zeros((2, 2, 2))
     lid[1, 1, 0] = 1.0
     params = make_params(static, nu=1.0 / a.re, wall_velocity=lid)
     later = simulate_until(make_fluid_step(static), state, params, float(state.t) + 1.0, chunk=200)
     drift = float(np.abs(centreline_u(later, static) - u).max())
-    res = {"n": a.n, "re": a.re, "t_end": float(state.t), "steps": int(state.step), "wall_s": round(wall, 2),
-           "max_abs_error_u_lid": float(err.max()), "mean_abs_error_u_lid": float(err.mean()),
-           "tolerance": 0.03, "passed": bool(err.max() <= 0.03), "drift_per_time_unit": drift,
-           "y": GHIA_Y.tolist(), "u": u.tolist(), "u_ghia": ref.tolist()}
+    res = {
+        "n": a.n,
+        "re": a.re,
+        "t_end": float(state.t),
+        "steps": int(state.step),
+        "wall_s": round(wall, 2),
+        "max_abs_error_u_lid": float(err.max()),
+        "mean_abs_error_u_lid": float(err.mean()),
+        "tolerance": 0.03,
+        "passed": bool(err.max() <= 0.03),
+        "drift_per_time_unit": drift,
+        "y": GHIA_Y.tolist(),
+        "u": u.tolist(),
+        "u_ghia": ref.tolist(),
+    }
     os.makedirs(a.out, exist_ok=True)
     with open(os.path.join(a.out, "cavity_re1000.json"), "w") as f:
         json.dump(res, f, indent=1)
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(9, 4))
     yy = np.linspace(0, 1, 201)
     ax1.plot(centreline_u(state, static, yy), yy, "-", label=f"ibmdem-jax {a.n}$^2$")

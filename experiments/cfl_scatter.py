@@ -19,6 +19,7 @@ AB2 + QUICK stability index allows, docs/gas.md) in seed ensembles of the fluidi
   frames' gas steps); the map's 4 members at the same point (CFL 0.4) beside them when present.
   Writes ``cfl_scatter.json`` and ``cfl_scatter.md`` in ``experiments/out/cfl_scatter``.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -54,9 +55,12 @@ def scene(seeds: int, cells: int, end: float, cfls=CFLS) -> pathlib.Path:
     text = text.replace("fields_every = 25", "fields_every = 0")
     text = text.replace("checkpoint_interval = 0.25", "checkpoint_interval = 0.05")
     text = text.replace('packing = "../pour_h50.h5"', f'packing = "{ROOT / "pour_h50.h5"}"')
-    text += ("\n[sweep]\n" + "".join(f"{k} = [{v}]\n" for k, v in POINT.items())
-             + f"fluid.cfl = [{', '.join(map(str, cfls))}]\n"
-             + f"seeds = {seeds}\nseed_mode = \"velocity\"\nseed_velocity = 0.05\n")
+    text += (
+        "\n[sweep]\n"
+        + "".join(f"{k} = [{v}]\n" for k, v in POINT.items())
+        + f"fluid.cfl = [{', '.join(map(str, cfls))}]\n"
+        + f"seeds = {seeds}\nseed_mode = \"velocity\"\nseed_velocity = 0.05\n"
+    )
     OUT.mkdir(parents=True, exist_ok=True)
     p = _h5(cfls).with_suffix(".toml")
     p.write_text(text)
@@ -84,6 +88,7 @@ def gas_steps_per_s(path) -> np.ndarray:
 
 def report(t0: float) -> dict:
     from ibmdem_jax import sweep_report
+
     cfl, obs = [], {k: [] for k in OBS + ("gas_steps_per_s",)}
     for h5 in sorted(OUT.glob("cfl_scatter*.h5")):
         table = sweep_report.members_table(h5)
@@ -96,7 +101,14 @@ def report(t0: float) -> dict:
     cfl = np.concatenate(cfl)
     obs = {k: np.concatenate(v) for k, v in obs.items()}
     values = sorted({round(float(c), 6) for c in cfl})
-    res = {"members": len(cfl), "window_s": [t0, T], "point": POINT, "reference_cfl": REF, "by_cfl": {}, "difference": {}}
+    res = {
+        "members": len(cfl),
+        "window_s": [t0, T],
+        "point": POINT,
+        "reference_cfl": REF,
+        "by_cfl": {},
+        "difference": {},
+    }
     for c in values:
         sel = np.isclose(cfl, c)
         res["by_cfl"][str(c)] = {k: _stats(obs[k][sel]) for k in obs}
@@ -120,8 +132,12 @@ def report(t0: float) -> dict:
             sel &= np.isclose(mt["values"][:, mt["parameters"].index(name)], v)
         res["map_point_cfl_0.4"] = {k: _stats(mo[k][sel]) for k in OBS}
     OUT.joinpath("cfl_scatter.json").write_text(json.dumps(sweep_report.finite(res), indent=1))
-    label = {"bed_height_mean": ("time-mean bed height", "mm", 1e3), "dp_std": ("Δp std", "Pa", 1.0),
-             "dp_over_weight": ("mean Δp / W", "", 1.0), "mean_abs_omega": ("mean |ω|", "rad/s", 1.0)}
+    label = {
+        "bed_height_mean": ("time-mean bed height", "mm", 1e3),
+        "dp_std": ("Δp std", "Pa", 1.0),
+        "dp_over_weight": ("mean Δp / W", "", 1.0),
+        "mean_abs_omega": ("mean |ω|", "rad/s", 1.0),
+    }
     f = lambda st, s: f"{st['mean'] * s:.3g} ± {st['stderr'] * s:.2g} (σ {st['sd'] * s:.2g})"
     cols = [f"CFL {c} ({res['by_cfl'][str(c)][OBS[0]]['n']} members)" for c in values]
     diffs = [str(c) for c in values if c != REF]
@@ -137,7 +153,9 @@ def report(t0: float) -> dict:
             row += f" | {d['value'] * s:+.3g} ± {d['stderr'] * s:.2g} ({d['over_stderr']:+.1f})"
         row += " |" + (f" {f(res['map_point_cfl_0.4'][k], s)} |" if "map_point_cfl_0.4" in res else "")
         lines.append(row)
-    row = "| gas steps per simulated s | " + " | ".join(f"{res['by_cfl'][str(c)]['gas_steps_per_s']['mean']:.0f}" for c in values)
+    row = "| gas steps per simulated s | " + " | ".join(
+        f"{res['by_cfl'][str(c)]['gas_steps_per_s']['mean']:.0f}" for c in values
+    )
     row += "".join(f" | ratio {res['difference'][c]['gas_step_ratio']:.3f}" for c in diffs) + " |"
     lines.append(row + (" |" if "map_point_cfl_0.4" in res else ""))
     OUT.joinpath("cfl_scatter.md").write_text("\n".join(lines) + "\n")
@@ -150,8 +168,10 @@ def _plot(res: dict, values, label: dict, path: pathlib.Path) -> None:
     """Each observable's ensemble mean ± standard error against the CFL number (the map's point beside
     CFL 0.4), and the gas steps per simulated second."""
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     fig, axs = plt.subplots(1, len(OBS) + 1, figsize=(3.2 * (len(OBS) + 1), 3.0))
     for ax, k in zip(axs, OBS):
         name, unit, s = label[k]
@@ -160,8 +180,15 @@ def _plot(res: dict, values, label: dict, path: pathlib.Path) -> None:
         ax.errorbar(values, m, yerr=e, fmt="o-", capsize=3, label="ensemble (mean ± s.e.)")
         if "map_point_cfl_0.4" in res:
             mp = res["map_point_cfl_0.4"][k]
-            ax.errorbar([REF + 0.01], [mp["mean"] * s], yerr=[mp["stderr"] * s], fmt="s", color="grey", capsize=3,
-                        label="identifiability map")
+            ax.errorbar(
+                [REF + 0.01],
+                [mp["mean"] * s],
+                yerr=[mp["stderr"] * s],
+                fmt="s",
+                color="grey",
+                capsize=3,
+                label="identifiability map",
+            )
         ax.set_xlabel("CFL number")
         ax.set_title(f"{name}{f' ({unit})' if unit else ''}", fontsize=9)
     axs[0].legend(fontsize=7)
@@ -169,8 +196,11 @@ def _plot(res: dict, values, label: dict, path: pathlib.Path) -> None:
     axs[-1].set_xlabel("CFL number")
     axs[-1].set_title("gas steps per simulated s", fontsize=9)
     n = res["by_cfl"][str(REF)][OBS[0]]["n"]
-    fig.suptitle(f"H0 = 50 mm bed, d_p/Δ = 4, {n} seeds per CFL number, window {res['window_s'][0]:g}–"
-                 f"{res['window_s'][1]:.2g} s", fontsize=10)
+    fig.suptitle(
+        f"H0 = 50 mm bed, d_p/Δ = 4, {n} seeds per CFL number, window {res['window_s'][0]:g}–"
+        f"{res['window_s'][1]:.2g} s",
+        fontsize=10,
+    )
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

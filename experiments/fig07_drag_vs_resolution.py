@@ -36,6 +36,7 @@ projected area (C_D,A = C_D,HS (π d_v²/4) / A). Writes fig07.png (C_D vs d_p/�
 the HS level, the shaded plateau d_p/Δ ≥ 15–20) and fig07_error_vs_time.png (|C_D − C_D(finest)|
 vs wall time) and fig07.json.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -52,44 +53,62 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 
-from ibmdem_jax.ibm.fixed_particle import (Channel, axis_orientation, drag_coefficient, initial_states,  # noqa: E402
-                                           projected_area, run_history)
+from ibmdem_jax.ibm.fixed_particle import (
+    Channel,
+    axis_orientation,
+    drag_coefficient,
+    initial_states,  # noqa: E402
+    projected_area,
+    run_history,
+)
 
 # Hölzer & Sommerfeld (2008) for the L = D cylinder (VALIDATION.md)
-DV = 1.14471                 # volume-equivalent diameter / D: (3/2)^(1/3)
-PHI = 0.87358                # sphericity
-PHI_PERP = {"along": 1.31037, "across": 1.02916}   # crosswise sphericity
+DV = 1.14471  # volume-equivalent diameter / D: (3/2)^(1/3)
+PHI = 0.87358  # sphericity
+PHI_PERP = {"along": 1.31037, "across": 1.02916}  # crosswise sphericity
 
 
 def holzer_sommerfeld(re_dv: float, phi: float, phi_perp: float) -> float:
     """C_D on d_v and area π d_v²/4, Re on d_v."""
-    return (8.0 / (re_dv * math.sqrt(phi_perp)) + 16.0 / (re_dv * math.sqrt(phi))
-            + 3.0 / (math.sqrt(re_dv) * phi ** 0.75)
-            + 0.42 * 10.0 ** (0.4 * (-math.log10(phi)) ** 0.2) / phi_perp)
+    return (
+        8.0 / (re_dv * math.sqrt(phi_perp))
+        + 16.0 / (re_dv * math.sqrt(phi))
+        + 3.0 / (math.sqrt(re_dv) * phi**0.75)
+        + 0.42 * 10.0 ** (0.4 * (-math.log10(phi)) ** 0.2) / phi_perp
+    )
 
 
 def hs_projected(re_d: float, axis: str) -> dict:
     re_dv = DV * re_d
     cd_hs = holzer_sommerfeld(re_dv, PHI, PHI_PERP[axis])
-    conv = (math.pi * DV ** 2 / 4.0) / projected_area("cylinder", axis)
+    conv = (math.pi * DV**2 / 4.0) / projected_area("cylinder", axis)
     # sanity check of the correlation itself: at φ = φ⊥ = 1 it should be a sphere's C_D
     hs_sphere = holzer_sommerfeld(re_dv, 1.0, 1.0)
-    schiller = 24.0 / re_dv * (1.0 + 0.15 * re_dv ** 0.687)
-    return {"re_dv": re_dv, "cd_dv": cd_hs, "area_factor": conv, "cd_projected": cd_hs * conv,
-            "sphere_limit_cd": hs_sphere, "schiller_naumann_sphere_cd": schiller,
-            "sphere_limit_over_schiller_naumann": hs_sphere / schiller}
+    schiller = 24.0 / re_dv * (1.0 + 0.15 * re_dv**0.687)
+    return {
+        "re_dv": re_dv,
+        "cd_dv": cd_hs,
+        "area_factor": conv,
+        "cd_projected": cd_hs * conv,
+        "sphere_limit_cd": hs_sphere,
+        "schiller_naumann_sphere_cd": schiller,
+        "sphere_limit_over_schiller_naumann": hs_sphere / schiller,
+    }
 
 
 def interpolate_faces(u_src: np.ndarray, src: Channel, dst: Channel) -> np.ndarray:
     """Face velocity (3, nx, ny, nz) of ``src`` trilinearly interpolated to the faces of ``dst``
     (same physical box; linear extrapolation over the outermost half cell)."""
     from scipy.interpolate import RegularGridInterpolator
+
     ext = (src.width, src.width, src.length)
     out = []
     for d in range(3):
+
         def axes(ch):
             n = ch.cells()
             return [(np.arange(n[a]) + (1.0 if a == d else 0.5)) * ch.h for a in range(3)]
+
         f = RegularGridInterpolator(axes(src), u_src[d], bounds_error=False, fill_value=None)
         xd = np.meshgrid(*[np.clip(x, 0, e) for x, e in zip(axes(dst), ext)], indexing="ij")
         out.append(f(np.stack([x.ravel() for x in xd], -1)).reshape(dst.cells()))
@@ -116,11 +135,20 @@ def run_point(channel, axis, offsets, t_end, u0=None, window=0.3):
     u_mean = np.asarray(jnp.mean(states.fluid.u, axis=0))
     step_wall = wall / max(n_b, 1)
     return {
-        "cd": cd, "cd_mean": float(cd.mean()), "cd_std": float(cd.std(ddof=1)) if len(cd) > 1 else 0.0,
-        "wall_s": compile_s + wall, "compile_s": compile_s, "run_wall_s": wall,
-        "wall_s_per_step": step_wall, "steps": int(n_a + n_b), "cells": int(np.prod(channel.cells())),
-        "t_end": float(t[-1]), "drift_rel": float((second - first) / second),
-        "t": t, "cd_history_mean": cd_hist.mean(0), "u_mean": u_mean,
+        "cd": cd,
+        "cd_mean": float(cd.mean()),
+        "cd_std": float(cd.std(ddof=1)) if len(cd) > 1 else 0.0,
+        "wall_s": compile_s + wall,
+        "compile_s": compile_s,
+        "run_wall_s": wall,
+        "wall_s_per_step": step_wall,
+        "steps": int(n_a + n_b),
+        "cells": int(np.prod(channel.cells())),
+        "t_end": float(t[-1]),
+        "drift_rel": float((second - first) / second),
+        "t": t,
+        "cd_history_mean": cd_hist.mean(0),
+        "u_mean": u_mean,
     }
 
 
@@ -134,9 +162,13 @@ def main(argv=None):
     ap.add_argument("--batch", type=int, default=8)
     ap.add_argument("--t-cold", type=float, default=None, help="D/U from uniform flow (10 quick, 12 full)")
     ap.add_argument("--t-warm", type=float, default=None, help="D/U from the coarser field (3 quick, 4 full)")
-    ap.add_argument("--check-cold", type=float, default=8,
-                    help="also run this d_p/Δ (first axis) from uniform flow for --t-cold, to check the "
-                         "warm-started value (0: skip)")
+    ap.add_argument(
+        "--check-cold",
+        type=float,
+        default=8,
+        help="also run this d_p/Δ (first axis) from uniform flow for --t-cold, to check the "
+        "warm-started value (0: skip)",
+    )
     ap.add_argument("--cold", action="store_true", help="no grid sequencing")
     ap.add_argument("--seed", type=int, default=0)
     a = ap.parse_args(argv)
@@ -171,45 +203,71 @@ def main(argv=None):
                 t_end, start = t_warm, f"interpolated from d_p/dx = {prev[0].dp_over_dx:g}"
             r = run_point(ch, axis, offsets, t_end, u0)
             prev = (ch, r["u_mean"])
-            pt = {"axis": axis, "dp_over_dx": float(n), "cd_mean": r["cd_mean"], "cd_std": r["cd_std"],
-                  "cd_per_offset": [float(c) for c in r["cd"]], "wall_s": r["wall_s"],
-                  "compile_s": r["compile_s"], "run_wall_s": r["run_wall_s"],
-                  "wall_s_per_step": r["wall_s_per_step"], "steps": r["steps"], "cells": r["cells"],
-                  "batch": a.batch, "t_end": r["t_end"], "start": start, "drift_rel": r["drift_rel"],
-                  "offsets_cells": offsets.tolist()}
+            pt = {
+                "axis": axis,
+                "dp_over_dx": float(n),
+                "cd_mean": r["cd_mean"],
+                "cd_std": r["cd_std"],
+                "cd_per_offset": [float(c) for c in r["cd"]],
+                "wall_s": r["wall_s"],
+                "compile_s": r["compile_s"],
+                "run_wall_s": r["run_wall_s"],
+                "wall_s_per_step": r["wall_s_per_step"],
+                "steps": r["steps"],
+                "cells": r["cells"],
+                "batch": a.batch,
+                "t_end": r["t_end"],
+                "start": start,
+                "drift_rel": r["drift_rel"],
+                "offsets_cells": offsets.tolist(),
+            }
             points.append(pt)
             k = np.linspace(0, len(r["t"]) - 1, min(400, len(r["t"]))).astype(int)
             histories[f"{axis}_{n}"] = {"t": r["t"][k].tolist(), "cd": r["cd_history_mean"][k].tolist()}
-            print(f"{axis:6s} d_p/dx={n:>4} C_D={pt['cd_mean']:.4f} ± {pt['cd_std']:.4f} "
-                  f"cells={pt['cells']} steps={pt['steps']} wall={pt['wall_s']:.1f} s "
-                  f"(compile {pt['compile_s']:.1f}) drift={pt['drift_rel']:+.2e} [{start}]", flush=True)
+            print(
+                f"{axis:6s} d_p/dx={n:>4} C_D={pt['cd_mean']:.4f} ± {pt['cd_std']:.4f} "
+                f"cells={pt['cells']} steps={pt['steps']} wall={pt['wall_s']:.1f} s "
+                f"(compile {pt['compile_s']:.1f}) drift={pt['drift_rel']:+.2e} [{start}]",
+                flush=True,
+            )
     check = None
     if a.check_cold and not a.cold and axes:
         ax0 = axes[0]
-        warm = [p for p in points if p["axis"] == ax0 and p["dp_over_dx"] == a.check_cold
-                and p["start"] != "uniform"]
+        warm = [p for p in points if p["axis"] == ax0 and p["dp_over_dx"] == a.check_cold and p["start"] != "uniform"]
         if warm:
             ch = Channel(a.check_cold, a.re, shape="cylinder", lateral="slip", **geo)
-            r = run_point(ch, ax0, np.asarray(warm[0]["offsets_cells"]), t_cold)   # the same offsets
-            check = {"axis": ax0, "dp_over_dx": float(a.check_cold), "cold_t_end": r["t_end"],
-                     "cold_cd_mean": r["cd_mean"], "cold_cd_std": r["cd_std"], "cold_wall_s": r["wall_s"],
-                     "cold_drift_rel": r["drift_rel"], "warm_cd_mean": warm[0]["cd_mean"],
-                     "warm_t_end": warm[0]["t_end"],
-                     "rel_diff_warm_vs_cold": (warm[0]["cd_mean"] - r["cd_mean"]) / r["cd_mean"],
-                     "max_rel_diff_per_offset": float(np.max(np.abs(np.asarray(warm[0]["cd_per_offset"]) / r["cd"] - 1))),
-                     "offsets": "the same as the warm-started point"}
+            r = run_point(ch, ax0, np.asarray(warm[0]["offsets_cells"]), t_cold)  # the same offsets
+            check = {
+                "axis": ax0,
+                "dp_over_dx": float(a.check_cold),
+                "cold_t_end": r["t_end"],
+                "cold_cd_mean": r["cd_mean"],
+                "cold_cd_std": r["cd_std"],
+                "cold_wall_s": r["wall_s"],
+                "cold_drift_rel": r["drift_rel"],
+                "warm_cd_mean": warm[0]["cd_mean"],
+                "warm_t_end": warm[0]["t_end"],
+                "rel_diff_warm_vs_cold": (warm[0]["cd_mean"] - r["cd_mean"]) / r["cd_mean"],
+                "max_rel_diff_per_offset": float(np.max(np.abs(np.asarray(warm[0]["cd_per_offset"]) / r["cd"] - 1))),
+                "offsets": "the same as the warm-started point",
+            }
             k = np.linspace(0, len(r["t"]) - 1, min(400, len(r["t"]))).astype(int)
-            histories[f"{ax0}_{a.check_cold:g}_cold"] = {"t": r["t"][k].tolist(),
-                                                          "cd": r["cd_history_mean"][k].tolist()}
+            histories[f"{ax0}_{a.check_cold:g}_cold"] = {
+                "t": r["t"][k].tolist(),
+                "cd": r["cd_history_mean"][k].tolist(),
+            }
             fin = r["cd_history_mean"][-1]
             settle = {}
             for tol in (0.01, 0.003, 0.001):
                 bad = np.nonzero(np.abs(r["cd_history_mean"] / fin - 1) > tol)[0]
                 settle[f"t_within_{tol:g}"] = float(r["t"][bad[-1] + 1]) if len(bad) else 0.0
             check["cold_settling_time_D_over_U"] = settle
-            print(f"time check at d_p/dx = {a.check_cold:g}: cold {r['cd_mean']:.4f} (t = {r['t_end']:.1f}) vs "
-                  f"warm {warm[0]['cd_mean']:.4f}: {100 * check['rel_diff_warm_vs_cold']:+.3f} %; "
-                  f"settling {settle}", flush=True)
+            print(
+                f"time check at d_p/dx = {a.check_cold:g}: cold {r['cd_mean']:.4f} (t = {r['t_end']:.1f}) vs "
+                f"warm {warm[0]['cd_mean']:.4f}: {100 * check['rel_diff_warm_vs_cold']:+.3f} %; "
+                f"settling {settle}",
+                flush=True,
+            )
     wall_total = time.perf_counter() - t_start
     hs = {ax: hs_projected(a.re, ax) for ax in axes}
     err_block = []
@@ -219,22 +277,43 @@ def main(argv=None):
             continue
         fin = max(pa, key=lambda p: p["dp_over_dx"])
         for p in pa:
-            err_block.append({"axis": axis, "dp_over_dx": p["dp_over_dx"], "wall_s": p["wall_s"],
-                              "abs_error_vs_finest": abs(p["cd_mean"] - fin["cd_mean"]),
-                              "rel_error_vs_finest": abs(p["cd_mean"] - fin["cd_mean"]) / fin["cd_mean"],
-                              "finest_dp_over_dx": fin["dp_over_dx"]})
-    out = {"case": "fig07_drag_vs_resolution", "quick": a.quick, "reynolds": a.re,
-           "reynolds_basis": "U D / nu, D = cylinder diameter",
-           "channel": {"shape": "cylinder L = D", "lateral": "slip (free-slip walls)", "inlet": "uniform U, z = 0",
-                       "outlet": "pressure, z = length", **{k + "_D": v for k, v in geo.items()},
-                       "blockage_along": (math.pi / 4) / geo["width"] ** 2,
-                       "blockage_across": 1.0 / geo["width"] ** 2},
-           "t_end": {"cold_start": t_cold, "warm_start": None if a.cold else t_warm, "unit": "D/U"},
-           "time_stepping": "cold start for every point" if a.cold else
-           "grid sequencing: coarsest from uniform flow, finer from the interpolated coarser field",
-           "averaging": "last 30 % of each run, per offset; mean and sample std over the batch",
-           "holzer_sommerfeld": hs, "wall_s_total": wall_total, "device": str(jax.devices()[0]),
-           "points": points, "time_convergence_check": check, "error_vs_run_time": err_block, "histories": histories}
+            err_block.append(
+                {
+                    "axis": axis,
+                    "dp_over_dx": p["dp_over_dx"],
+                    "wall_s": p["wall_s"],
+                    "abs_error_vs_finest": abs(p["cd_mean"] - fin["cd_mean"]),
+                    "rel_error_vs_finest": abs(p["cd_mean"] - fin["cd_mean"]) / fin["cd_mean"],
+                    "finest_dp_over_dx": fin["dp_over_dx"],
+                }
+            )
+    out = {
+        "case": "fig07_drag_vs_resolution",
+        "quick": a.quick,
+        "reynolds": a.re,
+        "reynolds_basis": "U D / nu, D = cylinder diameter",
+        "channel": {
+            "shape": "cylinder L = D",
+            "lateral": "slip (free-slip walls)",
+            "inlet": "uniform U, z = 0",
+            "outlet": "pressure, z = length",
+            **{k + "_D": v for k, v in geo.items()},
+            "blockage_along": (math.pi / 4) / geo["width"] ** 2,
+            "blockage_across": 1.0 / geo["width"] ** 2,
+        },
+        "t_end": {"cold_start": t_cold, "warm_start": None if a.cold else t_warm, "unit": "D/U"},
+        "time_stepping": "cold start for every point"
+        if a.cold
+        else "grid sequencing: coarsest from uniform flow, finer from the interpolated coarser field",
+        "averaging": "last 30 % of each run, per offset; mean and sample std over the batch",
+        "holzer_sommerfeld": hs,
+        "wall_s_total": wall_total,
+        "device": str(jax.devices()[0]),
+        "points": points,
+        "time_convergence_check": check,
+        "error_vs_run_time": err_block,
+        "histories": histories,
+    }
     with open(os.path.join(a.out, "fig07.json"), "w") as fh:
         json.dump(out, fh, indent=1)
     plot(out, a.out)
@@ -243,8 +322,10 @@ def main(argv=None):
 
 def plot(out, folder):
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     colors = {"along": "C0", "across": "C3"}
     fig, ax = plt.subplots(figsize=(6.4, 4.4))
     ax.axvspan(15, 25, color="0.9", label="plateau region (seed: d_p/Δ ≈ 15–20)")
@@ -253,18 +334,35 @@ def plot(out, folder):
         if not pa:
             continue
         x = [p["dp_over_dx"] for p in pa]
-        ax.errorbar(x, [p["cd_mean"] for p in pa], yerr=[p["cd_std"] for p in pa], marker="o", capsize=3,
-                    color=colors[axis], label=f"IBM, axis {axis} (mean ± std of {pa[0]['batch']} offsets)")
-        ax.axhline(hs["cd_projected"], color=colors[axis], ls="--", lw=1,
-                   label=f"Hölzer–Sommerfeld, {axis}: {hs['cd_projected']:.3f}")
+        ax.errorbar(
+            x,
+            [p["cd_mean"] for p in pa],
+            yerr=[p["cd_std"] for p in pa],
+            marker="o",
+            capsize=3,
+            color=colors[axis],
+            label=f"IBM, axis {axis} (mean ± std of {pa[0]['batch']} offsets)",
+        )
+        ax.axhline(
+            hs["cd_projected"],
+            color=colors[axis],
+            ls="--",
+            lw=1,
+            label=f"Hölzer–Sommerfeld, {axis}: {hs['cd_projected']:.3f}",
+        )
     ax.set_xlabel("d_p / Δ")
     ax.set_ylabel("C_D (projected area, seed eq. 16)")
     ax.set_xlim(4, 25)
-    ax.set_title(f"Fixed L = D cylinder, Re = {out['reynolds']:g}, "
-                 f"{out['channel']['width_D']:g}D × {out['channel']['width_D']:g}D × "
-                 f"{out['channel']['length_D']:g}D slip channel", fontsize=9)
-    lo = min(min(h["cd_projected"] for h in out["holzer_sommerfeld"].values()),
-             min(p["cd_mean"] - p["cd_std"] for p in out["points"]))
+    ax.set_title(
+        f"Fixed L = D cylinder, Re = {out['reynolds']:g}, "
+        f"{out['channel']['width_D']:g}D × {out['channel']['width_D']:g}D × "
+        f"{out['channel']['length_D']:g}D slip channel",
+        fontsize=9,
+    )
+    lo = min(
+        min(h["cd_projected"] for h in out["holzer_sommerfeld"].values()),
+        min(p["cd_mean"] - p["cd_std"] for p in out["points"]),
+    )
     hi = max(p["cd_mean"] + p["cd_std"] for p in out["points"])
     ax.set_ylim(lo - 0.05, hi + 0.25 * (hi - lo))
     ax.legend(fontsize=7, loc="upper right", ncol=2)
@@ -276,11 +374,21 @@ def plot(out, folder):
         e = [p for p in out["error_vs_run_time"] if p["axis"] == axis and p["abs_error_vs_finest"] > 0]
         if not e:
             continue
-        ax.loglog([p["wall_s"] for p in e], [p["abs_error_vs_finest"] for p in e], "o-", color=colors[axis],
-                  label=f"axis {axis} (vs d_p/Δ = {e[0]['finest_dp_over_dx']:g})")
+        ax.loglog(
+            [p["wall_s"] for p in e],
+            [p["abs_error_vs_finest"] for p in e],
+            "o-",
+            color=colors[axis],
+            label=f"axis {axis} (vs d_p/Δ = {e[0]['finest_dp_over_dx']:g})",
+        )
         for p in e:
-            ax.annotate(f"{p['dp_over_dx']:g}", (p["wall_s"], p["abs_error_vs_finest"]), fontsize=7,
-                        xytext=(3, 3), textcoords="offset points")
+            ax.annotate(
+                f"{p['dp_over_dx']:g}",
+                (p["wall_s"], p["abs_error_vs_finest"]),
+                fontsize=7,
+                xytext=(3, 3),
+                textcoords="offset points",
+            )
     ax.set_xlabel("wall time per point (s, batch of offsets, compile included)")
     ax.set_ylabel("|C_D − C_D(finest)|")
     ax.legend(fontsize=8)

@@ -18,6 +18,7 @@ axis where the axial velocity is negative (0 when there is no reversed flow).
 Writes fig08.png and fig08.json (resolution, Re, simulated time, steps, wall time, compile time,
 C_D, recirculation length).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -83,14 +84,21 @@ def run_case(ch: Channel, t_end: float):
     compile_s = time.perf_counter() - t0
     states, t_b, f_b, _, wall, n_b = run_history(static, params, states, t_end, chunk=100)
     t = np.concatenate([t_a, t_b], 1)[0]
-    cd = drag_coefficient(np.concatenate([f_a, f_b], 1)[0, :, 2], 1.0)    # A = D·L = 1 (axis across)
+    cd = drag_coefficient(np.concatenate([f_a, f_b], 1)[0, :, 2], 1.0)  # A = D·L = 1 (axis across)
     m = t >= 0.7 * t[-1]
     idx = np.nonzero(m)[0]
     half = len(idx) // 2
     drift = (cd[idx[half:]].mean() - cd[idx[:half]].mean()) / cd[idx[half:]].mean()
     u = np.asarray(states.fluid.u[0], float)
-    return u, {"t_end": float(t[-1]), "steps": int(n_a + n_b), "wall_s": compile_s + wall, "compile_s": compile_s,
-               "run_wall_s": wall, "cd": float(cd[m].mean()), "cd_drift_rel": float(drift)}
+    return u, {
+        "t_end": float(t[-1]),
+        "steps": int(n_a + n_b),
+        "wall_s": compile_s + wall,
+        "compile_s": compile_s,
+        "run_wall_s": wall,
+        "cd": float(cd[m].mean()),
+        "cd_drift_rel": float(drift),
+    }
 
 
 def main(argv=None):
@@ -117,24 +125,45 @@ def main(argv=None):
         nx, _, nz = ch.cells()
         x = (np.arange(nx) + 0.5) * ch.h
         z = (np.arange(nz) + 0.5) * ch.h
-        ix = 0.5 * ch.width / ch.h - 0.5            # wake axis x = width / 2 (between cells if even)
+        ix = 0.5 * ch.width / ch.h - 0.5  # wake axis x = width / 2 (between cells if even)
         i0 = int(np.floor(ix))
         wx = ix - i0
         w_axis = (1 - wx) * plane[2, i0] + wx * plane[2, i0 + 1]
         lr = recirculation_length(w_axis, z, ch.upstream + 0.5)
-        info.update({"reynolds": re, "dp_over_dx": n, "cells": int(np.prod(ch.cells())),
-                     "recirculation_length_D": lr, "min_axial_velocity_on_wake_axis": float(w_axis[z > ch.upstream + 0.5].min())})
+        info.update(
+            {
+                "reynolds": re,
+                "dp_over_dx": n,
+                "cells": int(np.prod(ch.cells())),
+                "recirculation_length_D": lr,
+                "min_axial_velocity_on_wake_axis": float(w_axis[z > ch.upstream + 0.5].min()),
+            }
+        )
         cases.append(info)
         fields.append((x, z, plane, ch))
-        print(f"Re = {re:g}: d_p/dx = {n:g}, t = {info['t_end']:.2f}, steps {info['steps']}, wall {info['wall_s']:.1f} s "
-              f"(compile {info['compile_s']:.1f}), C_D = {info['cd']:.4f} (drift {info['cd_drift_rel']:+.1e}), "
-              f"L_r = {lr:.3f} D", flush=True)
+        print(
+            f"Re = {re:g}: d_p/dx = {n:g}, t = {info['t_end']:.2f}, steps {info['steps']}, wall {info['wall_s']:.1f} s "
+            f"(compile {info['compile_s']:.1f}), C_D = {info['cd']:.4f} (drift {info['cd_drift_rel']:+.1e}), "
+            f"L_r = {lr:.3f} D",
+            flush=True,
+        )
     wall_total = time.perf_counter() - t_start
-    out = {"case": "fig08_single_particle_flow", "quick": a.quick, "dp_over_dx": n,
-           "channel": {"shape": "cylinder L = D", "axis": "across the flow, along y", "lateral": "slip",
-                       **{k + "_D": v for k, v in geo.items()}},
-           "plane": "x-z mid-plane y = width/2, cell-centre velocities", "cd_area": "D L = 1 (projected, axis across)",
-           "cases": cases, "wall_s_total": wall_total, "device": str(jax.devices()[0])}
+    out = {
+        "case": "fig08_single_particle_flow",
+        "quick": a.quick,
+        "dp_over_dx": n,
+        "channel": {
+            "shape": "cylinder L = D",
+            "axis": "across the flow, along y",
+            "lateral": "slip",
+            **{k + "_D": v for k, v in geo.items()},
+        },
+        "plane": "x-z mid-plane y = width/2, cell-centre velocities",
+        "cd_area": "D L = 1 (projected, axis across)",
+        "cases": cases,
+        "wall_s_total": wall_total,
+        "device": str(jax.devices()[0]),
+    }
     with open(os.path.join(a.out, "fig08.json"), "w") as fh:
         json.dump(out, fh, indent=1)
     plot(fields, cases, os.path.join(a.out, "fig08.png"))
@@ -143,9 +172,11 @@ def main(argv=None):
 
 def plot(fields, cases, path):
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from matplotlib.patches import Circle
+
     fig, axs = plt.subplots(1, len(fields), figsize=(3.6 * len(fields), 6.0), squeeze=False)
     for ax, (x, z, plane, ch), c in zip(axs[0], fields, cases):
         zc = ch.upstream
@@ -153,15 +184,19 @@ def plot(fields, cases, path):
         speed = np.hypot(plane[0], plane[2])[:, sel].T
         pc = ax.pcolormesh(x, z[sel], speed, shading="auto", cmap="viridis", vmin=0, vmax=1.4)
         fig.colorbar(pc, ax=ax, shrink=0.6, label="|u| / U (x–z components)")
-        ax.streamplot(x, z[sel], plane[0][:, sel].T, plane[2][:, sel].T, density=1.6, color="w",
-                      linewidth=0.6, arrowsize=0.6)
+        ax.streamplot(
+            x, z[sel], plane[0][:, sel].T, plane[2][:, sel].T, density=1.6, color="w", linewidth=0.6, arrowsize=0.6
+        )
         ax.add_patch(Circle((0.5 * ch.width, zc), 0.5, facecolor="0.6", edgecolor="r", lw=1.2, zorder=5))
         if c["recirculation_length_D"] > 0:
             ax.plot([0.5 * ch.width] * 2, [zc + 0.5, zc + 0.5 + c["recirculation_length_D"]], "r--", lw=1)
         ax.set_aspect("equal")
         ax.set_xlim(x[0], x[-1])
-        ax.set_title(f"Re = {c['reynolds']:g}, d_p/Δ = {c['dp_over_dx']:g}\nt = {c['t_end']:.1f} D/U, "
-                     f"L_r = {c['recirculation_length_D']:.2f} D", fontsize=9)
+        ax.set_title(
+            f"Re = {c['reynolds']:g}, d_p/Δ = {c['dp_over_dx']:g}\nt = {c['t_end']:.1f} D/U, "
+            f"L_r = {c['recirculation_length_D']:.2f} D",
+            fontsize=9,
+        )
         ax.set_xlabel("x / D")
         ax.set_ylabel("z / D (flow upward)")
     fig.tight_layout()

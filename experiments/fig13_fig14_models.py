@@ -12,6 +12,7 @@ model: resolution, wall time, mean bed height, Δp over the bed's buoyant weight
 dominant frequency of Δp, mean |ω| per axis, and the profiles). Needs ``pour_h50.h5`` (made when
 missing).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -36,8 +37,19 @@ def run(name: str, scene: str, out: pathlib.Path, end: float, resume: bool) -> p
         with h5py.File(path) as f:
             done = "time" in f and f["time"].shape[-1] and float(f["time"][-1]) >= end - 1e-6
     if not done:
-        cmd = [sys.executable, "-m", "ibmdem_jax.cli", "run", str(ROOT / "experiments" / scene), "--out", str(path),
-               "--set", f"time.end={end}", "--set", "output.fields_every=25"]
+        cmd = [
+            sys.executable,
+            "-m",
+            "ibmdem_jax.cli",
+            "run",
+            str(ROOT / "experiments" / scene),
+            "--out",
+            str(path),
+            "--set",
+            f"time.end={end}",
+            "--set",
+            "output.fields_every=25",
+        ]
         if resume and path.is_file():
             cmd.append("--resume")
         subprocess.run(cmd, check=True, cwd=ROOT)
@@ -52,11 +64,11 @@ def gas_profiles(path: pathlib.Path, t0: float, heights) -> tuple[np.ndarray, di
         origin, spacing, shape = g.attrs["origin"], g.attrs["spacing"], g.attrs["shape"]
         t = g["time"][:]
         sel = np.nonzero(t >= t0)[0]
-        w = g["velocity"][sel, 2]                                  # (snaps, nx, ny, nz) on z faces
+        w = g["velocity"][sel, 2]  # (snaps, nx, ny, nz) on z faces
         alpha = g["solid_fraction"][sel]
         meso = f.attrs.get("coupled_model", "resolved") == "unresolved"
     # z faces -> cell centres
-    lower = np.concatenate([w[..., :1], w[..., :-1]], axis=-1)        # the face below (bottom: the first face)
+    lower = np.concatenate([w[..., :1], w[..., :-1]], axis=-1)  # the face below (bottom: the first face)
     wc = 0.5 * (w + lower)
     eps = 1.0 - alpha
     flux = wc if meso else eps * wc
@@ -80,6 +92,7 @@ def main(argv=None) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     from ibmdem_jax import bed_report
     from ibmdem_jax.packed_bed import ensure_packing
+
     ensure_packing("pour_h50")
     paths = {m: run(m, s, out, args.end, args.resume) for m, s in MODELS.items()}
     result = {}
@@ -90,23 +103,35 @@ def main(argv=None) -> dict:
             a = dict(f.attrs)
         H[m] = rep.get("bed_height_mean_m") or rep.get("bed_height_mean")
         spacing = a.get("coupled_cell_spacing", [a.get("coupled_cell_size", np.nan)] * 3)
-        result[m] = {"grid_shape": [int(v) for v in a.get("coupled_grid_shape", [])],
-                     "cell_size_m": float(a.get("coupled_cell_size", np.nan)),
-                     "cell_spacing_mm": [round(float(h) * 1e3, 2) for h in spacing],
-                     "wall_s": float(a.get("wall_s_total", a.get("summary_wall_s", np.nan))),
-                     "report": {k: v for k, v in rep.items() if isinstance(v, (int, float, str, list))}}
+        result[m] = {
+            "grid_shape": [int(v) for v in a.get("coupled_grid_shape", [])],
+            "cell_size_m": float(a.get("coupled_cell_size", np.nan)),
+            "cell_spacing_mm": [round(float(h) * 1e3, 2) for h in spacing],
+            "wall_s": float(a.get("wall_s_total", a.get("summary_wall_s", np.nan))),
+            "report": {k: v for k, v in rep.items() if isinstance(v, (int, float, str, list))},
+        }
     h_mean = float(np.nanmean([v for v in H.values() if v])) if any(H.values()) else 0.07
     heights = (0.25 * h_mean, 0.75 * h_mean)
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     fig, axes = plt.subplots(1, 2, figsize=(10, 4), sharey=True)
     for ax, h in zip(axes, heights):
         for m, p in paths.items():
             x, prof = gas_profiles(p, args.t0, heights)
             key = f"{h * 1e3:.0f}mm"
-            ax.plot(x * 1e3, prof[key], "-o" if m == "unresolved" else "-", label=f"{m} ({' x '.join(f'{h:.3g}' for h in result[m]['cell_spacing_mm'])} mm cells)")
-            result[m].setdefault("gas_uz_profile", {})[key] = {"x_mm": (x * 1e3).tolist(), "uz": np.asarray(prof[key]).tolist()}
+            ax.plot(
+                x * 1e3,
+                prof[key],
+                "-o" if m == "unresolved" else "-",
+                label=f"{m} ({' x '.join(f'{h:.3g}' for h in result[m]['cell_spacing_mm'])} mm cells)",
+            )
+            result[m].setdefault("gas_uz_profile", {})[key] = {
+                "x_mm": (x * 1e3).tolist(),
+                "uz": np.asarray(prof[key]).tolist(),
+            }
         ax.set_title(f"z = {h * 1e3:.0f} mm (t ≥ {args.t0} s, {args.end} s simulated)")
         ax.set_xlabel("x (mm)")
         ax.axhline(2.8, color="0.7", lw=0.8)
@@ -115,8 +140,15 @@ def main(argv=None) -> dict:
     fig.tight_layout()
     fig.savefig(out / "models.png", dpi=120)
     (out / "models.json").write_text(json.dumps(result, indent=1, default=float))
-    print(json.dumps({m: {k: v for k, v in r.items() if k != "report"} | {"report_keys": list(r["report"])[:12]}
-                      for m, r in result.items()}, default=float))
+    print(
+        json.dumps(
+            {
+                m: {k: v for k, v in r.items() if k != "report"} | {"report_keys": list(r["report"])[:12]}
+                for m, r in result.items()
+            },
+            default=float,
+        )
+    )
     return result
 
 

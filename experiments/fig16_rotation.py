@@ -12,6 +12,7 @@ of T_f · ω: > 0 means the gas torque spins the particles up on average (|ω| l
 that it damps them. Writes
 experiments/out/fig16.{png,json}.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -46,18 +47,23 @@ def main(argv=None):
     t1 = a.t1 if a.t1 is not None else min(float(r[0][-1]) for r in runs.values())
     res = {"t0_s": a.t0, "t1_s": t1, "runs": {}}
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     fig, axes = plt.subplots(1, 3, figsize=(12, 3.4), sharey=True)
     for label, (t, om, attrs, power) in runs.items():
         sel = (t >= a.t0) & (t <= t1 + 1e-9)
-        res["runs"][label] = {"mean_abs_omega_rad_s": [float(v) for v in om[sel].mean(0)],
-                              "fluid_torque_power_w": float(power[sel].mean()),
-                              "fluid_torque_power_stderr_w": float(analysis.block_standard_error(t[sel], power[sel], 0.25)),
-                              "stderr_rad_s": [float(v) for v in analysis.block_standard_error(t[sel], om[sel], 0.25)],
-                              "t_end_s": float(t[-1]), "wall_s": float(attrs.get("summary_wall_s", float("nan"))),
-                              "git_commit": str(attrs.get("git_commit", "")),
-                              "label": analysis.run_label(attrs)}
+        res["runs"][label] = {
+            "mean_abs_omega_rad_s": [float(v) for v in om[sel].mean(0)],
+            "fluid_torque_power_w": float(power[sel].mean()),
+            "fluid_torque_power_stderr_w": float(analysis.block_standard_error(t[sel], power[sel], 0.25)),
+            "stderr_rad_s": [float(v) for v in analysis.block_standard_error(t[sel], om[sel], 0.25)],
+            "t_end_s": float(t[-1]),
+            "wall_s": float(attrs.get("summary_wall_s", float("nan"))),
+            "git_commit": str(attrs.get("git_commit", "")),
+            "label": analysis.run_label(attrs),
+        }
         for k, ax in enumerate(axes):
             ax.plot(t, om[:, k], lw=0.8, label=label)
     for k, ax in enumerate(axes):

@@ -19,6 +19,7 @@ the bed weight per area — the U_mf of this resolution, compared with Wen–Yu.
 experiments/out/packed_bed_ergun.{json,png}. This is the measurement behind the bed issue's
 "below U_mf the pressure drop is within 15 % of Ergun" check, and shows how it moves with d_p/Δ.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -31,8 +32,20 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from ibmdem_jax import analysis, io  # noqa: E402
-from ibmdem_jax.packed_bed import (D_V, MU, PHI, RHO, RHO_P, bed_weight, crossing, ergun_coefficients,  # noqa: E402
-                                   fit_quadratic, frozen_bed, packing_voidage, settle_time)
+from ibmdem_jax.packed_bed import (
+    D_V,
+    MU,
+    PHI,
+    RHO,
+    RHO_P,
+    bed_weight,
+    crossing,
+    ergun_coefficients,  # noqa: E402
+    fit_quadratic,
+    frozen_bed,
+    packing_voidage,
+    settle_time,
+)
 
 
 def main(argv=None):
@@ -42,8 +55,12 @@ def main(argv=None):
     ap.add_argument("--t-end", type=float, default=0.0, help="simulated time per point, s (0: 0.05/u_s in [0.05, 1])")
     ap.add_argument("--packing", default="pour_h50.h5")
     ap.add_argument("--ramp", type=float, default=0.75, help="IBM ramp width, cells")
-    ap.add_argument("--relax", action=argparse.BooleanOptionalAction, default=True,
-                    help="time-consistent forcing (IbmStatic.relax_dt, as the bed scenes; --no-relax: per-step)")
+    ap.add_argument(
+        "--relax",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="time-consistent forcing (IbmStatic.relax_dt, as the bed scenes; --no-relax: per-step)",
+    )
     ap.add_argument("--out", default="experiments/out")
     a = ap.parse_args(argv)
     packing = io.read_final_frame(a.packing)
@@ -53,38 +70,67 @@ def main(argv=None):
     us = [float(u) for u in a.u.split(",")]
     a_erg, b_erg = ergun_coefficients(packing)
     umf_wen_yu = float(analysis.wen_yu_umf(D_V, RHO_P, RHO, MU))
-    out = {"case": "packed_bed_ergun", "ibm_ramp_cells": a.ramp, "relax": a.relax, "bed_height_m": H,
-           "voidage": eps, "n_particles": N, "bed_weight_pa": weight, "ergun_a_pa_s_per_m": a_erg,
-           "ergun_b_pa_s2_per_m2": b_erg, "umf_wen_yu_m_s": umf_wen_yu,
-           "umf_ergun_m_s": crossing(a_erg, b_erg, weight), "resolutions": []}
+    out = {
+        "case": "packed_bed_ergun",
+        "ibm_ramp_cells": a.ramp,
+        "relax": a.relax,
+        "bed_height_m": H,
+        "voidage": eps,
+        "n_particles": N,
+        "bed_weight_pa": weight,
+        "ergun_a_pa_s_per_m": a_erg,
+        "ergun_b_pa_s2_per_m2": b_erg,
+        "umf_wen_yu_m_s": umf_wen_yu,
+        "umf_ergun_m_s": crossing(a_erg, b_erg, weight),
+        "resolutions": [],
+    }
     for n in (int(v) for v in a.dp.split(",")):
-        pts = [frozen_bed(packing, n, u, a.t_end or settle_time(u), alpha_ramp=a.ramp,
-                          relax_scale=1.0 if a.relax else 0.0) for u in us]
+        pts = [
+            frozen_bed(packing, n, u, a.t_end or settle_time(u), alpha_ramp=a.ramp, relax_scale=1.0 if a.relax else 0.0)
+            for u in us
+        ]
         for p in pts:
             p["ergun_pa"] = float(analysis.ergun_gradient(p["u_s"], eps, D_V, PHI, RHO, MU) * H)
             p["over_ergun"] = p["dp_mean_pa"] / p["ergun_pa"]
             p["over_ergun_layers"] = p["dp_mean_pa"] / p["ergun_layers_pa"]
         ca, cb = fit_quadratic(us, [p["dp_mean_pa"] for p in pts])
         umf = crossing(ca, cb, weight)
-        out["resolutions"].append({"dp_over_dx": n, "fit_a": ca, "fit_b": cb, "a_over_ergun": ca / a_erg,
-                                   "b_over_ergun": cb / b_erg, "umf_m_s": umf,
-                                   "umf_over_wen_yu": umf / umf_wen_yu,
-                                   "wall_s": float(sum(p["wall_s"] for p in pts)), "points": pts})
+        out["resolutions"].append(
+            {
+                "dp_over_dx": n,
+                "fit_a": ca,
+                "fit_b": cb,
+                "a_over_ergun": ca / a_erg,
+                "b_over_ergun": cb / b_erg,
+                "umf_m_s": umf,
+                "umf_over_wen_yu": umf / umf_wen_yu,
+                "wall_s": float(sum(p["wall_s"] for p in pts)),
+                "points": pts,
+            }
+        )
     os.makedirs(a.out, exist_ok=True)
     with open(os.path.join(a.out, "packed_bed_ergun.json"), "w") as f:
         json.dump(out, f, indent=1)
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     fig, ax = plt.subplots(1, 2, figsize=(11, 4))
     uu = np.linspace(0, max(2.2, max(us)), 100)
     for r in out["resolutions"]:
         pts = r["points"]
-        line, = ax[0].plot([p["u_s"] for p in pts], [p["dp_mean_pa"] for p in pts], "o",
-                           label=f"d_p/Δ = {r['dp_over_dx']}: U_mf {r['umf_m_s']:.2f} m/s ({r['wall_s']:.0f} s wall)")
-        ax[0].plot(uu, r["fit_a"] * uu + r["fit_b"] * uu ** 2, lw=0.8, color=line.get_color())
+        (line,) = ax[0].plot(
+            [p["u_s"] for p in pts],
+            [p["dp_mean_pa"] for p in pts],
+            "o",
+            label=f"d_p/Δ = {r['dp_over_dx']}: U_mf {r['umf_m_s']:.2f} m/s ({r['wall_s']:.0f} s wall)",
+        )
+        ax[0].plot(uu, r["fit_a"] * uu + r["fit_b"] * uu**2, lw=0.8, color=line.get_color())
         ax[1].plot(pts[-1]["t"], pts[-1]["dp"], label=f"d_p/Δ = {r['dp_over_dx']}, u_s = {pts[-1]['u_s']} m/s")
-    ax[0].plot(uu, a_erg * uu + b_erg * uu ** 2, "k--", label=f"Ergun, ε = {eps:.3f}: U_mf {out['umf_ergun_m_s']:.2f} m/s")
+    ax[0].plot(
+        uu, a_erg * uu + b_erg * uu**2, "k--", label=f"Ergun, ε = {eps:.3f}: U_mf {out['umf_ergun_m_s']:.2f} m/s"
+    )
     ax[0].axhline(weight, color="gray", ls=":", label=f"bed weight / area {weight:.0f} Pa")
     ax[0].axvline(umf_wen_yu, color="gray", ls="-.", lw=0.8, label=f"Wen–Yu U_mf {umf_wen_yu:.2f} m/s")
     ax[0].set_xlabel("u_s (m/s)"), ax[0].set_ylabel("Δp (Pa)"), ax[0].set_ylim(0, 1.5 * weight)
@@ -94,9 +140,11 @@ def main(argv=None):
     fig.tight_layout()
     fig.savefig(os.path.join(a.out, "packed_bed_ergun.png"), dpi=120)
     brief = {k: v for k, v in out.items() if k != "resolutions"}
-    brief["resolutions"] = [{k: v for k, v in r.items() if k != "points"}
-                            | {"points": [{k: v for k, v in p.items() if k not in ("t", "dp")} for p in r["points"]]}
-                            for r in out["resolutions"]]
+    brief["resolutions"] = [
+        {k: v for k, v in r.items() if k != "points"}
+        | {"points": [{k: v for k, v in p.items() if k not in ("t", "dp")} for p in r["points"]]}
+        for r in out["resolutions"]
+    ]
     print(json.dumps(brief, indent=1))
 
 

@@ -28,6 +28,7 @@ reaches the bed weight (``packed_bed.fit_quadratic`` / ``crossing``, the IBM swe
 Skips with a message when OpenFOAM (blockMesh, snappyHexMesh, simpleFoam) is not on PATH
 (Debian: ``apt-get install openfoam``). Writes ``experiments/out/packed_bed_openfoam.json``.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -47,8 +48,21 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from ibmdem_jax import analysis, io  # noqa: E402
-from ibmdem_jax.packed_bed import (BOX, D, D_V, MU, PHI, PLENUM, RHO, bed_weight, crossing,  # noqa: E402
-                                   ensure_packing, ergun_pressure_drop, fit_quadratic, packing_voidage)
+from ibmdem_jax.packed_bed import (  # noqa: E402
+    BOX,
+    D,
+    D_V,
+    MU,
+    PHI,
+    PLENUM,
+    RHO,
+    bed_weight,
+    crossing,  # noqa: E402
+    ensure_packing,
+    ergun_pressure_drop,
+    fit_quadratic,
+    packing_voidage,
+)
 
 Z_TOP = 0.150
 TOOLS = ("blockMesh", "snappyHexMesh", "simpleFoam")
@@ -60,6 +74,7 @@ def available() -> bool:
 
 
 # --- geometry ---------------------------------------------------------------------------------------
+
 
 def cylinder_triangles(centre, axis, diameter: float, length: float, n: int = 64) -> np.ndarray:
     """Closed, outward-oriented triangulation of a cylinder, (2n + 2n, 3, 3) vertices."""
@@ -75,9 +90,12 @@ def cylinder_triangles(centre, axis, diameter: float, length: float, n: int = 64
     c_lo, c_hi = centre - 0.5 * length * axis, centre + 0.5 * length * axis
     j = (np.arange(n) + 1) % n
     i = np.arange(n)
-    tris = [np.stack([lo[i], lo[j], hi[j]], 1), np.stack([lo[i], hi[j], hi[i]], 1),   # mantle
-            np.stack([np.broadcast_to(c_hi, (n, 3)), hi[i], hi[j]], 1),             # top cap
-            np.stack([np.broadcast_to(c_lo, (n, 3)), lo[j], lo[i]], 1)]             # bottom cap
+    tris = [
+        np.stack([lo[i], lo[j], hi[j]], 1),
+        np.stack([lo[i], hi[j], hi[i]], 1),  # mantle
+        np.stack([np.broadcast_to(c_hi, (n, 3)), hi[i], hi[j]], 1),  # top cap
+        np.stack([np.broadcast_to(c_lo, (n, 3)), lo[j], lo[i]], 1),
+    ]  # bottom cap
     return np.concatenate(tris)
 
 
@@ -96,17 +114,21 @@ def write_stl(path, triangles: np.ndarray, name: str = "particles") -> None:
 
 def packing_triangles(packing) -> np.ndarray:
     from ibmdem_jax.dem.quaternion import rotate
+
     axes = np.asarray(rotate(np.asarray(packing["orientation"], float), np.array([0.0, 0.0, 1.0])))
     return np.concatenate([cylinder_triangles(x, a, D, D) for x, a in zip(packing["position"], axes)])
 
 
 # --- the case ---------------------------------------------------------------------------------------
 
+
 def case_files(n_cells: int, level: int, u_s: float, iters: int, nu: float, location, nproc: int = 2) -> dict:
     h = D / n_cells
     nx, ny, nz = round(BOX[0] / h), round(BOX[1] / h), round((Z_TOP + PLENUM) / h)
     return {
-        "system/blockMeshDict": ("dictionary", f"""convertToMeters 1;
+        "system/blockMeshDict": (
+            "dictionary",
+            f"""convertToMeters 1;
 vertices ( (0 0 {-PLENUM}) ({BOX[0]} 0 {-PLENUM}) ({BOX[0]} {BOX[1]} {-PLENUM}) (0 {BOX[1]} {-PLENUM})
            (0 0 {Z_TOP}) ({BOX[0]} 0 {Z_TOP}) ({BOX[0]} {BOX[1]} {Z_TOP}) (0 {BOX[1]} {Z_TOP}) );
 blocks ( hex (0 1 2 3 4 5 6 7) ({nx} {ny} {nz}) simpleGrading (1 1 1) );
@@ -117,8 +139,11 @@ boundary (
   walls {{ type wall; faces ( (0 4 7 3) (1 2 6 5) (0 1 5 4) (3 7 6 2) ); }}
 );
 mergePatchPairs ();
-"""),
-        "system/snappyHexMeshDict": ("dictionary", f"""castellatedMesh true; snap true; addLayers false;
+""",
+        ),
+        "system/snappyHexMeshDict": (
+            "dictionary",
+            f"""castellatedMesh true; snap true; addLayers false;
 geometry {{ particles.stl {{ type triSurfaceMesh; name particles; }} }}
 castellatedMeshControls {{
   maxLocalCells 20000000; maxGlobalCells 40000000; minRefinementCells 0; maxLoadUnbalance 0.1;
@@ -137,8 +162,11 @@ meshQualityControls {{ maxNonOrtho 65; maxBoundarySkewness 20; maxInternalSkewne
   minVol 1e-16; minTetQuality 1e-15; minArea -1; minTwist 0.02; minDeterminant 0.001; minFaceWeight 0.05;
   minVolRatio 0.01; minTriangleTwist -1; nSmoothScale 4; errorReduction 0.75; relaxed {{ maxNonOrtho 75; }} }}
 writeFlags (); mergeTolerance 1e-6;
-"""),
-        "system/controlDict": ("dictionary", f"""application simpleFoam; startFrom startTime; startTime 0;
+""",
+        ),
+        "system/controlDict": (
+            "dictionary",
+            f"""application simpleFoam; startFrom startTime; startTime 0;
 stopAt endTime; endTime {iters}; deltaT 1; writeControl timeStep; writeInterval {iters};
 purgeWrite 0; writeFormat ascii; writePrecision 8; writeCompression off; timeFormat general;
 timePrecision 6; runTimeModifiable false;
@@ -147,34 +175,50 @@ functions {{
            writeInterval 5; log false; writeFields false; regionType patch; name inlet;
            operation areaAverage; fields (p); }}
 }}
-"""),
-        "system/fvSchemes": ("dictionary", """ddtSchemes { default steadyState; }
+""",
+        ),
+        "system/fvSchemes": (
+            "dictionary",
+            """ddtSchemes { default steadyState; }
 gradSchemes { default Gauss linear; grad(U) cellLimited Gauss linear 1; }
 divSchemes { default none; div(phi,U) bounded Gauss linearUpwind grad(U);
              div((nuEff*dev2(T(grad(U))))) Gauss linear; }
 laplacianSchemes { default Gauss linear limited corrected 0.5; }
 interpolationSchemes { default linear; }
 snGradSchemes { default limited corrected 0.5; }
-"""),
-        "system/fvSolution": ("dictionary", """solvers {
+""",
+        ),
+        "system/fvSolution": (
+            "dictionary",
+            """solvers {
   p { solver GAMG; smoother GaussSeidel; tolerance 1e-8; relTol 0.05; }
   U { solver smoothSolver; smoother symGaussSeidel; tolerance 1e-9; relTol 0.1; }
 }
 SIMPLE { nNonOrthogonalCorrectors 1; consistent yes; }
 relaxationFactors { equations { U 0.7; } }
-"""),
-        "system/decomposeParDict": ("dictionary", f"numberOfSubdomains {nproc}; method simple; coeffs {{ n ({nproc} 1 1); delta 0.001; }}\n"),
+""",
+        ),
+        "system/decomposeParDict": (
+            "dictionary",
+            f"numberOfSubdomains {nproc}; method simple; coeffs {{ n ({nproc} 1 1); delta 0.001; }}\n",
+        ),
         "constant/transportProperties": ("dictionary", f"transportModel Newtonian; nu [0 2 -1 0 0 0 0] {nu:.6e};\n"),
         "constant/turbulenceProperties": ("dictionary", "simulationType laminar;\n"),
-        "0/U": ("volVectorField", f"""dimensions [0 1 -1 0 0 0 0]; internalField uniform (0 0 {u_s});
+        "0/U": (
+            "volVectorField",
+            f"""dimensions [0 1 -1 0 0 0 0]; internalField uniform (0 0 {u_s});
 boundaryField {{ inlet {{ type fixedValue; value uniform (0 0 {u_s}); }}
   outlet {{ type inletOutlet; inletValue uniform (0 0 0); value uniform (0 0 {u_s}); }}
   "(walls|particles.*)" {{ type noSlip; }} }}
-"""),
-        "0/p": ("volScalarField", """dimensions [0 2 -2 0 0 0 0]; internalField uniform 0;
+""",
+        ),
+        "0/p": (
+            "volScalarField",
+            """dimensions [0 2 -2 0 0 0 0]; internalField uniform 0;
 boundaryField { inlet { type zeroGradient; } outlet { type fixedValue; value uniform 0; }
   "(walls|particles.*)" { type zeroGradient; } }
-"""),
+""",
+        ),
     }
 
 
@@ -194,13 +238,22 @@ def _internal_field(path) -> np.ndarray:
     if m is None:
         raise ValueError(f"{path}: no nonuniform internalField")
     n, start = int(m.group(2)), m.end()
-    body = text[start:text.index(")\n;", start) if m.group(1) == "scalar" else text.index("\n)\n", start)]
+    body = text[start : text.index(")\n;", start) if m.group(1) == "scalar" else text.index("\n)\n", start)]
     vals = np.array(body.replace("(", " ").replace(")", " ").split(), float)
     return vals.reshape(n, -1) if m.group(1) == "vector" else vals
 
 
-def run_case(packing, n_cells: int, u_s: float, *, level: int = 0, iters: int = 1500, nproc: int = 2,
-             keep=None, timeout: float = 7200.0) -> dict:
+def run_case(
+    packing,
+    n_cells: int,
+    u_s: float,
+    *,
+    level: int = 0,
+    iters: int = 1500,
+    nproc: int = 2,
+    keep=None,
+    timeout: float = 7200.0,
+) -> dict:
     """Mesh and solve one case; returns Δp (Pa), its convergence, the interior gradient, cell count,
     wall seconds per stage."""
     nu = MU / RHO
@@ -254,28 +307,44 @@ def run_case(packing, n_cells: int, u_s: float, *, level: int = 0, iters: int = 
     m = (zc >= 0.2 * H) & (zc <= 0.8 * H)
     grad = -float(np.polyfit(zc[m], p_layer[m], 1)[0])
     eps_in = float(fluid_frac[m].mean())
-    res = {k2: float(v) for k2, v in re.findall(r"Solving for (Ux|Uy|Uz|p), Initial residual = ([0-9.eE+-]+)", log)[-4:]}
+    res = {
+        k2: float(v) for k2, v in re.findall(r"Solving for (Ux|Uy|Uz|p), Initial residual = ([0-9.eE+-]+)", log)[-4:]
+    }
     if keep is None:
         shutil.rmtree(case, ignore_errors=True)
     ergun = ergun_pressure_drop(u_s, packing)
-    return {"cells_per_diameter": n_cells, "surface_level": level, "u_s": u_s, "cells": cells,
-            "iterations": int(it[-1]), "dp_pa": float(p_in[late].mean()),
-            "dp_drift_last20pct_pa": float(p_in[late].max() - p_in[late].min()),
-            "dp_over_ergun": float(p_in[late].mean() / ergun), "ergun_pa": ergun, "voidage": eps,
-            "interior_gradient_pa_m": grad, "interior_voidage_mesh": eps_in,
-            "interior_ergun_pa_m": float(analysis.ergun_gradient(u_s, eps_in, D_V, PHI, RHO, MU)),
-            "final_initial_residuals": res, "wall_s": wall, "case": case if keep is not None else None,
-            "dp_history": [[float(a), float(b)] for a, b in zip(it[::10], p_in[::10])]}
+    return {
+        "cells_per_diameter": n_cells,
+        "surface_level": level,
+        "u_s": u_s,
+        "cells": cells,
+        "iterations": int(it[-1]),
+        "dp_pa": float(p_in[late].mean()),
+        "dp_drift_last20pct_pa": float(p_in[late].max() - p_in[late].min()),
+        "dp_over_ergun": float(p_in[late].mean() / ergun),
+        "ergun_pa": ergun,
+        "voidage": eps,
+        "interior_gradient_pa_m": grad,
+        "interior_voidage_mesh": eps_in,
+        "interior_ergun_pa_m": float(analysis.ergun_gradient(u_s, eps_in, D_V, PHI, RHO, MU)),
+        "final_initial_residuals": res,
+        "wall_s": wall,
+        "case": case if keep is not None else None,
+        "dp_history": [[float(a), float(b)] for a, b in zip(it[::10], p_in[::10])],
+    }
 
 
 def _case(packing, n: int, u: float, args) -> dict:
     keep = None if args.keep is None else pathlib.Path(args.keep) / f"dp{n}_l{args.level}_u{u:g}"
     r = run_case(packing, n, u, level=args.level, iters=args.iters, nproc=args.np, keep=keep)
-    print(f"u_s = {u:g} m/s, d/Δ = {n} (level {args.level}): {r['cells']:,} cells, Δp = {r['dp_pa']:.1f} Pa "
-          f"= {r['dp_over_ergun']:.2f} × Ergun (drift {r['dp_drift_last20pct_pa']:.2f} Pa), interior "
-          f"{r['interior_gradient_pa_m']:.0f} Pa/m vs Ergun {r['interior_ergun_pa_m']:.0f} at ε = "
-          f"{r['interior_voidage_mesh']:.3f}; mesh {r['wall_s']['mesh_s']:.0f} s, solve "
-          f"{r['wall_s']['solve_s']:.0f} s", file=sys.stderr)
+    print(
+        f"u_s = {u:g} m/s, d/Δ = {n} (level {args.level}): {r['cells']:,} cells, Δp = {r['dp_pa']:.1f} Pa "
+        f"= {r['dp_over_ergun']:.2f} × Ergun (drift {r['dp_drift_last20pct_pa']:.2f} Pa), interior "
+        f"{r['interior_gradient_pa_m']:.0f} Pa/m vs Ergun {r['interior_ergun_pa_m']:.0f} at ε = "
+        f"{r['interior_voidage_mesh']:.3f}; mesh {r['wall_s']['mesh_s']:.0f} s, solve "
+        f"{r['wall_s']['solve_s']:.0f} s",
+        file=sys.stderr,
+    )
     return r
 
 
@@ -287,20 +356,28 @@ def u_mf(points, n_particles: int) -> dict:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     ap.add_argument("--u", default="1.0", help="superficial velocities u_s (m/s), comma-separated; default 1.0")
     ap.add_argument("--cells", default="8", help="cells per particle diameter of the base mesh, e.g. 8,10")
-    ap.add_argument("--level", type=int, default=1,
-                    help="extra refinement levels at the particle surfaces (default 1: d/Δ doubled there)")
+    ap.add_argument(
+        "--level",
+        type=int,
+        default=1,
+        help="extra refinement levels at the particle surfaces (default 1: d/Δ doubled there)",
+    )
     ap.add_argument("--iters", type=int, default=800, help="SIMPLE iterations per case (default 800)")
     ap.add_argument("--np", type=int, default=2, help="MPI processes for simpleFoam (1: serial)")
     ap.add_argument("--keep", default=None, help="keep the case directories under DIR")
     ap.add_argument("--json", action="store_true", help="print the result JSON")
     args = ap.parse_args(argv)
     if not available():
-        print("skipped: OpenFOAM (blockMesh, snappyHexMesh, simpleFoam) not found on PATH "
-              "(Debian: apt-get install openfoam)", file=sys.stderr)
+        print(
+            "skipped: OpenFOAM (blockMesh, snappyHexMesh, simpleFoam) not found on PATH "
+            "(Debian: apt-get install openfoam)",
+            file=sys.stderr,
+        )
         return 0
     packing = io.read_final_frame(ensure_packing("pour_h50"))
     out, umf = [], {}
@@ -310,12 +387,14 @@ def main(argv=None) -> int:
         out += pts
         if len(pts) >= 2:
             umf[n] = u_mf(pts, len(packing["position"]))
-            print(f"d/Δ = {n}: Δp = {umf[n]['a']:.2f} u + {umf[n]['b']:.2f} u², U_mf = {umf[n]['u_mf']:.3f} m/s "
-                  f"(weight {umf[n]['weight_pa']:.1f} Pa)", file=sys.stderr)
+            print(
+                f"d/Δ = {n}: Δp = {umf[n]['a']:.2f} u + {umf[n]['b']:.2f} u², U_mf = {umf[n]['u_mf']:.3f} m/s "
+                f"(weight {umf[n]['weight_pa']:.1f} Pa)",
+                file=sys.stderr,
+            )
     dest = ROOT / "experiments" / "out" / "packed_bed_openfoam.json"
     dest.parent.mkdir(parents=True, exist_ok=True)
-    doc = {"case": "packed-bed-openfoam", "u_s": velocities, "surface_level": args.level,
-           "results": out, "u_mf": umf}
+    doc = {"case": "packed-bed-openfoam", "u_s": velocities, "surface_level": args.level, "results": out, "u_mf": umf}
     dest.write_text(json.dumps(doc, indent=1))
     if args.json:
         print(json.dumps(doc))

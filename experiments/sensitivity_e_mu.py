@@ -19,6 +19,7 @@ against the seed noise (issue 15's sensitivity study; docs/sweeps.md, docs/calib
   (central difference of the neighbouring point means) and ``span_over_noise`` = |slope| x range /
   noise; writes ``sensitivity.json``, ``sensitivity.md`` (the table) and the plots.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -35,8 +36,11 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 NOMINAL = {"contact.restitution": 0.59, "contact.friction_pp": 0.64, "contact.friction_pw": 0.34}
-LINES = {"contact.friction_pp": [0.2, 0.4, 0.64, 0.9], "contact.friction_pw": [0.1, 0.2, 0.34, 0.5, 0.7],
-         "contact.restitution": [0.3, 0.45, 0.59, 0.75, 0.9]}
+LINES = {
+    "contact.friction_pp": [0.2, 0.4, 0.64, 0.9],
+    "contact.friction_pw": [0.1, 0.2, 0.34, 0.5, 0.7],
+    "contact.restitution": [0.3, 0.45, 0.59, 0.75, 0.9],
+}
 
 
 def pour_scene(out: pathlib.Path, seeds: int) -> pathlib.Path:
@@ -45,7 +49,7 @@ def pour_scene(out: pathlib.Path, seeds: int) -> pathlib.Path:
     for name, vals in LINES.items():
         for v in vals:
             if not first and v == NOMINAL[name]:
-                continue          # the seed's point once (its members serve every line)
+                continue  # the seed's point once (its members serve every line)
             for k in NOMINAL:
                 cols[k].append(v if k == name else NOMINAL[k])
         first = False
@@ -64,17 +68,21 @@ def bed_scene(out: pathlib.Path, seeds: int, cells: int, end: float) -> pathlib.
     text = text.replace(f"cells_per_diameter = {raw['fluid']['cells_per_diameter']}", f"cells_per_diameter = {cells}")
     text = text.replace(f"end = {raw['time']['end']}", f"end = {end}")
     text = text.replace("fields_every = 25", "fields_every = 0")
-    text = text.replace("checkpoint_interval = 0.25", "checkpoint_interval = 0.05")   # hours of wall: lose little
+    text = text.replace("checkpoint_interval = 0.25", "checkpoint_interval = 0.05")  # hours of wall: lose little
     text = text.replace('packing = "../pour_h50.h5"', f'packing = "{ROOT / "pour_h50.h5"}"')
-    text += ("\n[sweep]\ncontact.restitution = [0.3, 0.6, 0.9]\ncontact.friction_pp = [0.2, 0.55, 0.9]\n"
-             f"seeds = {seeds}\nseed_mode = \"velocity\"\nseed_velocity = 0.05\n")
+    text += (
+        "\n[sweep]\ncontact.restitution = [0.3, 0.6, 0.9]\ncontact.friction_pp = [0.2, 0.55, 0.9]\n"
+        f"seeds = {seeds}\nseed_mode = \"velocity\"\nseed_velocity = 0.05\n"
+    )
     p = out / "sensitivity_bed.toml"
     p.write_text(text)
     return p
 
 
 def run(scene: pathlib.Path, h5: pathlib.Path, resume: bool) -> None:
-    cmd = [sys.executable, "-m", "ibmdem_jax.cli", "run", str(scene), "--out", str(h5)] + (["--resume"] if resume else [])
+    cmd = [sys.executable, "-m", "ibmdem_jax.cli", "run", str(scene), "--out", str(h5)] + (
+        ["--resume"] if resume else []
+    )
     t0 = time.perf_counter()
     rc = subprocess.call(cmd, cwd=ROOT)
     print(f"{scene.name}: exit {rc}, {time.perf_counter() - t0:.0f} s wall", file=sys.stderr)
@@ -83,10 +91,15 @@ def run(scene: pathlib.Path, h5: pathlib.Path, resume: bool) -> None:
 def _line_numbers(table, obs, name):
     """Slope over one parameter's line (the members whose other parameters are nominal)."""
     from ibmdem_jax import sweep_report
+
     X, names = table["values"], table["parameters"]
     j = names.index(name)
     others = [i for i, n in enumerate(names) if n != name and n in NOMINAL]
-    on = np.all(np.isclose(X[:, others], [NOMINAL[names[i]] for i in others]), axis=1) if others else np.ones(len(X), bool)
+    on = (
+        np.all(np.isclose(X[:, others], [NOMINAL[names[i]] for i in others]), axis=1)
+        if others
+        else np.ones(len(X), bool)
+    )
     if not on.any():
         return _grid_numbers(table, obs, j)
     sub = {"values": X[on][:, [j]], "parameters": [name], "point": table["point"][on], "seed": table["seed"][on]}
@@ -117,6 +130,7 @@ def _grid_numbers(table, obs, j):
     all points, and parameter j's point means averaged over the other parameter's values (standard
     error from the points' own)."""
     from ibmdem_jax import sweep_report
+
     sens = sweep_report.sensitivity(table, obs)
     res = dict(sens[j]) if sens else {}
     pm = sweep_report.point_means(table, obs)
@@ -132,9 +146,11 @@ def _plot_lines(r: dict, path: pathlib.Path, part: str) -> None:
     """One panel per parameter: each observable's point means (± standard error over the seeds)
     along that parameter's line (pour) or averaged over the other grid parameter (bed)."""
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from ibmdem_jax import sweep_report
+
     obs = list(r["observables"])
     params = list(next(iter(r["observables"].values())))
     fig, axes = plt.subplots(len(obs), len(params), figsize=(3.6 * len(params), 2.8 * len(obs)), squeeze=False)
@@ -145,8 +161,13 @@ def _plot_lines(r: dict, path: pathlib.Path, part: str) -> None:
             ax = axes[i, j]
             if s:
                 pts = s["points"]
-                ax.errorbar(pts["x"], np.asarray(pts["mean"], float) * scale,
-                            yerr=np.nan_to_num(np.asarray(pts["stderr"], float)) * scale, marker="o", capsize=3)
+                ax.errorbar(
+                    pts["x"],
+                    np.asarray(pts["mean"], float) * scale,
+                    yerr=np.nan_to_num(np.asarray(pts["stderr"], float)) * scale,
+                    marker="o",
+                    capsize=3,
+                )
                 ax.set_title(f"span/noise {s['span_over_noise']:.1f}", fontsize=8)
             if n in NOMINAL:
                 ax.axvline(NOMINAL[n], color="0.7", ls=":")
@@ -161,6 +182,7 @@ def _plot_lines(r: dict, path: pathlib.Path, part: str) -> None:
 
 def report(out: pathlib.Path, t0: float | None) -> dict:
     from ibmdem_jax import sweep_report
+
     res = {}
     for part in ("pour", "bed"):
         h5 = out / f"sensitivity_{part}.h5"
@@ -172,28 +194,38 @@ def report(out: pathlib.Path, t0: float | None) -> dict:
         res[part] = {"members": len(table["seed"]), "seeds": int(table["seed"].max() + 1), "observables": {}}
         res[part]["withheld"] = {}
         for k, v in obs.items():
-            if np.isfinite(v).sum() < 0.5 * len(v):     # e.g. a frequency from windows of < 3 periods
+            if np.isfinite(v).sum() < 0.5 * len(v):  # e.g. a frequency from windows of < 3 periods
                 res[part]["withheld"][k] = f"{int(np.isfinite(v).sum())} of {len(v)} members have a value"
                 continue
             res[part]["observables"][k] = {n: _line_numbers(table, v, n) for n in table["parameters"]}
         sweep_report.plot(h5, out / f"figures_{part}", t0)
         _plot_lines(res[part], out / f"sensitivity_{part}.png", part)
     (out / "sensitivity.json").write_text(json.dumps(sweep_report.finite(res), indent=1))
-    lines = ["| part | observable | parameter | slope over the range | local slope at the seed's value (bed: the grid's middle) | seed noise | span / noise |",
-             "|---|---|---|---|---|---|---|"]
+    lines = [
+        "| part | observable | parameter | slope over the range | local slope at the seed's value (bed: the grid's middle) | seed noise | span / noise |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for part, r in res.items():
         for k, per in r["observables"].items():
             label, unit, scale = sweep_report.UNITS.get(k, (k, "", 1.0))
             for n, s in per.items():
                 if not s:
                     continue
-                loc = (f"{s['local_slope'] * scale:.3g} ± {s['local_slope_stderr'] * scale:.2g}" if "local_slope" in s else "–")
-                lines.append(f"| {part} ({r['members']} members, {r['seeds']} seeds) | {label} ({unit}) | {n} | "
-                             f"{s['slope'] * scale:.3g} ± {s['slope_stderr'] * scale:.2g} | {loc} | "
-                             f"{s['seed_noise'] * scale:.3g} | {s['span_over_noise']:.2f} |")
+                loc = (
+                    f"{s['local_slope'] * scale:.3g} ± {s['local_slope_stderr'] * scale:.2g}"
+                    if "local_slope" in s
+                    else "–"
+                )
+                lines.append(
+                    f"| {part} ({r['members']} members, {r['seeds']} seeds) | {label} ({unit}) | {n} | "
+                    f"{s['slope'] * scale:.3g} ± {s['slope_stderr'] * scale:.2g} | {loc} | "
+                    f"{s['seed_noise'] * scale:.3g} | {s['span_over_noise']:.2f} |"
+                )
         for k, why in r.get("withheld", {}).items():
             label = sweep_report.UNITS.get(k, (k, "", 1.0))[0]
-            lines.append(f"| {part} ({r['members']} members, {r['seeds']} seeds) | {label} | – | withheld: {why} | | | |")
+            lines.append(
+                f"| {part} ({r['members']} members, {r['seeds']} seeds) | {label} | – | withheld: {why} | | | |"
+            )
     (out / "sensitivity.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
     return res
@@ -215,8 +247,19 @@ def main(argv=None):
         run(pour_scene(out, a.seeds), out / "sensitivity_pour.h5", a.resume)
     elif a.part == "bed":
         if not (ROOT / "pour_h50.h5").is_file():
-            subprocess.check_call([sys.executable, "-m", "ibmdem_jax.cli", "run", "experiments/pour_h50.toml",
-                                   "--out", "pour_h50.h5", "--quiet"], cwd=ROOT)
+            subprocess.check_call(
+                [
+                    sys.executable,
+                    "-m",
+                    "ibmdem_jax.cli",
+                    "run",
+                    "experiments/pour_h50.toml",
+                    "--out",
+                    "pour_h50.h5",
+                    "--quiet",
+                ],
+                cwd=ROOT,
+            )
         run(bed_scene(out, a.seeds, a.cells, a.end), out / "sensitivity_bed.h5", a.resume)
     report(out, a.t0)
 

@@ -17,6 +17,7 @@ Reference: Schiller–Naumann (VALIDATION.md, Re < 1000); the 6D periodic box ad
 (blockage 2.2 %). Writes sphere_drag_high_re.{json,png}: C_D / C_D,SN against d_p/Δ per Re and the
 relative error against wall seconds.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -25,7 +26,6 @@ import os
 import sys
 import time
 
-import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
@@ -49,24 +49,47 @@ def main(argv=None):
             hist = info["cd_history"][0]
             late = info["t"] >= 0.5 * info["t"][-1]
             ref = schiller_naumann(re)
-            points.append({"re": re, "dp_over_dx": n, "cd": float(cd[0]), "cd_sn": ref,
-                           "cd_over_sn": float(cd[0] / ref), "cd_std": float(hist[late].std()),
-                           "wall_s": info["wall_s"], "steps": info["steps"], "cells": info["cells"]})
+            points.append(
+                {
+                    "re": re,
+                    "dp_over_dx": n,
+                    "cd": float(cd[0]),
+                    "cd_sn": ref,
+                    "cd_over_sn": float(cd[0] / ref),
+                    "cd_std": float(hist[late].std()),
+                    "wall_s": info["wall_s"],
+                    "steps": info["steps"],
+                    "cells": info["cells"],
+                }
+            )
             print(json.dumps(points[-1]), file=sys.stderr, flush=True)
     os.makedirs(a.out, exist_ok=True)
-    result = {"case": "sphere-drag-high-re", "t_end": a.t_end, "averaging": "second half",
-              "box": "periodic 6D x 6D, 12D long, sphere at 4D", "points": points,
-              "wall_s_total": time.perf_counter() - t0}
+    result = {
+        "case": "sphere-drag-high-re",
+        "t_end": a.t_end,
+        "averaging": "second half",
+        "box": "periodic 6D x 6D, 12D long, sphere at 4D",
+        "points": points,
+        "wall_s_total": time.perf_counter() - t0,
+    }
     with open(os.path.join(a.out, "sphere_drag_high_re.json"), "w") as f:
         json.dump(result, f, indent=1)
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     fig, ax = plt.subplots(1, 2, figsize=(10, 3.8))
     for i, re in enumerate(sorted({p["re"] for p in points})):
         pts = [p for p in points if p["re"] == re]
-        ax[0].errorbar([p["dp_over_dx"] for p in pts], [p["cd_over_sn"] for p in pts],
-                       [p["cd_std"] / p["cd_sn"] for p in pts], fmt="o-", color=f"C{i}", label=f"Re = {re:g}")
+        ax[0].errorbar(
+            [p["dp_over_dx"] for p in pts],
+            [p["cd_over_sn"] for p in pts],
+            [p["cd_std"] / p["cd_sn"] for p in pts],
+            fmt="o-",
+            color=f"C{i}",
+            label=f"Re = {re:g}",
+        )
         ax[1].loglog([p["wall_s"] for p in pts], [abs(p["cd_over_sn"] - 1) for p in pts], "o-", color=f"C{i}")
         for p in pts:
             ax[1].annotate(str(p["dp_over_dx"]), (p["wall_s"], abs(p["cd_over_sn"] - 1)), fontsize=7)
@@ -77,8 +100,13 @@ def main(argv=None):
     fig.suptitle("fixed sphere, periodic 6D box: IBM drag at the bed's particle Reynolds numbers", fontsize=9)
     fig.tight_layout()
     fig.savefig(os.path.join(a.out, "sphere_drag_high_re.png"), dpi=120)
-    print(json.dumps({k: v for k, v in result.items() if k != "points"} | {"cd_over_sn": {
-        f"re{p['re']:g}_dp{p['dp_over_dx']}": round(p["cd_over_sn"], 4) for p in points}}, indent=1))
+    print(
+        json.dumps(
+            {k: v for k, v in result.items() if k != "points"}
+            | {"cd_over_sn": {f"re{p['re']:g}_dp{p['dp_over_dx']}": round(p["cd_over_sn"], 4) for p in points}},
+            indent=1,
+        )
+    )
 
 
 if __name__ == "__main__":

@@ -19,6 +19,7 @@ seed's per-step form): at a finite d_p/Δ the partial cells' relaxation rate set
 the spread between scales shows how far from converged a resolution is. Writes
 sphere_packing_ergun[_wallsDd].{json,png}.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -40,11 +41,18 @@ def main(argv=None):
     ap.add_argument("--phi", type=float, default=0.56, help="nominal solid fraction of the slab")
     ap.add_argument("--box", type=float, default=4.0, help="lateral period L (d)")
     ap.add_argument("--slab", type=float, default=5.0, help="slab thickness H (d)")
-    ap.add_argument("--depth", type=float, default=None,
-                    help="no-slip walls this many d apart in y instead of the y period (the bed: 2)")
+    ap.add_argument(
+        "--depth",
+        type=float,
+        default=None,
+        help="no-slip walls this many d apart in y instead of the y period (the bed: 2)",
+    )
     ap.add_argument("--t-end", type=float, default=15.0, help="simulated d/U per point")
-    ap.add_argument("--energy", action="store_true",
-                    help="also the final state's kinetic-energy budget (fractions of the pressure work)")
+    ap.add_argument(
+        "--energy",
+        action="store_true",
+        help="also the final state's kinetic-energy budget (fractions of the pressure work)",
+    )
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default=os.path.join(os.path.dirname(os.path.abspath(__file__)), "out"))
     a = ap.parse_args(argv)
@@ -55,35 +63,58 @@ def main(argv=None):
     for re in [float(x) for x in a.re.split(",")]:
         for scale in [float(x) for x in a.relax_scales.split(",")]:
             for res in [int(x) for x in a.resolutions.split(",")]:
-                points.append(sp.resistance(centres, a.box, a.slab, res, re, a.t_end, a.depth, scale,
-                                            energy=a.energy))
+                points.append(sp.resistance(centres, a.box, a.slab, res, re, a.t_end, a.depth, scale, energy=a.energy))
                 print(json.dumps(points[-1]), file=sys.stderr, flush=True)
     os.makedirs(a.out, exist_ok=True)
     tag = "" if a.depth is None else f"_walls{a.depth:g}d"
-    result = {"case": "sphere-packing-ergun", "n_spheres": n, "box": a.box, "depth": a.depth, "slab": a.slab,
-              "t_end": a.t_end, "points": points, "wall_s_total": time.perf_counter() - t0}
+    result = {
+        "case": "sphere-packing-ergun",
+        "n_spheres": n,
+        "box": a.box,
+        "depth": a.depth,
+        "slab": a.slab,
+        "t_end": a.t_end,
+        "points": points,
+        "wall_s_total": time.perf_counter() - t0,
+    }
     with open(os.path.join(a.out, f"sphere_packing_ergun{tag}.json"), "w") as f:
         json.dump(result, f, indent=1)
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     fig, ax = plt.subplots(1, 2, figsize=(10, 3.8))
     keys = sorted({(p["re"], p["relax_scale"]) for p in points})
     for i, (re, scale) in enumerate(keys):
         pts = [p for p in points if (p["re"], p["relax_scale"]) == (re, scale)]
         label = f"Re {re:g}, Δt_ref × {scale:g}"
-        ax[0].plot([p["dp_over_dx"] for p in pts], [p["force_over_beetstra"] for p in pts], "o-", color=f"C{i}", label=label)
+        ax[0].plot(
+            [p["dp_over_dx"] for p in pts], [p["force_over_beetstra"] for p in pts], "o-", color=f"C{i}", label=label
+        )
         ax[1].loglog([p["wall_s"] for p in pts], [abs(p["force_over_beetstra"] - 1) for p in pts], "o-", color=f"C{i}")
     ax[0].axhline(1.0, color="k", ls="--", lw=0.8)
     ax[0].set_xlabel("d_p/Δ"), ax[0].set_ylabel("−dp/dz ÷ Beetstra et al. (2007)"), ax[0].legend(fontsize=7)
     ax[1].set_xlabel(f"wall s ({a.t_end:g} d/U simulated)"), ax[1].set_ylabel("|ratio − 1|")
-    fig.suptitle(f"{n} fixed spheres, φ = {a.phi:g}" + ("" if a.depth is None else f", walls {a.depth:g} d apart"), fontsize=9)
+    fig.suptitle(
+        f"{n} fixed spheres, φ = {a.phi:g}" + ("" if a.depth is None else f", walls {a.depth:g} d apart"), fontsize=9
+    )
     fig.tight_layout()
     fig.savefig(os.path.join(a.out, f"sphere_packing_ergun{tag}.png"), dpi=120)
-    print(json.dumps({"over_beetstra": {f"re{p['re']:g}_x{p['relax_scale']:g}_dp{p['dp_over_dx']}":
-                                        round(p["force_over_beetstra"], 3) for p in points},
-                      "over_ergun": {f"re{p['re']:g}_x{p['relax_scale']:g}_dp{p['dp_over_dx']}":
-                                     round(p["force_over_ergun"], 3) for p in points}}))
+    print(
+        json.dumps(
+            {
+                "over_beetstra": {
+                    f"re{p['re']:g}_x{p['relax_scale']:g}_dp{p['dp_over_dx']}": round(p["force_over_beetstra"], 3)
+                    for p in points
+                },
+                "over_ergun": {
+                    f"re{p['re']:g}_x{p['relax_scale']:g}_dp{p['dp_over_dx']}": round(p["force_over_ergun"], 3)
+                    for p in points
+                },
+            }
+        )
+    )
 
 
 if __name__ == "__main__":

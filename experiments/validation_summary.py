@@ -8,6 +8,7 @@ One bar per metric: |measured − reference| / tolerance (a relative error for r
 so every bar left of 1 passes; metrics printed as information (a correlation that independent
 evidence contradicts) are grey and do not count. Bound metrics (reference 0) show value / bound.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -30,8 +31,10 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default="docs/figures/validation_summary.png")
     a = ap.parse_args(argv)
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     doc = json.loads(pathlib.Path(a.results).read_text())
     labels, ratios, colours = [], [], []
     for c in doc["cases"]:

@@ -7,6 +7,7 @@ The Python face is two names (imported on first use, so ``import ibmdem_jax`` st
   ``jax.jit`` / ``vmap`` / ``grad`` / ``jvp``, with neighbour lists sized for the horizon and an
   error (never a silently wrong value) when a list would overflow (:mod:`ibmdem_jax.api`).
 """
+
 __version__ = "0.1.0"
 __all__ = ["Scene", "simulate", "sized_state"]
 
@@ -14,6 +15,7 @@ __all__ = ["Scene", "simulate", "sized_state"]
 def __getattr__(name):
     if name in __all__:
         from . import api
+
         return getattr(api, name)
     raise AttributeError(f"module 'ibmdem_jax' has no attribute {name!r}")
 

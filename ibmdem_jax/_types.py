@@ -1,4 +1,5 @@
 """Shape aliases used across the package (jaxtyping)."""
+
 from jaxtyping import Array, Bool, Float, Int
 
 Scalar = Float[Array, ""]

@@ -13,6 +13,7 @@ It is a primitive of its own (``materialize_p``) with the rules of the identity:
 boundary, and ``vmap`` applies it to the batched arrays. (A ``jax.custom_vjp``, which it was until
 2026-12-22, cannot be differentiated in forward mode, and a ``while_loop`` cannot be transposed.)
 """
+
 from __future__ import annotations
 
 import jax
@@ -23,8 +24,7 @@ from jax.interpreters import ad, batching, mlir
 
 def _zero_trip(leaves, token):
     # the body is never run (token >= 0); it must not be the identity, or JAX would hoist the carry
-    out = jax.lax.while_loop(lambda c: c[1] < 0, lambda c: ([a + a for a in c[0]], c[1] + 1),
-                             (list(leaves), token))[0]
+    out = jax.lax.while_loop(lambda c: c[1] < 0, lambda c: ([a + a for a in c[0]], c[1] + 1), (list(leaves), token))[0]
     return tuple(out)
 
 
@@ -32,8 +32,9 @@ materialize_p = Primitive("ibmdem_materialize")
 materialize_p.multiple_results = True
 materialize_p.def_impl(lambda *args: _zero_trip(args[:-1], args[-1]))
 materialize_p.def_abstract_eval(lambda *avals: tuple(avals[:-1]))
-mlir.register_lowering(materialize_p, mlir.lower_fun(lambda *args: _zero_trip(args[:-1], args[-1]),
-                                                     multiple_results=True))
+mlir.register_lowering(
+    materialize_p, mlir.lower_fun(lambda *args: _zero_trip(args[:-1], args[-1]), multiple_results=True)
+)
 
 
 def _jvp(primals, tangents):
@@ -51,7 +52,7 @@ def _transpose(cts, *args):
 
 def _batch(args, dims):
     token, tdim = args[-1], dims[-1]
-    if tdim is not None:                           # any member's index works as the (>= 0) token
+    if tdim is not None:  # any member's index works as the (>= 0) token
         token = jnp.min(token)
     return materialize_p.bind(*args[:-1], token), dims[:-1]
 

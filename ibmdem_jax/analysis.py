@@ -7,6 +7,7 @@ Wen & Yu (1966) minimum fluidization, Re_mf = √(33.7² + 0.0408 Ar) − 33.7,
 Ar = ρ_f (ρ_p − ρ_f) g d_v³ / μ²; the fluidized bed's pressure drop equals its buoyant weight per
 cross-section, N (ρ_p − ρ_f) V g / A. Welch's averaged periodogram for pressure spectra.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -17,7 +18,7 @@ def ergun_coefficients(voidage, d_v, sphericity, rho_f, mu):
     """(A, B) of Ergun's −dp/dz = A u + B u² (Pa/m) for a packing of voidage ε."""
     d = sphericity * d_v
     e = np.asarray(voidage, float)
-    return 150.0 * mu * (1 - e) ** 2 / (e ** 3 * d * d), 1.75 * rho_f * (1 - e) / (e ** 3 * d)
+    return 150.0 * mu * (1 - e) ** 2 / (e**3 * d * d), 1.75 * rho_f * (1 - e) / (e**3 * d)
 
 
 def ergun_gradient(u, voidage, d_v, sphericity, rho_f, mu):
@@ -43,16 +44,22 @@ def beetstra_gradient(u, voidage, d, rho_f, mu):
     e = np.asarray(voidage, float)
     phi = 1.0 - e
     re = rho_f * u * d / mu
-    F = (10 * phi / e ** 2 + e ** 2 * (1 + 1.5 * np.sqrt(phi))
-         + 0.413 * re / (24 * e ** 2) * (1 / e + 3 * phi * e + 8.4 * re ** -0.343)
-         / (1 + 10 ** (3 * phi) * re ** (-(1 + 4 * phi) / 2)))
+    F = (
+        10 * phi / e**2
+        + e**2 * (1 + 1.5 * np.sqrt(phi))
+        + 0.413
+        * re
+        / (24 * e**2)
+        * (1 / e + 3 * phi * e + 8.4 * re**-0.343)
+        / (1 + 10 ** (3 * phi) * re ** (-(1 + 4 * phi) / 2))
+    )
     return 18.0 * phi * mu * u * F / (e * d * d)
 
 
 def wen_yu_umf(d_v, rho_p, rho_f, mu, g=9.81):
     """Minimum fluidization velocity (m/s) from Wen & Yu (1966)."""
-    ar = rho_f * (rho_p - rho_f) * g * d_v ** 3 / mu ** 2
-    re = np.sqrt(33.7 ** 2 + 0.0408 * ar) - 33.7
+    ar = rho_f * (rho_p - rho_f) * g * d_v**3 / mu**2
+    re = np.sqrt(33.7**2 + 0.0408 * ar) - 33.7
     return re * mu / (rho_f * d_v)
 
 
@@ -135,8 +142,12 @@ def velocity_profiles(position, velocity, x_edges, z_levels, dz):
             out_z.append(np.where(c > 0, sz / c, np.nan))
             out_x.append(np.where(c > 0, sx / c, np.nan))
         count.append(c)
-    return {"x": 0.5 * (x_edges[1:] + x_edges[:-1]), "vz": np.array(out_z), "vx": np.array(out_x),
-            "count": np.array(count)}
+    return {
+        "x": 0.5 * (x_edges[1:] + x_edges[:-1]),
+        "vz": np.array(out_z),
+        "vx": np.array(out_x),
+        "count": np.array(count),
+    }
 
 
 def mean_abs_omega(angular_velocity):
@@ -159,8 +170,13 @@ def cell_centre_velocity(u_faces, low_face=(0.0, 0.0, 0.0)):
     u = np.asarray(u_faces, float)
     out = np.empty_like(u)
     for d in range(3):
-        low = np.concatenate([np.full_like(np.take(u[d], [0], axis=d), low_face[d]),
-                              np.take(u[d], np.arange(u.shape[d + 1] - 1), axis=d)], axis=d)
+        low = np.concatenate(
+            [
+                np.full_like(np.take(u[d], [0], axis=d), low_face[d]),
+                np.take(u[d], np.arange(u.shape[d + 1] - 1), axis=d),
+            ],
+            axis=d,
+        )
         out[d] = 0.5 * (u[d] + low)
     return out
 

@@ -29,6 +29,7 @@ grows like exp(λt); for calibration use the windowed estimator (docs/calibratio
 Coupled (``[fluid]``) scenes are not yet behind this face: their host loop (``ibmdem run``) and
 :mod:`ibmdem_jax.coupling` are the routes there; :func:`simulate` refuses them with a one-line error.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -45,7 +46,7 @@ from .dem import model as dem_model
 
 Scene = scenes.Scene
 
-_REPORTED = ~int(_errors.SOFT)     # the bits that make a value wrong (a body outside the box is only reported)
+_REPORTED = ~int(_errors.SOFT)  # the bits that make a value wrong (a body outside the box is only reported)
 
 
 def _observable(observable) -> Callable | None:
@@ -77,6 +78,7 @@ def sized_state(scene: Scene, steps: int, margin: float = 1.5, static=None):
     if state.pairs is None:
         return state
     from .simulation import advance
+
     end = advance(static, scene.params, state, steps)
     need = np.ceil(np.asarray(dem_model._capacities(end), float) * margin).astype(int)
     have = np.asarray(dem_model._capacities(state))
@@ -86,13 +88,26 @@ def sized_state(scene: Scene, steps: int, margin: float = 1.5, static=None):
 def _raise_bits(bits) -> None:
     b = int(np.max(np.asarray(bits)))
     if b & _REPORTED:
-        raise _errors.SimulationError("simulate: the rollout is not valid: " + "; ".join(_errors.describe(b & _REPORTED))
-                                      + (" (raise margin=)" if b & _errors.Flag.NEIGHBOUR_OVERFLOW else ""))
+        raise _errors.SimulationError(
+            "simulate: the rollout is not valid: "
+            + "; ".join(_errors.describe(b & _REPORTED))
+            + (" (raise margin=)" if b & _errors.Flag.NEIGHBOUR_OVERFLOW else "")
+        )
 
 
-def simulate(scene: Scene, observable: str | Callable | None = "bed_height", *, steps: int | None = None,
-             t_end: float | None = None, trajectory: bool = False, every: int = 1, margin: float = 1.5,
-             errors: str = "raise", kernels: str | None = None, checkpoints: int | str | None = None):
+def simulate(
+    scene: Scene,
+    observable: str | Callable | None = "bed_height",
+    *,
+    steps: int | None = None,
+    t_end: float | None = None,
+    trajectory: bool = False,
+    every: int = 1,
+    margin: float = 1.5,
+    errors: str = "raise",
+    kernels: str | None = None,
+    checkpoints: int | str | None = None,
+):
     """A pure function ``f(params) -> value`` of a DEM scene's rollout (module doc).
 
     ``scene``: a :class:`Scene` (``Scene.from_dict``, ``Scene.from_file``). ``observable``: a name
@@ -120,8 +135,10 @@ def simulate(scene: Scene, observable: str | Callable | None = "bed_height", *, 
     if errors not in ("raise", "flag"):
         raise ValueError(f"simulate: errors = {errors!r}; one of 'raise', 'flag'")
     if scene.coupled is not None:
-        raise _errors.SceneError("simulate: scenes with a [fluid] section are not behind this face yet; "
-                                 "run them with `ibmdem run` (module doc)")
+        raise _errors.SceneError(
+            "simulate: scenes with a [fluid] section are not behind this face yet; "
+            "run them with `ibmdem run` (module doc)"
+        )
     if kernels not in (None, "auto", "native", "reference"):
         raise ValueError(f"simulate: kernels = {kernels!r}; one of None, 'auto', 'native', 'reference'")
     if int(every) < 1:
@@ -132,7 +149,7 @@ def simulate(scene: Scene, observable: str | Callable | None = "bed_height", *, 
     state0 = sized_state(scene, n, margin, static)
     step = dem_model.make_dem_step(static)
     base = scene.params
-    if checkpoints is None:        # remat segments: flat memory and, unlike treeverse, forward mode too
+    if checkpoints is None:  # remat segments: flat memory and, unlike treeverse, forward mode too
         checkpoints = f"segment:{max(1, math.isqrt(every if trajectory else n))}"
     hard = jnp.int32(_REPORTED)
 
@@ -140,9 +157,11 @@ def simulate(scene: Scene, observable: str | Callable | None = "bed_height", *, 
         p = params if isinstance(params, dem_model.DemParams) else gradients.with_params(base, dict(params))
         look = obs if obs is not None else (lambda s: s)
         if trajectory:
+
             def frame(s, _):
                 s, _ = gradients.rollout(step, s, p, every, checkpoints=checkpoints)
                 return s, look(s)
+
             end, values = jax.lax.scan(frame, state0, None, length=n // every)
         else:
             end, _ = gradients.rollout(step, state0, p, n, checkpoints=checkpoints)
@@ -161,7 +180,9 @@ def simulate(scene: Scene, observable: str | Callable | None = "bed_height", *, 
             _raise_bits(bits)
         return values
 
-    f.__doc__ = (f"The rollout of scene {scene.name!r} over {n} steps (Δt = {float(scene.params.dt):.4g} s) "
-                 f"as a function of its parameters; see ibmdem_jax.simulate.")
+    f.__doc__ = (
+        f"The rollout of scene {scene.name!r} over {n} steps (Δt = {float(scene.params.dt):.4g} s) "
+        f"as a function of its parameters; see ibmdem_jax.simulate."
+    )
     f.steps, f.state0, f.static = n, state0, static
     return f

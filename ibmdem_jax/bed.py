@@ -51,6 +51,7 @@ jets make the real step 3× shorter). When that gives substeps = 1 — the gas s
 ``time.dem_multirate`` is true (default) and ρ_p/ρ_f > 100, the DEM is multirate instead (``coupling`` module doc): one
 DEM step per several gas steps, never longer than Δt_DEM, with the gas impulse handed over exactly.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -65,10 +66,10 @@ from .fluid import FluidStatic, check_time_step, init_state, make_params
 from .grid import Grid
 from .ibm import Geometry, IbmStatic
 
-BC = (("wall", "wall"), ("wall", "wall"), ("inlet", "outlet"))   # the seed's bed (default boundary.faces)
+BC = (("wall", "wall"), ("wall", "wall"), ("inlet", "outlet"))  # the seed's bed (default boundary.faces)
 VISCOUS_NUMBER = 0.2
 MAX_SUBSTEPS = 1000
-ENCLOSED_RATIO = 100.0   # ρ_p/ρ_f above which the enclosed-fluid inertia is dropped (< 1 % of the weight)
+ENCLOSED_RATIO = 100.0  # ρ_p/ρ_f above which the enclosed-fluid inertia is dropped (< 1 % of the weight)
 
 
 @dataclasses.dataclass
@@ -76,7 +77,7 @@ class Coupled:
     static: CoupledStatic
     params: CoupledParams
     state: CoupledState
-    info: dict          # grid, time-step choices (reported in the run file's attributes)
+    info: dict  # grid, time-step choices (reported in the run file's attributes)
 
 
 def _grid(size, h: float, plenum: float = 0.0) -> Grid:
@@ -88,7 +89,8 @@ def _grid(size, h: float, plenum: float = 0.0) -> Grid:
             raise SceneError(
                 f"domain.size[{a}] = {L:g} m is not a whole number of cells of Δ = {h:.6g} m "
                 f"(particles.diameter / fluid.cells_per_diameter; z includes fluid.plenum); "
-                f"use e.g. {max(n, 4) * h:.6g} m")
+                f"use e.g. {max(n, 4) * h:.6g} m"
+            )
         shape.append(n)
     return Grid(tuple(shape), (h, h, h), (0.0, 0.0, -plenum))
 
@@ -96,13 +98,14 @@ def _grid(size, h: float, plenum: float = 0.0) -> Grid:
 def expected_gas_step(h: float, u_s: float, nu: float, cfl: float) -> float:
     """The adaptive gas step expected in the bed (module doc): 1 / (A / cfl + ν Σ 1/Δ² / 0.2),
     A = 3.5 |u_s| / Δ."""
-    return 1.0 / (3.5 * abs(u_s) / h / cfl + nu * 3.0 / h ** 2 / VISCOUS_NUMBER)
+    return 1.0 / (3.5 * abs(u_s) / h / cfl + nu * 3.0 / h**2 / VISCOUS_NUMBER)
 
 
 @dataclasses.dataclass
 class GasBoundaries:
     """The gas side of a scene's ``[boundary]``: kinds per axis, the inlet and outlet faces, the
     wall velocities, the inlet profile, the outlet sponge and u_s (0 without an inlet)."""
+
     bc: tuple
     inlet: str | None
     outlet: str | None
@@ -125,21 +128,29 @@ def gas_boundaries(cfg: dict) -> GasBoundaries:
     if sponge > 0 and outlet is None:
         raise SceneError(f"boundary.outlet_sponge = {sponge} m needs an outlet face in boundary.faces (use 0)")
     if sponge > 0 and outlet == "z+" and top - sponge < tap:
-        raise SceneError(f"boundary.outlet_sponge: {sponge} m reaches below output.pressure_tap_height = {tap} m "
-                         f"(allowed: 0 to {top - tap:.4g} m for a {top} m tall box)")
+        raise SceneError(
+            f"boundary.outlet_sponge: {sponge} m reaches below output.pressure_tap_height = {tap} m "
+            f"(allowed: 0 to {top - tap:.4g} m for a {top} m tall box)"
+        )
     wall_velocity = np.zeros((3, 2, 3))
     for f, spec in faces.items():
         if spec["kind"] == "wall":
             wall_velocity["xyz".index(f[0]), int(f[1] == "+")] = spec["velocity"]
     profile = faces[inlet]["profile"] if inlet else "uniform"
-    u_s = bnd["inlet_velocity"] if inlet else 0.0     # a box without an inlet has no inflow
+    u_s = bnd["inlet_velocity"] if inlet else 0.0  # a box without an inlet has no inflow
     return GasBoundaries(bc, inlet, outlet, wall_velocity, profile, sponge, u_s)
 
 
 def gas_static(cfg: dict, grid: Grid, gb: GasBoundaries) -> FluidStatic:
     try:
-        return FluidStatic(grid, gb.bc, inlet_profile=gb.profile, fixed_dt=cfg["fluid"]["fixed_dt"] != "auto",
-                           outlet_sponge=gb.sponge, sponge_rate=cfg["boundary"]["sponge_rate"])
+        return FluidStatic(
+            grid,
+            gb.bc,
+            inlet_profile=gb.profile,
+            fixed_dt=cfg["fluid"]["fixed_dt"] != "auto",
+            outlet_sponge=gb.sponge,
+            sponge_rate=cfg["boundary"]["sponge_rate"],
+        )
     except ValueError as exc:
         raise SceneError(f"boundary: {exc}") from None
 
@@ -169,7 +180,7 @@ def build_coupled(cfg: dict, dem_static, dem_params, dem_state, dt_info: dict) -
     h = D / flu["cells_per_diameter"]
     gb = gas_boundaries(cfg)
     faces, inlet, sponge = bnd["faces"], gb.inlet, gb.sponge
-    plenum = flu["plenum"] if inlet == "z-" else 0.0      # the distributor below the bed: only under an inlet
+    plenum = flu["plenum"] if inlet == "z-" else 0.0  # the distributor below the bed: only under an inlet
     grid = _grid(dom["size"], h, plenum)
     fixed = flu["fixed_dt"] != "auto"
     fstatic = gas_static(cfg, grid, gb)
@@ -178,7 +189,7 @@ def build_coupled(cfg: dict, dem_static, dem_params, dem_state, dt_info: dict) -
     rho, nu = flu["density"], flu["viscosity"] / flu["density"]
     u_s = gb.u_s
     dem_dt = dt_info["dt"]
-    dt_cfl = expected_gas_step(h, u_s, nu, flu["cfl"])     # also the IBM reference under a fixed step
+    dt_cfl = expected_gas_step(h, u_s, nu, flu["cfl"])  # also the IBM reference under a fixed step
     dt_exp = float(flu["fixed_dt"]) if fixed else dt_cfl
     substeps = int(min(MAX_SUBSTEPS, max(1, math.ceil(dt_exp / dem_dt - 1e-9))))
     enclosed = par["density"] / rho <= ENCLOSED_RATIO
@@ -189,26 +200,66 @@ def build_coupled(cfg: dict, dem_static, dem_params, dem_state, dt_info: dict) -
         # within two DEM steps the gas step is capped at one DEM step and the DEM goes multirate
         substeps = 1
     relax = dt_cfl if flu["time_consistent_forcing"] else 0.0
-    istatic = IbmStatic.for_fluid(fstatic, geom, dem_static.n_bodies, ramp=flu["ramp"],
-                                  fluid_torque=flu["fluid_torque"], relax_dt=relax, kernels=flu["kernels"])
+    istatic = IbmStatic.for_fluid(
+        fstatic,
+        geom,
+        dem_static.n_bodies,
+        ramp=flu["ramp"],
+        fluid_torque=flu["fluid_torque"],
+        relax_dt=relax,
+        kernels=flu["kernels"],
+    )
     max_dt = substeps * dem_dt
-    fparams = make_params(fstatic, nu=nu, rho=rho, gravity=dom["gravity"], inlet_velocity=u_s,
-                          wall_velocity=gb.wall_velocity, cfl=flu["cfl"], viscous_number=VISCOUS_NUMBER,
-                          dt=float(flu["fixed_dt"]) if fixed else 0.0, max_dt=max_dt)
+    fparams = make_params(
+        fstatic,
+        nu=nu,
+        rho=rho,
+        gravity=dom["gravity"],
+        inlet_velocity=u_s,
+        wall_velocity=gb.wall_velocity,
+        cfl=flu["cfl"],
+        viscous_number=VISCOUS_NUMBER,
+        dt=float(flu["fixed_dt"]) if fixed else 0.0,
+        max_dt=max_dt,
+    )
     ramp = bnd["ramp_time"]
     fstate = initial_gas(cfg, fstatic, fparams, gb)
     # multirate only for heavy particles: a light one (enclosed-fluid inertia on) is coupled explicitly
     # through its velocity, which must not lag the gas by several steps
     multirate = bool(cfg["time"]["dem_multirate"]) and substeps == 1 and not enclosed
-    static = CoupledStatic(fstatic, istatic, dem_static, substeps, enclosed_fluid=enclosed, inlet_ramp=ramp,
-                           dem_dt_cap=dem_dt if multirate else 0.0)
+    static = CoupledStatic(
+        fstatic,
+        istatic,
+        dem_static,
+        substeps,
+        enclosed_fluid=enclosed,
+        inlet_ramp=ramp,
+        dem_dt_cap=dem_dt if multirate else 0.0,
+    )
     params = CoupledParams(fparams, dem_params)
     state = jax.jit(init_coupled_state, static_argnums=0)(static, params, fstate, dem_state)
-    info = {"grid_shape": list(grid.shape), "cell_size": h, "cells_per_diameter": flu["cells_per_diameter"],
-            "substeps": substeps, "dem_dt_cap": dem_dt, "gas_dt_expected": dt_exp, "gas_max_dt": max_dt,
-            "gas_dt_mode": "fixed" if fixed else "cfl", "nu": nu, "rho_f": rho, "inlet_velocity": u_s,
-            "n_cells": grid.n_cells, "ibm_box": istatic.box, "plenum": plenum, "inlet_ramp": ramp,
-            "faces": " ".join(f"{f}={faces[f]['kind']}" for f in faces), "fixed_bodies": bool(par["fixed"]),
-            "enclosed_fluid_inertia": enclosed, "ibm_relax_dt": relax, "outlet_sponge": sponge,
-            "sponge_rate": bnd["sponge_rate"], "dem_multirate": multirate}
+    info = {
+        "grid_shape": list(grid.shape),
+        "cell_size": h,
+        "cells_per_diameter": flu["cells_per_diameter"],
+        "substeps": substeps,
+        "dem_dt_cap": dem_dt,
+        "gas_dt_expected": dt_exp,
+        "gas_max_dt": max_dt,
+        "gas_dt_mode": "fixed" if fixed else "cfl",
+        "nu": nu,
+        "rho_f": rho,
+        "inlet_velocity": u_s,
+        "n_cells": grid.n_cells,
+        "ibm_box": istatic.box,
+        "plenum": plenum,
+        "inlet_ramp": ramp,
+        "faces": " ".join(f"{f}={faces[f]['kind']}" for f in faces),
+        "fixed_bodies": bool(par["fixed"]),
+        "enclosed_fluid_inertia": enclosed,
+        "ibm_relax_dt": relax,
+        "outlet_sponge": sponge,
+        "sponge_rate": bnd["sponge_rate"],
+        "dem_multirate": multirate,
+    }
     return Coupled(static, params, state, info)

@@ -22,6 +22,7 @@ Spectra use Welch segments of min(2 s, half the window) (resolution 1/segment). 
 (an unresolved CFD-DEM run) has no counterpart. Every title states the run's resolution, simulated
 time and wall time (``analysis.run_label``).
 """
+
 from __future__ import annotations
 
 import json
@@ -36,8 +37,8 @@ from . import analysis
 TRACKED = ((0.065, 0.010, 0.005), (0.005, 0.010, 0.005), (0.065, 0.010, 0.025))
 PARTICLE_LEVELS = (0.015, 0.035, 0.055)
 MAX_SEGMENT_S = 2.0
-MIN_PERIODS = 3          # a dominant frequency is reported from windows of at least this many periods
-START_UP_S = 0.5         # the start-up plug: the default averaging starts after it (default_t0)
+MIN_PERIODS = 3  # a dominant frequency is reported from windows of at least this many periods
+START_UP_S = 0.5  # the start-up plug: the default averaging starts after it (default_t0)
 
 
 def _none_nan(a):
@@ -52,10 +53,15 @@ def _bed_constants(attrs) -> dict:
     D = par.get("diameter", 0.01)
     L = par.get("length", D)
     W = dom.get("size", [0.15, 0.02, 0.3])
-    V = np.pi * (D / 2) ** 2 * L if par.get("shape", "cylinder") == "cylinder" else np.pi * D ** 3 / 6
-    return {"volume": V, "rho_p": par.get("density", 900.0), "rho_f": float(attrs.get("coupled_rho_f", 1.205)),
-            "area": W[0] * W[1], "z_tap": scene.get("output", {}).get("pressure_tap_height", 0.2),
-            "plenum": float(attrs.get("coupled_plenum", 0.01))}
+    V = np.pi * (D / 2) ** 2 * L if par.get("shape", "cylinder") == "cylinder" else np.pi * D**3 / 6
+    return {
+        "volume": V,
+        "rho_p": par.get("density", 900.0),
+        "rho_f": float(attrs.get("coupled_rho_f", 1.205)),
+        "area": W[0] * W[1],
+        "z_tap": scene.get("output", {}).get("pressure_tap_height", 0.2),
+        "plenum": float(attrs.get("coupled_plenum", 0.01)),
+    }
 
 
 def weight_and_head(attrs, n_particles: int) -> tuple[float, float]:
@@ -79,16 +85,18 @@ def momentum_balance(path, t0: float) -> dict:
         t, dp = f["time"][:], f["diagnostics/pressure_drop"][:]
         sel = _window(t, t0)
         k = np.nonzero(sel)[0]
-        fc = f["particles/contact_force"][k[0]:k[-1] + 1, :, 2]
-        vz = f["particles/velocity"][k[0]:k[-1] + 1, :, 2]
+        fc = f["particles/contact_force"][k[0] : k[-1] + 1, :, 2]
+        vz = f["particles/velocity"][k[0] : k[-1] + 1, :, 2]
     n = fc.shape[1]
     c = _bed_constants(attrs)
     weight, head = weight_and_head(attrs, n)
     total = weight * c["area"]
     mass = c["rho_p"] * c["volume"]
-    res = {"dp": float((dp[sel].mean() - head) / weight),
-           "contact": float(fc.sum(1).mean() / total),
-           "momentum": float(mass * (vz[-1].sum() - vz[0].sum()) / (t[k[-1]] - t[k[0]]) / total)}
+    res = {
+        "dp": float((dp[sel].mean() - head) / weight),
+        "contact": float(fc.sum(1).mean() / total),
+        "momentum": float(mass * (vz[-1].sum() - vz[0].sum()) / (t[k[-1]] - t[k[0]]) / total),
+    }
     res["closure"] = res["dp"] + res["contact"] - res["momentum"]
     return res
 
@@ -115,15 +123,19 @@ def _window_numbers(t, dp, H, weight: float, head: float, sel) -> tuple[dict, tu
     the seed compares (and the resolution study follows); returns (numbers, Welch spectrum or None)."""
     window = float(t[sel][-1] - t[sel][0])
     spec, seg = window_spectrum(t, dp, sel)
-    res = {"bed_height_mean_m": float(H[sel].mean()), "bed_height_std_m": float(H[sel].std()),
-           "bed_height_stderr_m": float(analysis.block_standard_error(t[sel], H[sel], 0.5)),
-           "dp_mean_minus_head_pa": float(dp[sel].mean() - head),
-           "dp_over_weight": float((dp[sel].mean() - head) / weight), "dp_std_pa": float(dp[sel].std()),
-           "dp_over_weight_stderr": float(analysis.block_standard_error(t[sel], dp[sel], 0.25) / weight),
-           "spectrum_segment_s": seg}
+    res = {
+        "bed_height_mean_m": float(H[sel].mean()),
+        "bed_height_std_m": float(H[sel].std()),
+        "bed_height_stderr_m": float(analysis.block_standard_error(t[sel], H[sel], 0.5)),
+        "dp_mean_minus_head_pa": float(dp[sel].mean() - head),
+        "dp_over_weight": float((dp[sel].mean() - head) / weight),
+        "dp_std_pa": float(dp[sel].std()),
+        "dp_over_weight_stderr": float(analysis.block_standard_error(t[sel], dp[sel], 0.25) / weight),
+        "spectrum_segment_s": seg,
+    }
     if spec is not None:
         res["dominant_frequency_hz"] = spec[2]
-        res["frequency_resolution_hz"] = float(spec[0][1] - spec[0][0])   # the PSD's bin spacing
+        res["frequency_resolution_hz"] = float(spec[0][1] - spec[0][0])  # the PSD's bin spacing
         # the least-squares sinusoid (no bins), and on each half of the window for its spread
         f, r2 = analysis.sinusoid_frequency(t[sel], dp[sel])
         ts, half = t[sel], len(t[sel]) // 2
@@ -134,12 +146,19 @@ def _window_numbers(t, dp, H, weight: float, head: float, sel) -> tuple[dict, tu
         periods = window * max(f, spec[2])
         if periods < MIN_PERIODS:
             need = MIN_PERIODS / max(f, spec[2])
-            for k in ("dominant_frequency_hz", "frequency_resolution_hz", "sinusoid_frequency_hz", "sinusoid_r2",
-                      "sinusoid_frequency_halves_hz"):
+            for k in (
+                "dominant_frequency_hz",
+                "frequency_resolution_hz",
+                "sinusoid_frequency_hz",
+                "sinusoid_r2",
+                "sinusoid_frequency_halves_hz",
+            ):
                 res.pop(k)
-            res["frequency_withheld"] = (f"the {window:.2f} s window holds {periods:.1f} periods of the "
-                                         f"≈ {max(f, spec[2]):.1f} Hz oscillation (≥ {MIN_PERIODS} needed: "
-                                         f"≥ {need:.2f} s after t0)")
+            res["frequency_withheld"] = (
+                f"the {window:.2f} s window holds {periods:.1f} periods of the "
+                f"≈ {max(f, spec[2]):.1f} Hz oscillation (≥ {MIN_PERIODS} needed: "
+                f"≥ {need:.2f} s after t0)"
+            )
     res["window_s"] = window
     return res, spec
 
@@ -155,16 +174,20 @@ def summary_lines(res: dict) -> list[str]:
     """The report's headline numbers as text, each with the window it comes from; a frequency only
     where the window holds enough periods for one."""
     w = res.get("window_s", res["t_end_s"] - res["t0_s"])
-    out = [f"window {res['t0_s']:g}–{res['t_end_s']:.2f} s ({w:.2f} s after the start-up)",
-           f"Δp − gas head = {res['dp_over_weight']:.3f} ± {res['dp_over_weight_stderr']:.3f} × bed weight "
-           f"({res['bed_weight_pa']:.0f} Pa)",
-           f"bed height 2⟨z⟩ = {1e3 * res['bed_height_mean_m']:.1f} ± {1e3 * res['bed_height_stderr_m']:.1f} mm "
-           f"(temporal std {1e3 * res['bed_height_std_m']:.1f} mm)"]
+    out = [
+        f"window {res['t0_s']:g}–{res['t_end_s']:.2f} s ({w:.2f} s after the start-up)",
+        f"Δp − gas head = {res['dp_over_weight']:.3f} ± {res['dp_over_weight_stderr']:.3f} × bed weight "
+        f"({res['bed_weight_pa']:.0f} Pa)",
+        f"bed height 2⟨z⟩ = {1e3 * res['bed_height_mean_m']:.1f} ± {1e3 * res['bed_height_stderr_m']:.1f} mm "
+        f"(temporal std {1e3 * res['bed_height_std_m']:.1f} mm)",
+    ]
     if "dominant_frequency_hz" in res:
-        out.append(f"dominant Δp frequency {res['dominant_frequency_hz']:.2f} Hz (Welch, bins of "
-                   f"{res['frequency_resolution_hz']:.2f} Hz); least-squares sinusoid "
-                   f"{res['sinusoid_frequency_hz']:.2f} Hz (halves {res['sinusoid_frequency_halves_hz'][0]:.2f}, "
-                   f"{res['sinusoid_frequency_halves_hz'][1]:.2f})")
+        out.append(
+            f"dominant Δp frequency {res['dominant_frequency_hz']:.2f} Hz (Welch, bins of "
+            f"{res['frequency_resolution_hz']:.2f} Hz); least-squares sinusoid "
+            f"{res['sinusoid_frequency_hz']:.2f} Hz (halves {res['sinusoid_frequency_halves_hz'][0]:.2f}, "
+            f"{res['sinusoid_frequency_halves_hz'][1]:.2f})"
+        )
     elif "frequency_withheld" in res:
         out.append(f"no frequency: {res['frequency_withheld']}")
     return out
@@ -193,38 +216,56 @@ def window_summary(path, t0: float, t1: float | None = None) -> dict:
         n = f["particles/position"].shape[1]
         sel = _window(t, t0, t1)
         k = np.nonzero(sel)[0]
-        w = f["particles/angular_velocity"][k[0]:k[-1] + 1]
-        torque = f["particles/fluid_torque"][k[0]:k[-1] + 1] if "particles/fluid_torque" in f else None
+        w = f["particles/angular_velocity"][k[0] : k[-1] + 1]
+        torque = f["particles/fluid_torque"][k[0] : k[-1] + 1] if "particles/fluid_torque" in f else None
     weight, head = weight_and_head(attrs, n)
     res, _ = _window_numbers(t, dp, H, weight, head, sel)
     res.update(_rotation_numbers(t[sel], w, torque))
     wall = attrs.get("wall_s_total", attrs.get("summary_wall_s"))
     t_end = float(attrs.get("summary_sim_time_s", t[-1]))
-    res.update({"run": str(path), "cells_per_diameter": int(attrs.get("coupled_cells_per_diameter", 0)),
-                "t0_s": float(t[sel][0]), "t1_s": float(t[sel][-1]), "t_end_s": float(t[-1]),
-                "wall_s": None if wall is None else float(wall),
-                "wall_s_per_sim_s": None if wall is None else float(wall) / t_end})
+    res.update(
+        {
+            "run": str(path),
+            "cells_per_diameter": int(attrs.get("coupled_cells_per_diameter", 0)),
+            "t0_s": float(t[sel][0]),
+            "t1_s": float(t[sel][-1]),
+            "t_end_s": float(t[-1]),
+            "wall_s": None if wall is None else float(wall),
+            "wall_s_per_sim_s": None if wall is None else float(wall) / t_end,
+        }
+    )
     return res
 
 
 def load(path, t0: float) -> dict:
     """The arrays of a coupled run file that the report needs (gas snapshots after t0 only)."""
     with h5py.File(path, "r") as f:
-        r = {"attrs": dict(f.attrs), "t": f["time"][:], "x": f["particles/position"][:].astype(float),
-             "q": f["particles/orientation"][:].astype(float), "v": f["particles/velocity"][:].astype(float),
-             "w": f["particles/angular_velocity"][:].astype(float),
-             "torque": f["particles/fluid_torque"][:].astype(float) if "particles/fluid_torque" in f else None,
-             "dp": f["diagnostics/pressure_drop"][:], "H": f["diagnostics/bed_height"][:], "fields": None}
+        r = {
+            "attrs": dict(f.attrs),
+            "t": f["time"][:],
+            "x": f["particles/position"][:].astype(float),
+            "q": f["particles/orientation"][:].astype(float),
+            "v": f["particles/velocity"][:].astype(float),
+            "w": f["particles/angular_velocity"][:].astype(float),
+            "torque": f["particles/fluid_torque"][:].astype(float) if "particles/fluid_torque" in f else None,
+            "dp": f["diagnostics/pressure_drop"][:],
+            "H": f["diagnostics/bed_height"][:],
+            "fields": None,
+        }
         if "fields" in f:
             g = f["fields"]
             ft = g["time"][:]
             keep = np.nonzero(ft >= t0)[0]
             if len(keep) == 0:
                 keep = np.array([len(ft) - 1])
-            r["fields"] = {"time": ft[keep], "origin": np.asarray(g.attrs["origin"], float),
-                           "h": float(g.attrs["spacing"][0]), "shape": tuple(int(s) for s in g.attrs["shape"]),
-                           "velocity": np.stack([g["velocity"][k] for k in keep]),
-                           "alpha": np.stack([g["solid_fraction"][k] for k in keep])}
+            r["fields"] = {
+                "time": ft[keep],
+                "origin": np.asarray(g.attrs["origin"], float),
+                "h": float(g.attrs["spacing"][0]),
+                "shape": tuple(int(s) for s in g.attrs["shape"]),
+                "velocity": np.stack([g["velocity"][k] for k in keep]),
+                "alpha": np.stack([g["solid_fraction"][k] for k in keep]),
+            }
     return r
 
 
@@ -233,13 +274,16 @@ def snapshot_figure(plt, t, x, q, v, sel, scene: dict, title: str, n: int = 6):
     height shown is 160 mm or 1.3 × the highest particle of the window, whichever is more (within
     the domain). Returns (figure, frame indices)."""
     from .packing_view import plot_packing
+
     par, dom = scene.get("particles", {}), scene.get("domain", {})
     D = par.get("diameter", 0.01)
     L = par.get("length", D)
     W = dom.get("size", [0.15, 0.02, 0.3])
     top = min(W[2], max(0.16, 1.3 * float(np.max(x[sel][..., 2])) + D))
     frames = np.unique(np.linspace(np.argmax(sel), len(t) - 1, n).astype(int))
-    fig, axs = plt.subplots(1, len(frames), figsize=(2.2 * len(frames) + 1.0, max(3.2, 0.9 + 1.5 * top / W[0])), sharey=True)
+    fig, axs = plt.subplots(
+        1, len(frames), figsize=(2.2 * len(frames) + 1.0, max(3.2, 0.9 + 1.5 * top / W[0])), sharey=True
+    )
     axs = np.atleast_1d(axs)
     for ax, k in zip(axs, frames):
         col = plot_packing(ax, x[k], q[k], D, L, par.get("shape", "cylinder"), colour_by=v[k, :, 2])
@@ -255,9 +299,9 @@ def snapshot_figure(plt, t, x, q, v, sel, scene: dict, title: str, n: int = 6):
 def analyse(path, out_dir="figures", t0: float = 0.3, name: str | None = None) -> dict:
     """Write the report's JSON and figures for the run file ``path``; returns the JSON dict."""
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from .packing_view import plot_packing
 
     out = pathlib.Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -265,17 +309,23 @@ def analyse(path, out_dir="figures", t0: float = 0.3, name: str | None = None) -
     r = load(path, t0)
     attrs, t, x, v, dp, H = r["attrs"], r["t"], r["x"], r["v"], r["dp"], r["H"]
     scene = tomllib.loads(attrs.get("scene", ""))
-    par, dom = scene.get("particles", {}), scene.get("domain", {})
-    D = par.get("diameter", 0.01)
-    L = par.get("length", D)
+    dom = scene.get("domain", {})
     W = dom.get("size", [0.15, 0.02, 0.3])
     u_s = float(attrs.get("coupled_inlet_velocity", 2.8))
     n = x.shape[1]
     weight, head = weight_and_head(attrs, n)
     label = analysis.run_label(attrs)
     sel = _window(t, t0)
-    res = {"run": str(path), "label": label, "t0_s": t0, "t_end_s": float(t[-1]), "n_particles": int(n),
-           "bed_weight_pa": weight, "gas_head_pa": head, "u_s": u_s}
+    res = {
+        "run": str(path),
+        "label": label,
+        "t0_s": t0,
+        "t_end_s": float(t[-1]),
+        "n_particles": int(n),
+        "bed_weight_pa": weight,
+        "gas_head_pa": head,
+        "u_s": u_s,
+    }
     numbers, spec = _window_numbers(t, dp, H, weight, head, sel)
     res.update(numbers)
     seg = res["spectrum_segment_s"]
@@ -306,14 +356,18 @@ def analyse(path, out_dir="figures", t0: float = 0.3, name: str | None = None) -
     ax[0].set_title(f"mean after {t0} s: {res['dp_over_weight']:.3f} × weight", fontsize=9)
     if spec is not None:
         ax[1].semilogy(spec[0], spec[1])
-        lab = (f"dominant {spec[2]:.2f} Hz (Δf = {1 / seg:.2f} Hz)" if "dominant_frequency_hz" in res
-               else f"peak {spec[2]:.2f} Hz: window < {MIN_PERIODS} periods, no frequency")
+        lab = (
+            f"dominant {spec[2]:.2f} Hz (Δf = {1 / seg:.2f} Hz)"
+            if "dominant_frequency_hz" in res
+            else f"peak {spec[2]:.2f} Hz: window < {MIN_PERIODS} periods, no frequency"
+        )
         ax[1].axvline(spec[2], color="r", ls=":", label=lab)
         ax[1].set_xlim(0, 20), ax[1].legend(fontsize=7)
     ax[1].set_xlabel("f (Hz)"), ax[1].set_ylabel("PSD (Pa²/Hz)"), ax[1].set_title("Welch spectrum of Δp", fontsize=9)
     ax[2].plot(t, H * 1e3, lw=0.8)
-    ax[2].axhline(res["bed_height_mean_m"] * 1e3, color="k", ls="--",
-                  label=f"mean {res['bed_height_mean_m'] * 1e3:.1f} mm")
+    ax[2].axhline(
+        res["bed_height_mean_m"] * 1e3, color="k", ls="--", label=f"mean {res['bed_height_mean_m'] * 1e3:.1f} mm"
+    )
     ax[2].set_xlabel("t (s)"), ax[2].set_ylabel("bed height 2⟨z⟩ (mm)"), ax[2].legend(fontsize=7)
     fig.suptitle(f"pressure drop and bed height, u_s = {u_s} m/s ({label})", fontsize=9)
     fig.tight_layout()
@@ -360,9 +414,13 @@ def analyse(path, out_dir="figures", t0: float = 0.3, name: str | None = None) -
     fig.suptitle(f"particle velocity profiles, mean after t = {t0} s ({label})", fontsize=9)
     fig.tight_layout()
     save(fig, "particle_profiles")
-    res["particle_profiles"] = {"x_m": prof["x"].tolist(), "z_levels_m": list(PARTICLE_LEVELS),
-                                "vz_m_s": _none_nan(prof["vz"]), "vx_m_s": _none_nan(prof["vx"]),
-                                "samples": prof["count"].tolist()}
+    res["particle_profiles"] = {
+        "x_m": prof["x"].tolist(),
+        "z_levels_m": list(PARTICLE_LEVELS),
+        "vz_m_s": _none_nan(prof["vz"]),
+        "vx_m_s": _none_nan(prof["vx"]),
+        "samples": prof["count"].tolist(),
+    }
 
     fl = r["fields"]
     if fl is None:
@@ -385,22 +443,35 @@ def analyse(path, out_dir="figures", t0: float = 0.3, name: str | None = None) -
         fig.suptitle(f"gas vertical velocity, {len(fl['time'])} snapshots after t = {t0} s ({label})", fontsize=9)
         fig.tight_layout()
         save(fig, "gas_profiles")
-        res["gas_profiles"] = {"x_m": xc.tolist(), "z_levels_m": list(levels), "uz_m_s": _none_nan(gp),
-                               "snapshots": len(fl["time"])}
+        res["gas_profiles"] = {
+            "x_m": xc.tolist(),
+            "z_levels_m": list(levels),
+            "uz_m_s": _none_nan(gp),
+            "snapshots": len(fl["time"]),
+        }
         j = ny // 2
         top = max(2, int(np.searchsorted(zc, min(zc[-1], 2.5 * Hbar))))
         al = fl["alpha"][-1][:, j, :top]
         ux, uz = uc[-1][0][:, j, :top], uc[-1][2][:, j, :top]
         fig, ax = plt.subplots(figsize=(8, 2.0 + 6.0 * top / nx))
-        ax.imshow(al.T, origin="lower", cmap="Greys", vmin=0, vmax=1.5,
-                  extent=(0, nx * h * 1e3, (zc[0] - h / 2) * 1e3, (zc[top - 1] + h / 2) * 1e3))
+        ax.imshow(
+            al.T,
+            origin="lower",
+            cmap="Greys",
+            vmin=0,
+            vmax=1.5,
+            extent=(0, nx * h * 1e3, (zc[0] - h / 2) * 1e3, (zc[top - 1] + h / 2) * 1e3),
+        )
         X, Z = np.meshgrid(xc * 1e3, zc[:top] * 1e3, indexing="ij")
         sp = np.hypot(ux, uz)
         qv = ax.quiver(X, Z, ux, uz, sp, cmap="viridis", scale=30 * max(u_s, 1.0), width=0.002)
         fig.colorbar(qv, ax=ax, label="|u| (m/s)")
         ax.set_xlabel("x (mm)"), ax.set_ylabel("z (mm)"), ax.set_aspect("equal")
-        ax.set_title(f"gas on y = {(o[1] + (j + 0.5) * h) * 1e3:.0f} mm over the solid fraction, "
-                     f"t = {fl['time'][-1]:.2f} s ({label})", fontsize=8)
+        ax.set_title(
+            f"gas on y = {(o[1] + (j + 0.5) * h) * 1e3:.0f} mm over the solid fraction, "
+            f"t = {fl['time'][-1]:.2f} s ({label})",
+            fontsize=8,
+        )
         fig.tight_layout()
         save(fig, "gas_midplane")
         fluid = al < 0.5

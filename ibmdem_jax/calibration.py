@@ -68,6 +68,7 @@ Config (TOML)::
     truth = {"contact.restitution" = 0.59, "contact.friction_pp" = 0.64, "contact.friction_pw" = 0.34}
     seeds = 16                # replicas at the truth, with seeds the calibration does not use
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -89,10 +90,20 @@ from .gradients import dem_observable, with_params
 from .runner import replay_on_overflow
 from .simulation import DemModel
 
-CALIBRATABLE = {"contact.restitution": "restitution", "contact.friction_pp": "friction_pp",
-                "contact.friction_pw": "friction_pw", "contact.k_n": "k_n", "contact.k_t": "k_t"}
-DEFAULT_BOUNDS = {"contact.restitution": (0.05, 0.99), "contact.friction_pp": (0.02, 2.0),
-                  "contact.friction_pw": (0.02, 2.0), "contact.k_n": (50.0, 1e5), "contact.k_t": (20.0, 1e5)}
+CALIBRATABLE = {
+    "contact.restitution": "restitution",
+    "contact.friction_pp": "friction_pp",
+    "contact.friction_pw": "friction_pw",
+    "contact.k_n": "k_n",
+    "contact.k_t": "k_t",
+}
+DEFAULT_BOUNDS = {
+    "contact.restitution": (0.05, 0.99),
+    "contact.friction_pp": (0.02, 2.0),
+    "contact.friction_pw": (0.02, 2.0),
+    "contact.k_n": (50.0, 1e5),
+    "contact.k_t": (20.0, 1e5),
+}
 KEYS = {
     "parameters": schema.Key("list", schema.REQUIRED, doc="parameters to calibrate"),
     "start": schema.Key("str", None, doc="table {parameter = start value}"),
@@ -101,7 +112,7 @@ KEYS = {
     "seed_velocity": schema.Key("float", 0.05, 0.0, 100.0, lo_open=True, doc="m/s, uniform ± per component"),
     "horizon": schema.Key("float", 0.45, 0.0, 100.0, lo_open=True, doc="simulated seconds of each pour"),
     "estimator": schema.Key("choice", "windowed", choices=("windowed", "fd"), doc="gradient estimator"),
-    "window": schema.Key("int", 200, 1, 10 ** 7, doc="steps per window (windowed)"),
+    "window": schema.Key("int", 200, 1, 10**7, doc="steps per window (windowed)"),
     "gradient_seeds": schema.Key("int", 4, 1, 4096, doc="replicas of the windowed gradient"),
     "fd_step": schema.Key("float", 0.05, 0.0, 1.0, lo_open=True, doc="relative step (fd)"),
     "optimizer": schema.Key("str", "gauss-newton", doc="gauss-newton or an optax optimiser name"),
@@ -111,24 +122,29 @@ KEYS = {
     "iterations": schema.Key("int", 12, 1, 10000, doc="gradient iterations at most"),
     "tolerance": schema.Key("float", 1e-4, 0.0, 1e6, doc="stop when the loss is below this"),
     "baselines": schema.Key("bool", False, doc="also run CMA-ES and Nelder–Mead on the same loss"),
-    "baseline_budget": schema.Key("int", 600, 1, 10 ** 7, doc="simulations each baseline may use"),
+    "baseline_budget": schema.Key("int", 600, 1, 10**7, doc="simulations each baseline may use"),
     "output": schema.Key("str", "calibration.h5", doc="trajectory file (relative to the working directory)"),
 }
 DEM_OBSERVABLES = ("bed_height", "surface_height")
-UNIT = {"pressure_drop_std": (1.0, "Pa"), "mean_abs_omega": (1.0, "rad/s")}     # (scale, unit) for messages; else mm
+UNIT = {"pressure_drop_std": (1.0, "Pa"), "mean_abs_omega": (1.0, "rad/s")}  # (scale, unit) for messages; else mm
 BED_OBSERVABLES = ("bed_height", "pressure_drop_std", "mean_abs_omega")
-TARGET_KEYS = {"scene": schema.Key("str", schema.REQUIRED, doc="scene file, relative to the config"),
-               "observable": schema.Key("choice", "bed_height", choices=("bed_height", "surface_height",
-                                                                         "pressure_drop_std", "mean_abs_omega"),
-                                        doc="pour: at the end of the horizon; bed: time mean over the window"),
-               "horizon": schema.Key("float", None, 0.0, 100.0, lo_open=True,
-                                     doc="s simulated (default calibration.horizon)"),
-               "seeds": schema.Key("int", None, 1, 4096, doc="replicas per evaluation (default calibration.seeds)"),
-               "average_from": schema.Key("float", None, 0.0, 100.0,
-                                          doc="s: start of a bed target's time mean (default: bed report rule)"),
-               "value": schema.Key("float", None, -1e6, 1e6, doc="measured value (SI); omit with [twin]"),
-               "weight": schema.Key("float", 1.0, 0.0, 1e6, lo_open=True, doc="loss weight"),
-               "name": schema.Key("str", None, doc="label (default scene:observable)")}
+TARGET_KEYS = {
+    "scene": schema.Key("str", schema.REQUIRED, doc="scene file, relative to the config"),
+    "observable": schema.Key(
+        "choice",
+        "bed_height",
+        choices=("bed_height", "surface_height", "pressure_drop_std", "mean_abs_omega"),
+        doc="pour: at the end of the horizon; bed: time mean over the window",
+    ),
+    "horizon": schema.Key("float", None, 0.0, 100.0, lo_open=True, doc="s simulated (default calibration.horizon)"),
+    "seeds": schema.Key("int", None, 1, 4096, doc="replicas per evaluation (default calibration.seeds)"),
+    "average_from": schema.Key(
+        "float", None, 0.0, 100.0, doc="s: start of a bed target's time mean (default: bed report rule)"
+    ),
+    "value": schema.Key("float", None, -1e6, 1e6, doc="measured value (SI); omit with [twin]"),
+    "weight": schema.Key("float", 1.0, 0.0, 1e6, lo_open=True, doc="loss weight"),
+    "name": schema.Key("str", None, doc="label (default scene:observable)"),
+}
 
 
 @dataclasses.dataclass
@@ -207,18 +223,25 @@ def load_config(path, target_overrides: list[str] | None = None) -> Config:
         allowed = BED_OBSERVABLES if d["coupled"] else DEM_OBSERVABLES
         kind = "a fluidized-bed (coupled)" if d["coupled"] else "a DEM-only"
         if d["observable"] not in allowed:
-            raise SceneError(f"targets[{i}].observable: {d['observable']!r} is not defined for {kind} scene; "
-                             f"allowed: {', '.join(allowed)}")
+            raise SceneError(
+                f"targets[{i}].observable: {d['observable']!r} is not defined for {kind} scene; "
+                f"allowed: {', '.join(allowed)}"
+            )
         if d["coupled"]:
             if d["average_from"] is None:
                 from .bed_report import default_t0
+
                 d["average_from"] = default_t0(d["horizon"])
             if not d["average_from"] < d["horizon"]:
-                raise SceneError(f"targets[{i}].average_from: {d['average_from']:g} s must be below the target's "
-                                 f"horizon ({d['horizon']:g} s)")
+                raise SceneError(
+                    f"targets[{i}].average_from: {d['average_from']:g} s must be below the target's "
+                    f"horizon ({d['horizon']:g} s)"
+                )
         elif d["average_from"] is not None:
-            raise SceneError(f"targets[{i}].average_from: only for fluidized-bed (coupled) scenes; "
-                             f"{d['scene']} is DEM-only (its observable is taken at the end of the horizon)")
+            raise SceneError(
+                f"targets[{i}].average_from: only for fluidized-bed (coupled) scenes; "
+                f"{d['scene']} is DEM-only (its observable is taken at the end of the horizon)"
+            )
         tg.append(d)
     for item in target_overrides or []:
         if "=" not in item:
@@ -238,24 +261,38 @@ def load_config(path, target_overrides: list[str] | None = None) -> Config:
         for k in twin:
             if k not in ("truth", "seeds"):
                 raise SceneError(f"unknown key twin.{k}; allowed keys: truth, seeds")
-        twin = {"truth": _table("twin.truth", twin.get("truth")),
-                "seeds": schema.check_value("twin.seeds", schema.Key("int", 16, 1, 4096), twin.get("seeds", 16))}
+        twin = {
+            "truth": _table("twin.truth", twin.get("truth")),
+            "seeds": schema.check_value("twin.seeds", schema.Key("int", 16, 1, 4096), twin.get("seeds", 16)),
+        }
         for n in twin["truth"]:
             if n not in CALIBRATABLE:
                 raise SceneError(f"twin.truth.{n}: not a contact parameter ({', '.join(CALIBRATABLE)})")
     if opts["estimator"] == "windowed" and "contact.restitution" in names and any(not t["coupled"] for t in tg):
         import warnings
-        warnings.warn("calibration: the windowed estimator's restitution slope of a pour was measured with the "
-                      "wrong sign (docs/calibration.md, the unresolved-bed twin); use estimator = 'fd' to "
-                      "calibrate contact.restitution from pours", stacklevel=2)
+
+        warnings.warn(
+            "calibration: the windowed estimator's restitution slope of a pour was measured with the "
+            "wrong sign (docs/calibration.md, the unresolved-bed twin); use estimator = 'fd' to "
+            "calibrate contact.restitution from pours",
+            stacklevel=2,
+        )
     missing = [t["name"] for t in tg if t["value"] is None]
     if missing and twin is None:
         raise SceneError(f"targets {missing} have no value: give targets[].value, --target NAME=VALUE or a [twin]")
-    return Config(opts, names, {n: float(start.get(n, np.sqrt(bounds[n][0] * bounds[n][1]))) for n in names},
-                  bounds, tg, twin, path.parent)
+    return Config(
+        opts,
+        names,
+        {n: float(start.get(n, np.sqrt(bounds[n][0] * bounds[n][1]))) for n in names},
+        bounds,
+        tg,
+        twin,
+        path.parent,
+    )
 
 
 # --- transforms ---------------------------------------------------------------------------------------
+
 
 def to_u(p: dict, cfg: Config) -> np.ndarray:
     out = []
@@ -267,8 +304,10 @@ def to_u(p: dict, cfg: Config) -> np.ndarray:
 
 
 def from_u(u, cfg: Config) -> dict:
-    return {n: float(lo + (hi - lo) / (1 + np.exp(-x))) for n, x, (lo, hi) in
-            zip(cfg.names, np.asarray(u, float), (cfg.bounds[n] for n in cfg.names))}
+    return {
+        n: float(lo + (hi - lo) / (1 + np.exp(-x)))
+        for n, x, (lo, hi) in zip(cfg.names, np.asarray(u, float), (cfg.bounds[n] for n in cfg.names))
+    }
 
 
 def dp_du(u, cfg: Config) -> np.ndarray:
@@ -277,6 +316,7 @@ def dp_du(u, cfg: Config) -> np.ndarray:
 
 
 # --- ensembles -------------------------------------------------------------------------------------------
+
 
 class Evaluator:
     """Replicas of one target scene: ensemble means of its observable (and their gradients)."""
@@ -291,12 +331,23 @@ class Evaluator:
         st = self.scene.state
         base = int(self.scene.config["particles"]["seed"])
         v = np.asarray(st.velocity, np.float64)
-        vel = [v + np.random.default_rng([base, seed_offset + s]).uniform(-1, 1, v.shape) * jitter
-               if seed_offset + s else v for s in range(seeds)]
+        vel = [
+            v + np.random.default_rng([base, seed_offset + s]).uniform(-1, 1, v.shape) * jitter
+            if seed_offset + s
+            else v
+            for s in range(seeds)
+        ]
         from .dem.model import init_batch
+
         tile = lambda a: np.stack([np.asarray(a)] * seeds)
-        self.states = init_batch(self.static, ensemble.tile(self.scene.params, seeds), tile(st.position),
-                                 tile(st.orientation), np.stack(vel), tile(st.angular_velocity))
+        self.states = init_batch(
+            self.static,
+            ensemble.tile(self.scene.params, seeds),
+            tile(st.position),
+            tile(st.orientation),
+            np.stack(vel),
+            tile(st.angular_velocity),
+        )
         self.model = DemModel(self.static, batched=True)
         self.simulations = 0
 
@@ -310,10 +361,11 @@ class Evaluator:
         pb = ensemble.tile(self.params(p), S)
         target = (np.asarray(states.step) + self.n_steps).astype(np.int32)
         stats = {"reallocations": 0}
-        out = replay_on_overflow(self.static, lambda x: self.model.chunk(x, pb, target, np.ones(S, bool), 10 ** 9),
-                                 states, stats)
+        out = replay_on_overflow(
+            self.static, lambda x: self.model.chunk(x, pb, target, np.ones(S, bool), 10**9), states, stats
+        )
         if stats["reallocations"] and states is self.states:
-            self.states = stats["start"]   # keep the capacity the pour needed: no overflow and replay next time
+            self.states = stats["start"]  # keep the capacity the pour needed: no overflow and replay next time
         self.simulations += S
         return out
 
@@ -341,6 +393,7 @@ class Evaluator:
 class _Frames:
     """A run writer that keeps the frames' time, bed height, Δp and mean |ω| (over the particles and
     the three axes, lab frame) in memory (no file)."""
+
     path = "(memory)"
 
     def __init__(self):
@@ -365,12 +418,21 @@ class _Frames:
 class CoupledEvaluator:
     """Replicas of a fluidized-bed target scene (module doc): time means over [average_from, horizon]."""
 
-    def __init__(self, scene_path: pathlib.Path, horizon: float, average_from: float, seeds: int, jitter: float,
-                 seed_offset: int = 0, progress: bool = False):
+    def __init__(
+        self,
+        scene_path: pathlib.Path,
+        horizon: float,
+        average_from: float,
+        seeds: int,
+        jitter: float,
+        seed_offset: int = 0,
+        progress: bool = False,
+    ):
         from . import sweep
+
         raw, text = scenes.read(scene_path, [f"time.end={horizon}", "output.fields_every=0"])
         spec = sweep.parse({"seeds": seeds, "seed_mode": "velocity", "seed_velocity": jitter}, schema.validate(raw))
-        spec.seeds = spec.seeds + seed_offset        # seed 0 (unperturbed) only without an offset
+        spec.seeds = spec.seeds + seed_offset  # seed 0 (unperturbed) only without an offset
         self.batch = sweep.build(raw, spec, base_dir=scene_path.parent, text=text, name=scene_path.stem)
         self.scene = self.batch.scene
         self.horizon, self.average_from, self.seeds = horizon, average_from, seeds
@@ -386,15 +448,24 @@ class CoupledEvaluator:
         """The replicas' frames at p (one batched run from the scene's initial state)."""
         from . import sweep
         from .errors import SimulationError
+
         b, cfg = self.batch, self.batch.scene.config
         model = sweep._model(b)
         sweep._count_from(model, b.state, True)
         rec = _Frames()
-        _, _, members = runner.run(model, sweep.shard(self.params(p)), sweep.shard(b.state), self.horizon,
-                                   writer=rec, output_interval=cfg["output"]["interval"],
-                                   chunk_steps=cfg["time"]["chunk_steps"], progress=self.progress, label=self.label,
-                                   members=runner.Members.fresh(len(b.active), b.active),
-                                   describe_member=b.spec.describe)
+        _, _, members = runner.run(
+            model,
+            sweep.shard(self.params(p)),
+            sweep.shard(b.state),
+            self.horizon,
+            writer=rec,
+            output_interval=cfg["output"]["interval"],
+            chunk_steps=cfg["time"]["chunk_steps"],
+            progress=self.progress,
+            label=self.label,
+            members=runner.Members.fresh(len(b.active), b.active),
+            describe_member=b.spec.describe,
+        )
         failed = [m for m in members.message if m]
         if failed:
             raise SimulationError(f"calibration at {p}: " + "; ".join(failed))
@@ -403,8 +474,9 @@ class CoupledEvaluator:
 
     def observations(self, p: dict, names) -> dict:
         from .bed_report import _window
+
         rec = self.frames(p)
-        t, H, dp, w = (np.stack(x, axis=1)[:self.seeds] for x in (rec.t, rec.H, rec.dp, rec.w))   # (seeds, frames)
+        t, H, dp, w = (np.stack(x, axis=1)[: self.seeds] for x in (rec.t, rec.H, rec.dp, rec.w))  # (seeds, frames)
         out = {n: np.zeros(self.seeds) for n in names}
         for m in range(self.seeds):
             sel = _window(t[m], self.average_from)
@@ -422,8 +494,9 @@ def make_evaluator(cfg: Config, t: dict, seeds: int, seed_offset: int = 0, progr
     per bed ensemble, which takes minutes to hours)."""
     path = cfg.base_dir / t["scene"]
     if t["coupled"]:
-        return CoupledEvaluator(path, t["horizon"], t["average_from"], seeds, cfg.opts["seed_velocity"], seed_offset,
-                                progress)
+        return CoupledEvaluator(
+            path, t["horizon"], t["average_from"], seeds, cfg.opts["seed_velocity"], seed_offset, progress
+        )
     return Evaluator(path, t["horizon"], seeds, cfg.opts["seed_velocity"], seed_offset)
 
 
@@ -443,11 +516,11 @@ def _label(key) -> str:
 
 # --- the calibration ---------------------------------------------------------------------------------------
 
+
 class Problem:
     """The loss over all targets, with per-target ensembles (one Evaluator per distinct scene)."""
 
     def __init__(self, cfg: Config, log=print, progress: bool = False):
-        o = cfg.opts
         self.cfg, self.log = cfg, log
         self.evals = {}
         for t in cfg.targets:
@@ -455,9 +528,9 @@ class Problem:
             if key not in self.evals:
                 self.evals[key] = make_evaluator(cfg, t, t["seeds"], progress=progress)
         self.cache = {}
-        self.restored = {}            # evaluations an interrupted run finished: (key, point) -> entry
+        self.restored = {}  # evaluations an interrupted run finished: (key, point) -> entry
         self.restored_simulations, self.restored_wall = 0, 0.0
-        self.on_evaluation = None     # called with each new evaluation's entry (run() saves it at once)
+        self.on_evaluation = None  # called with each new evaluation's entry (run() saves it at once)
 
     @property
     def simulations(self) -> int:
@@ -484,26 +557,42 @@ class Problem:
                     self.cache[(key, pkey)] = {n: tuple(v) for n, v in saved["means"].items()}
                     self.restored_simulations += saved["simulations"]
                     self.restored_wall += saved["wall_s"]
-                    self.log(f"  {saved['label']} at " + ", ".join(f"{n}={v:.4g}" for n, v in p.items())
-                             + ": from the interrupted run's file")
+                    self.log(
+                        f"  {saved['label']} at "
+                        + ", ".join(f"{n}={v:.4g}" for n, v in p.items())
+                        + ": from the interrupted run's file"
+                    )
                 else:
                     ts = [t for t in self.cfg.targets if _eval_key(t) == key]
                     sims0, t0 = ev.simulations, time.perf_counter()
                     obs = ev.observations(p, sorted({t["observable"] for t in ts}))
                     self.cache[(key, pkey)] = {
-                        t["name"]: (float(obs[t["observable"]].mean()),
-                                    float(obs[t["observable"]].std(ddof=1) / np.sqrt(len(obs[t["observable"]])))
-                                    if len(obs[t["observable"]]) > 1 else float("nan")) for t in ts}
+                        t["name"]: (
+                            float(obs[t["observable"]].mean()),
+                            float(obs[t["observable"]].std(ddof=1) / np.sqrt(len(obs[t["observable"]])))
+                            if len(obs[t["observable"]]) > 1
+                            else float("nan"),
+                        )
+                        for t in ts
+                    }
                     if self.on_evaluation is not None:
-                        self.on_evaluation({"key": list(key), "point": list(pkey), "label": _label(key),
-                                            "means": self.cache[(key, pkey)], "simulations": ev.simulations - sims0,
-                                            "wall_s": time.perf_counter() - t0})
+                        self.on_evaluation(
+                            {
+                                "key": list(key),
+                                "point": list(pkey),
+                                "label": _label(key),
+                                "means": self.cache[(key, pkey)],
+                                "simulations": ev.simulations - sims0,
+                                "wall_s": time.perf_counter() - t0,
+                            }
+                        )
             out.update(self.cache[(key, pkey)])
         return out
 
     def residuals(self, means: dict) -> np.ndarray:
-        return np.asarray([math.sqrt(t["weight"]) * (means[t["name"]][0] - t["value"]) / abs(t["value"])
-                           for t in self.cfg.targets])
+        return np.asarray(
+            [math.sqrt(t["weight"]) * (means[t["name"]][0] - t["value"]) / abs(t["value"]) for t in self.cfg.targets]
+        )
 
     def loss(self, p: dict) -> float:
         r = self.residuals(self.means(p))
@@ -548,17 +637,21 @@ def _gauss_newton(damping: float, max_step: float):
         step = jnp.linalg.solve(A, updates)
         norm = jnp.linalg.norm(step)
         return step * jnp.minimum(1.0, max_step / jnp.maximum(norm, 1e-30)), state
+
     return optax.GradientTransformationExtraArgs(init, update)
 
 
 def optimiser(o: dict):
     import optax
+
     if o["optimizer"] == "gauss-newton":
         return optax.chain(_gauss_newton(o["damping"], o["max_step"]), optax.scale(-o["learning_rate"]))
     if not hasattr(optax, o["optimizer"]):
         raise SceneError(f"calibration.optimizer: {o['optimizer']!r} is neither 'gauss-newton' nor an optax optimiser")
-    return optax.chain(optax.clip_by_global_norm(o["max_step"] / o["learning_rate"]),
-                       getattr(optax, o["optimizer"])(o["learning_rate"]))
+    return optax.chain(
+        optax.clip_by_global_norm(o["max_step"] / o["learning_rate"]),
+        getattr(optax, o["optimizer"])(o["learning_rate"]),
+    )
 
 
 def make_twin_targets(cfg: Config, log, progress: bool = False) -> dict:
@@ -570,7 +663,7 @@ def make_twin_targets(cfg: Config, log, progress: bool = False) -> dict:
         if t["value"] is not None:
             continue
         key = _eval_key(t)
-        if key not in done:          # one ensemble per scene/horizon/window, all its observables
+        if key not in done:  # one ensemble per scene/horizon/window, all its observables
             ev = make_evaluator(cfg, t, tw["seeds"], seed_offset=100000, progress=progress)
             names = sorted({u["observable"] for u in cfg.targets if _eval_key(u) == key})
             done[key] = (ev, ev.observations(truth, names))
@@ -580,8 +673,10 @@ def make_twin_targets(cfg: Config, log, progress: bool = False) -> dict:
         t["twin_stderr"] = float(v.std(ddof=1) / np.sqrt(len(v))) if len(v) > 1 else float("nan")
         out[t["name"]] = (t["value"], t["twin_stderr"], ev.simulations)
         scale, unit = UNIT.get(t["observable"], (1e3, "mm"))
-        log(f"twin target {t['name']}: {t['value'] * scale:.3f} ± {t['twin_stderr'] * scale:.3f} {unit} "
-            f"({tw['seeds']} replicas at the truth)")
+        log(
+            f"twin target {t['name']}: {t['value'] * scale:.3f} ± {t['twin_stderr'] * scale:.3f} {unit} "
+            f"({tw['seeds']} replicas at the truth)"
+        )
     return out
 
 
@@ -599,11 +694,13 @@ def read_progress(out: pathlib.Path, cfg: Config) -> tuple[list, dict, list]:
     if traj is None:
         raise SceneError(f"--resume: {out} has no per-iteration trajectory (written before --resume existed)")
     if saved["names"] != cfg.names or [t["name"] for t in saved["targets"]] != [t["name"] for t in cfg.targets]:
-        raise SceneError(f"--resume: {out} calibrates {saved['names']} against "
-                         f"{[t['name'] for t in saved['targets']]}, not this config's parameters and targets")
+        raise SceneError(
+            f"--resume: {out} calibrates {saved['names']} against "
+            f"{[t['name'] for t in saved['targets']]}, not this config's parameters and targets"
+        )
     twin = {}
     for t, st in zip(cfg.targets, saved["targets"]):
-        if t["value"] is None and st.get("value") is not None:      # twin targets: the saved values
+        if t["value"] is None and st.get("value") is not None:  # twin targets: the saved values
             t["value"], t["twin_stderr"] = st["value"], st.get("twin_stderr", float("nan"))
             twin[t["name"]] = (t["value"], t["twin_stderr"], None)
     return traj, twin, evaluations
@@ -616,25 +713,30 @@ def run(cfg: Config, out: pathlib.Path, log=None, progress: bool = True, resume:
     had finished are read back, not simulated again."""
     import optax
     from tqdm.auto import tqdm
+
     log = log or (lambda *a: print(*a, flush=True))
     t0 = time.perf_counter()
     traj, evaluations = [], []
     if resume:
         traj, twin, evaluations = read_progress(out, cfg)
-        log(f"resuming {out} after iteration {traj[-1]['iteration']} ({traj[-1]['simulations']} simulations)"
-            if traj else f"resuming {out} with its twin targets, before iteration 0")
+        log(
+            f"resuming {out} after iteration {traj[-1]['iteration']} ({traj[-1]['simulations']} simulations)"
+            if traj
+            else f"resuming {out} with its twin targets, before iteration 0"
+        )
     else:
         twin = make_twin_targets(cfg, log, progress) if cfg.twin else {}
-        if twin:                     # the twin targets (and their wall time) survive an interruption
+        if twin:  # the twin targets (and their wall time) survive an interruption
             evaluations.append({"twin": True, "iteration": -1, "wall_s": time.perf_counter() - t0})
             write(out, cfg, [], {"partial": True, "twin": twin}, evaluations)
     prob = Problem(cfg, log, progress)
     partial = {"partial": True, "twin": twin}
     now = {"iteration": 0}
 
-    def keep(entry):                  # every finished ensemble is saved at once (--resume loses none)
+    def keep(entry):  # every finished ensemble is saved at once (--resume loses none)
         evaluations.append({**entry, "iteration": now["iteration"]})
         write(out, cfg, traj, partial, evaluations)
+
     prob.on_evaluation = keep
     o = cfg.opts
     opt = optimiser(o)
@@ -650,16 +752,25 @@ def run(cfg: Config, out: pathlib.Path, log=None, progress: bool = True, resume:
         last = traj[-1]
         r = prob.residuals({k: (v, last["stderr"][k]) for k, v in last["means"].items()})
         J = np.asarray(last["jacobian_u"])
-        updates, state = opt.update(jnp.asarray(J.T @ r if o["optimizer"] == "gauss-newton" else 2.0 * J.T @ r),
-                                    state, u, gauss_newton_matrix=jnp.asarray(J.T @ J))
+        updates, state = opt.update(
+            jnp.asarray(J.T @ r if o["optimizer"] == "gauss-newton" else 2.0 * J.T @ r),
+            state,
+            u,
+            gauss_newton_matrix=jnp.asarray(J.T @ J),
+        )
         u = optax.apply_updates(u, updates)
         first += 1
     elif traj:
-        traj.pop()                   # a final row: its point is evaluated again (deterministic)
+        traj.pop()  # a final row: its point is evaluated again (deterministic)
         done_sims = traj[-1]["simulations_with_gradient"] if traj else 0
-        done_wall = (traj[-1].get("wall_s_with_gradient", traj[-1]["wall_s"]) if traj
-                     else sum(e["wall_s"] for e in evaluations if e.get("twin")))
-    prob.restore([e for e in evaluations if e["iteration"] >= first and not e.get("twin")])   # after the last saved iteration
+        done_wall = (
+            traj[-1].get("wall_s_with_gradient", traj[-1]["wall_s"])
+            if traj
+            else sum(e["wall_s"] for e in evaluations if e.get("twin"))
+        )
+    prob.restore(
+        [e for e in evaluations if e["iteration"] >= first and not e.get("twin")]
+    )  # after the last saved iteration
     bar = tqdm(total=o["iterations"], initial=first, desc="calibrate", file=sys.stderr, disable=not progress)
     best = min(traj, key=lambda r: r["loss"]) if traj else None
     for it in range(first, o["iterations"] + 1):
@@ -668,15 +779,23 @@ def run(cfg: Config, out: pathlib.Path, log=None, progress: bool = True, resume:
         means = prob.means(p)
         r = prob.residuals(means)
         L = float(r @ r)
-        row = {"iteration": it, "params": p, "loss": L, "simulations": done_sims + prob.simulations,
-               "wall_s": done_wall + prob.restored_wall + time.perf_counter() - t0, "means": {k: v[0] for k, v in means.items()},
-               "stderr": {k: v[1] for k, v in means.items()}}
+        row = {
+            "iteration": it,
+            "params": p,
+            "loss": L,
+            "simulations": done_sims + prob.simulations,
+            "wall_s": done_wall + prob.restored_wall + time.perf_counter() - t0,
+            "means": {k: v[0] for k, v in means.items()},
+            "stderr": {k: v[1] for k, v in means.items()},
+        }
         if best is None or L < best["loss"]:
             best = row
         if L < o["tolerance"] or it == o["iterations"]:
             traj.append(row)
-            log(f"iter {it}: " + ", ".join(f"{n}={v:.4g}" for n, v in p.items()) + f"; loss {L:.3e}; "
-                f"simulations {done_sims + prob.simulations}")
+            log(
+                f"iter {it}: " + ", ".join(f"{n}={v:.4g}" for n, v in p.items()) + f"; loss {L:.3e}; "
+                f"simulations {done_sims + prob.simulations}"
+            )
             break
         J = prob.jacobian(p, np.asarray(u))
         g = J.T @ r * 2.0
@@ -685,28 +804,40 @@ def run(cfg: Config, out: pathlib.Path, log=None, progress: bool = True, resume:
         row["simulations_with_gradient"] = done_sims + prob.simulations
         row["wall_s_with_gradient"] = done_wall + prob.restored_wall + time.perf_counter() - t0
         traj.append(row)
-        log(f"iter {it}: " + ", ".join(f"{n}={v:.4g}" for n, v in p.items()) + f"; loss {L:.3e}; "
-            f"grad_u [{', '.join(f'{x:.3g}' for x in g)}]; simulations {done_sims + prob.simulations}")
+        log(
+            f"iter {it}: " + ", ".join(f"{n}={v:.4g}" for n, v in p.items()) + f"; loss {L:.3e}; "
+            f"grad_u [{', '.join(f'{x:.3g}' for x in g)}]; simulations {done_sims + prob.simulations}"
+        )
         partial = {"recovered": best["params"], "loss": best["loss"], "partial": True, "twin": twin}
         write(out, cfg, traj, partial, evaluations)
-        updates, state = opt.update(jnp.asarray(g / 2.0 if o["optimizer"] == "gauss-newton" else g), state, u,
-                                    gauss_newton_matrix=jnp.asarray(J.T @ J))
+        updates, state = opt.update(
+            jnp.asarray(g / 2.0 if o["optimizer"] == "gauss-newton" else g),
+            state,
+            u,
+            gauss_newton_matrix=jnp.asarray(J.T @ J),
+        )
         u = optax.apply_updates(u, updates)
         bar.update(1)
     bar.close()
-    result = {"recovered": best["params"], "loss": best["loss"], "simulations": done_sims + prob.simulations,
-              "iterations": len(traj) - 1, "wall_s": time.perf_counter() - t0,
-              "targets": {t["name"]: t["value"] for t in cfg.targets}, "twin": twin}
+    result = {
+        "recovered": best["params"],
+        "loss": best["loss"],
+        "simulations": done_sims + prob.simulations,
+        "iterations": len(traj) - 1,
+        "wall_s": time.perf_counter() - t0,
+        "targets": {t["name"]: t["value"] for t in cfg.targets},
+        "twin": twin,
+    }
     result["noise_floor_loss"] = noise_floor(cfg, traj[-1])
     with_j = [r for r in traj if "jacobian_u" in r]
-    if with_j:                        # the best point's Jacobian (else the last one) and standard errors
+    if with_j:  # the best point's Jacobian (else the last one) and standard errors
         result["uncertainty"] = parameter_uncertainty(cfg, best, best if "jacobian_u" in best else with_j[-1])
     if cfg.twin:
         truth = cfg.twin["truth"]
         result["relative_error"] = {n: abs(best["params"][n] / truth[n] - 1) for n in cfg.names if n in truth}
     if o["baselines"]:
         result["baseline_simulations"], result["baselines"] = baselines(cfg, best["loss"], log)
-    result["wall_s_total"] = traj[-1]["wall_s"]      # over every run of a resumed calibration
+    result["wall_s_total"] = traj[-1]["wall_s"]  # over every run of a resumed calibration
     write(out, cfg, traj, result, evaluations)
     result["wall_s"] = time.perf_counter() - t0
     return result
@@ -748,9 +879,13 @@ def parameter_uncertainty(cfg: Config, row: dict, jac_row: dict) -> dict:
     sig = np.sqrt(np.diag(cov))
     corr = cov / np.outer(sig, sig) if np.all(sig > 0) else np.full_like(cov, np.nan)
     p = row["params"]
-    return {"sigma": {n: float(s) for n, s in zip(cfg.names, sig)},
-            "relative": {n: float(s / abs(p[n])) for n, s in zip(cfg.names, sig)},
-            "correlation": corr.tolist(), "point": dict(p), "jacobian_iteration": jac_row["iteration"]}
+    return {
+        "sigma": {n: float(s) for n, s in zip(cfg.names, sig)},
+        "relative": {n: float(s / abs(p[n])) for n, s in zip(cfg.names, sig)},
+        "correlation": corr.tolist(),
+        "point": dict(p),
+        "jacobian_iteration": jac_row["iteration"],
+    }
 
 
 def baselines(cfg: Config, reach: float, log) -> tuple[dict, dict]:
@@ -759,6 +894,7 @@ def baselines(cfg: Config, reach: float, log) -> tuple[dict, dict]:
     budget), and their best points."""
     import cma
     from scipy.optimize import minimize
+
     o = cfg.opts
     counts, detail = {}, {}
     for name in ("cma", "nelder_mead"):
@@ -777,24 +913,33 @@ def baselines(cfg: Config, reach: float, log) -> tuple[dict, dict]:
                 hit["sims"] = prob.simulations
                 raise StopIteration
             return L
+
         u0 = to_u(cfg.start, cfg)
         t0 = time.perf_counter()
         try:
             if name == "cma":
-                es = cma.CMAEvolutionStrategy(u0, 0.5, {"seed": 1, "verbose": -9, "maxfevals": 10 ** 6})
+                es = cma.CMAEvolutionStrategy(u0, 0.5, {"seed": 1, "verbose": -9, "maxfevals": 10**6})
                 while not es.stop():
                     xs = es.ask()
                     es.tell(xs, [f(x) for x in xs])
             else:
-                minimize(f, u0, method="Nelder-Mead", options={"maxfev": 10 ** 6, "xatol": 1e-4, "fatol": 1e-8})
+                minimize(f, u0, method="Nelder-Mead", options={"maxfev": 10**6, "xatol": 1e-4, "fatol": 1e-8})
         except StopIteration:
             pass
         best = min(history, key=lambda h: h[1]) if history else (0, float("nan"))
         counts[name] = hit["sims"]
-        detail[name] = {"simulations_to_reach": hit["sims"], "simulations_used": prob.simulations,
-                        "best_loss": best[1], "history": history, "wall_s": time.perf_counter() - t0}
-        reached = f"reached loss {reach:.3e} after {hit['sims']} simulations" if hit["sims"] else \
-            f"did not reach loss {reach:.3e}"
+        detail[name] = {
+            "simulations_to_reach": hit["sims"],
+            "simulations_used": prob.simulations,
+            "best_loss": best[1],
+            "history": history,
+            "wall_s": time.perf_counter() - t0,
+        }
+        reached = (
+            f"reached loss {reach:.3e} after {hit['sims']} simulations"
+            if hit["sims"]
+            else f"did not reach loss {reach:.3e}"
+        )
         log(f"{name}: {reached}; best {best[1]:.3e} in {prob.simulations} simulations")
     return counts, detail
 
@@ -803,11 +948,20 @@ def write(out: pathlib.Path, cfg: Config, traj: list, result: dict, evaluations:
     """calibration.h5 (the trajectory, and the finished ensemble evaluations) and calibration.png next to it."""
     out = pathlib.Path(out)
     with h5py.File(out, "w") as f:
-        f.attrs["config"] = json.dumps({"opts": cfg.opts, "names": cfg.names, "start": cfg.start,
-                                        "bounds": cfg.bounds, "targets": cfg.targets, "twin": cfg.twin}, default=str)
+        f.attrs["config"] = json.dumps(
+            {
+                "opts": cfg.opts,
+                "names": cfg.names,
+                "start": cfg.start,
+                "bounds": cfg.bounds,
+                "targets": cfg.targets,
+                "twin": cfg.twin,
+            },
+            default=str,
+        )
         f.attrs["result"] = json.dumps(result, default=str)
-        f.attrs["trajectory"] = json.dumps(traj, default=float)      # what --resume continues from
-        f.attrs["evaluations"] = json.dumps(evaluations or [], default=float)   # and within an iteration
+        f.attrs["trajectory"] = json.dumps(traj, default=float)  # what --resume continues from
+        f.attrs["evaluations"] = json.dumps(evaluations or [], default=float)  # and within an iteration
         f.create_dataset("iteration", data=[r["iteration"] for r in traj])
         f.create_dataset("loss", data=[r["loss"] for r in traj])
         f.create_dataset("simulations", data=[r["simulations"] for r in traj])
@@ -824,19 +978,28 @@ def write(out: pathlib.Path, cfg: Config, traj: list, result: dict, evaluations:
 
 def plot(out: pathlib.Path, cfg: Config, traj: list, result: dict) -> None:
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     n = len(cfg.names)
-    plane = n == 2                    # two parameters: also their plane (the path, truth, 1σ ellipse)
+    plane = n == 2  # two parameters: also their plane (the path, truth, 1σ ellipse)
     fig, axes = plt.subplots(1, n + 1 + plane, figsize=(4 * (n + 1 + plane), 3.4))
     sims = [r["simulations"] for r in traj]
     unc = result.get("uncertainty")
-    best = min(traj, key=lambda r: r["loss"])        # the point the uncertainty is of
+    best = min(traj, key=lambda r: r["loss"])  # the point the uncertainty is of
     for ax, name in zip(axes, cfg.names):
         ax.plot(sims, [r["params"][name] for r in traj], "o-", label="gradient")
-        if unc:                       # the best point with its linearised 1σ (parameter_uncertainty)
-            ax.errorbar([best["simulations"]], [best["params"][name]], yerr=[unc["sigma"][name]], fmt="s",
-                        color="C3", capsize=4, label="best ± 1σ (sampling)")
+        if unc:  # the best point with its linearised 1σ (parameter_uncertainty)
+            ax.errorbar(
+                [best["simulations"]],
+                [best["params"][name]],
+                yerr=[unc["sigma"][name]],
+                fmt="s",
+                color="C3",
+                capsize=4,
+                label="best ± 1σ (sampling)",
+            )
         if cfg.twin and name in cfg.twin["truth"]:
             ax.axhline(cfg.twin["truth"][name], color="k", ls=":", label="truth")
         ax.set_xlabel("simulations")

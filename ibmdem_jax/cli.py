@@ -3,6 +3,7 @@
 Run ``ibmdem <command> --help`` for each command's options; ``ibmdem run --keys`` lists every
 scene-file key with its default and allowed range.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -33,6 +34,7 @@ EPILOG = """examples:
 
 def _cmd_run(args) -> int:
     from . import schema
+
     if args.keys:
         print(schema.describe())
         return 0
@@ -41,14 +43,16 @@ def _cmd_run(args) -> int:
         return 2
     from . import io, scenes, simulation, sweep
     from .errors import SceneError, SimulationError
+
     try:
         raw, text = scenes.read(args.scene, args.set)
         raw = sweep.from_flags(raw, args.sweep, args.seeds)
         if raw.get("sweep"):
             spec = sweep.parse(raw["sweep"], scenes.schema.validate(raw))
             return _run_sweep(raw, spec, text, args)
-        scene = scenes.build(raw, base_dir=pathlib.Path(args.scene).parent, text=text,
-                             name=pathlib.Path(args.scene).stem)
+        scene = scenes.build(
+            raw, base_dir=pathlib.Path(args.scene).parent, text=text, name=pathlib.Path(args.scene).stem
+        )
     except SceneError as exc:
         print(f"scene error: {exc}", file=sys.stderr)
         return 2
@@ -60,6 +64,7 @@ def _cmd_run(args) -> int:
         return _run_coupled(scene, out, args)
     state = scene.state
     from .errors import NoCheckpoint
+
     resume = args.resume
     if resume:
         if not out.is_file():
@@ -68,34 +73,54 @@ def _cmd_run(args) -> int:
         try:
             state, _ = io.read_checkpoint(out, scene.static, scene.state)
         except NoCheckpoint:
-            print(f"--resume: {out} holds no checkpoint yet (stopped before its first): starting the scene from "
-                  "t = 0", file=sys.stderr)
+            print(
+                f"--resume: {out} holds no checkpoint yet (stopped before its first): starting the scene from t = 0",
+                file=sys.stderr,
+            )
             resume = False
     if resume:
         writer = io.RunWriter(out, scene.static.n_bodies, resume_at_step=int(state.step))
         print(f"resuming {out} at t = {float(state.time):.6g} s (step {int(state.step)})", file=sys.stderr)
     else:
-        writer = io.RunWriter(out, scene.static.n_bodies, scene.text,
-                              attrs={f"dem_{k}": v for k, v in scene.dt_info.items()})
+        writer = io.RunWriter(
+            out, scene.static.n_bodies, scene.text, attrs={f"dem_{k}": v for k, v in scene.dt_info.items()}
+        )
     d = scene.dt_info
-    print(f"{scene.name}: {scene.static.n_bodies} bodies x {scene.static.shape.n_spheres} spheres "
-          f"({scene.static.shape.template}), dt = {d['dt']:.4g} s ({d['mode']}; stiffest collision "
-          f"{d['t_collision_min']:.4g} s = {d['steps_per_stiffest_collision']:.1f} steps)", file=sys.stderr)
+    print(
+        f"{scene.name}: {scene.static.n_bodies} bodies x {scene.static.shape.n_spheres} spheres "
+        f"({scene.static.shape.template}), dt = {d['dt']:.4g} s ({d['mode']}; stiffest collision "
+        f"{d['t_collision_min']:.4g} s = {d['steps_per_stiffest_collision']:.1f} steps)",
+        file=sys.stderr,
+    )
     tim = cfg["time"]
     try:
         state, summary = simulation.run(
-            scene.static, scene.params, state, tim["end"], writer=writer,
-            output_interval=cfg["output"]["interval"], checkpoint_interval=cfg["output"]["checkpoint_interval"],
-            chunk_steps=tim["chunk_steps"], stop_at_rest=tim["stop_at_rest"], rest_velocity=tim["rest_velocity"],
-            rest_min_time=tim["rest_min_time"], progress=not args.quiet, label=scene.name)
+            scene.static,
+            scene.params,
+            state,
+            tim["end"],
+            writer=writer,
+            output_interval=cfg["output"]["interval"],
+            checkpoint_interval=cfg["output"]["checkpoint_interval"],
+            chunk_steps=tim["chunk_steps"],
+            stop_at_rest=tim["stop_at_rest"],
+            rest_velocity=tim["rest_velocity"],
+            rest_min_time=tim["rest_min_time"],
+            progress=not args.quiet,
+            label=scene.name,
+        )
     except SimulationError as exc:
         print(f"simulation error: {exc}", file=sys.stderr)
         return 3
     writer.set_attrs(**{f"summary_{k}": v for k, v in summary.items() if not isinstance(v, list)})
-    _report(summary, out, args,
-          f"done: t = {summary['sim_time_s']:.4g} s in {summary['steps']} steps, {summary['wall_s']:.1f} s wall; "
-          f"bed height {summary['bed_height'] * 1e3:.2f} mm; rms speed {summary['rms_velocity']:.3g} m/s"
-          f"{' (at rest)' if summary['at_rest'] else ''}; wrote {out}")
+    _report(
+        summary,
+        out,
+        args,
+        f"done: t = {summary['sim_time_s']:.4g} s in {summary['steps']} steps, {summary['wall_s']:.1f} s wall; "
+        f"bed height {summary['bed_height'] * 1e3:.2f} mm; rms speed {summary['rms_velocity']:.3g} m/s"
+        f"{' (at rest)' if summary['at_rest'] else ''}; wrote {out}",
+    )
     return 0
 
 
@@ -114,6 +139,7 @@ def estimate_bytes(cfg: dict, n_bodies: int, coupled=None, members: int = 1) -> 
 def _output_ok(out, estimate: int) -> bool:
     """The output check before a run (``io.check_output_path``), as a one-line error."""
     from . import io
+
     try:
         io.check_output_path(out, estimate)
     except OSError as exc:
@@ -127,17 +153,28 @@ def _run_sweep(raw, spec, text, args) -> int:
     finished, 4 when some failed (they are reported and frozen), 3 when all failed."""
     from . import sweep
     from .errors import SceneError
+
     scene_path = pathlib.Path(args.scene)
     cfg_out = (raw.get("output") or {}).get("file")
     out = pathlib.Path(args.out or cfg_out or scene_path.with_suffix(".h5").name)
     if not _output_ok(out, 0):
         return 2
-    print(f"{scene_path.stem}: sweep of {spec.size} members ({' x '.join(map(str, spec.shape)) or '1'} points of "
-          f"{', '.join(spec.names) or 'the scene'}, {spec.options['seeds']} seed(s) each, mode {spec.options['mode']})",
-          file=sys.stderr)
+    print(
+        f"{scene_path.stem}: sweep of {spec.size} members ({' x '.join(map(str, spec.shape)) or '1'} points of "
+        f"{', '.join(spec.names) or 'the scene'}, {spec.options['seeds']} seed(s) each, mode {spec.options['mode']})",
+        file=sys.stderr,
+    )
     try:
-        summary = sweep.run(raw, spec, out, base_dir=scene_path.parent, text=text, name=scene_path.stem,
-                            resume=args.resume, progress=not args.quiet)
+        summary = sweep.run(
+            raw,
+            spec,
+            out,
+            base_dir=scene_path.parent,
+            text=text,
+            name=scene_path.stem,
+            resume=args.resume,
+            progress=not args.quiet,
+        )
     except (SceneError, FileNotFoundError) as exc:
         print(f"scene error: {exc}", file=sys.stderr)
         return 2
@@ -148,8 +185,10 @@ def _run_sweep(raw, spec, text, args) -> int:
         print(json.dumps(summary))
     else:
         H = np.asarray(summary["bed_height"]) * 1e3
-        print(f"done: {spec.size} members in {summary['wall_s']:.1f} s wall ({summary['devices']} device(s)); "
-              f"bed height {np.nanmin(H):.2f}-{np.nanmax(H):.2f} mm; {len(failed)} failed; wrote {out}")
+        print(
+            f"done: {spec.size} members in {summary['wall_s']:.1f} s wall ({summary['devices']} device(s)); "
+            f"bed height {np.nanmin(H):.2f}-{np.nanmax(H):.2f} mm; {len(failed)} failed; wrote {out}"
+        )
     return 0 if not failed else (3 if len(failed) == spec.size else 4)
 
 
@@ -165,28 +204,39 @@ def _run_coupled(scene, out, args) -> int:
     """A scene with [fluid]: the coupled IBM-DEM host loop (``coupled_run``)."""
     from . import coupled_run
     from .errors import SimulationError
+
     if args.resume and not out.is_file():
         print(f"--resume: {out} does not exist", file=sys.stderr)
         return 2
     i, d = scene.coupled.info, scene.dt_info
-    print(f"{scene.name}: coupled IBM-DEM, {scene.static.n_bodies} bodies x {scene.static.shape.n_spheres} spheres; "
-          f"grid {'x'.join(map(str, i['grid_shape']))} cells of {i['cell_size'] * 1e3:.4g} mm "
-          f"(d/dx = {i['cells_per_diameter']}); inlet {i['inlet_velocity']:g} m/s; gas dt {i['gas_dt_mode']} "
-          f"(expected {i['gas_dt_expected']:.3g} s, cap {i['gas_max_dt']:.3g} s); "
-          + ("multirate DEM: one DEM step per several gas steps" if i.get("dem_multirate")
-             else f"{i['substeps']} DEM sub-step(s) per gas step")
-          + f" (DEM dt cap {d['dt']:.4g} s)", file=sys.stderr)
+    print(
+        f"{scene.name}: coupled IBM-DEM, {scene.static.n_bodies} bodies x {scene.static.shape.n_spheres} spheres; "
+        f"grid {'x'.join(map(str, i['grid_shape']))} cells of {i['cell_size'] * 1e3:.4g} mm "
+        f"(d/dx = {i['cells_per_diameter']}); inlet {i['inlet_velocity']:g} m/s; gas dt {i['gas_dt_mode']} "
+        f"(expected {i['gas_dt_expected']:.3g} s, cap {i['gas_max_dt']:.3g} s); "
+        + (
+            "multirate DEM: one DEM step per several gas steps"
+            if i.get("dem_multirate")
+            else f"{i['substeps']} DEM sub-step(s) per gas step"
+        )
+        + f" (DEM dt cap {d['dt']:.4g} s)",
+        file=sys.stderr,
+    )
     try:
         summary = coupled_run.run_scene(scene, out, resume=args.resume, progress=not args.quiet)
     except SimulationError as exc:
         print(f"simulation error: {exc}", file=sys.stderr)
         return 3
-    _report(summary, out, args,
-          f"done: t = {summary['sim_time_s']:.4g} s in {summary['gas_steps']} gas steps "
-          f"and {summary['dem_steps']} DEM steps, {summary['wall_s']:.1f} s wall "
-          f"({summary['wall_per_gas_step_s'] * 1e3:.1f} ms/gas step); gas dt {summary['gas_dt']:.3g} s; "
-          f"pressure drop {summary['pressure_drop']:.1f} Pa; bed height {summary['bed_height'] * 1e3:.2f} mm; "
-          f"wrote {out}")
+    _report(
+        summary,
+        out,
+        args,
+        f"done: t = {summary['sim_time_s']:.4g} s in {summary['gas_steps']} gas steps "
+        f"and {summary['dem_steps']} DEM steps, {summary['wall_s']:.1f} s wall "
+        f"({summary['wall_per_gas_step_s'] * 1e3:.1f} ms/gas step); gas dt {summary['gas_dt']:.3g} s; "
+        f"pressure drop {summary['pressure_drop']:.1f} Pa; bed height {summary['bed_height'] * 1e3:.2f} mm; "
+        f"wrote {out}",
+    )
     return 0
 
 
@@ -194,6 +244,7 @@ def _cmd_validate(args) -> int:
     import time
     from .validation import load_all, run_case
     from .validation.registry import TIERS, Record, default_cases
+
     cases = load_all()
     if args.list:
         for tier, meaning in TIERS.items():
@@ -211,9 +262,12 @@ def _cmd_validate(args) -> int:
         print(f"unknown case(s) {unknown}; see `ibmdem validate --list`", file=sys.stderr)
         return 2
     if not args.cases and not args.json:
-        print(f"{len(names)} {'cases (all tiers)' if args.all else 'default cases'} "
-              f"({DEFAULT_VALIDATE_MINUTES if not args.all else 'about 2 h'} on 2 CPU cores); the others "
-              "by name, see --list", flush=True)
+        print(
+            f"{len(names)} {'cases (all tiers)' if args.all else 'default cases'} "
+            f"({DEFAULT_VALIDATE_MINUTES if not args.all else 'about 2 h'} on 2 CPU cores); the others "
+            "by name, see --list",
+            flush=True,
+        )
     ok, t0 = True, time.perf_counter()
     record = Record(args.record) if args.record else None
     for n in names:
@@ -225,17 +279,24 @@ def _cmd_validate(args) -> int:
             print(json.dumps(res), flush=True)
         else:
             tier = cases[n].tier
-            print(f"{'PASS' if res['passed'] else 'FAIL'} {n} ({res['runtime_s']:.1f} s)"
-                  f"{'' if tier == 'default' else f'  [{tier}]'}")
+            print(
+                f"{'PASS' if res['passed'] else 'FAIL'} {n} ({res['runtime_s']:.1f} s)"
+                f"{'' if tier == 'default' else f'  [{tier}]'}"
+            )
             for k, m in res["metrics"].items():
                 tol = f"{m['tolerance']:.3g}{' rel' if m['tolerance_kind'] == 'relative' else ''}"
-                verdict = (f"info ({'within' if m['within_tolerance'] else 'outside'} tol)" if m.get("info")
-                           else "ok" if m["passed"] else "FAIL")
-                print(f"    {k:40s} {m['value']:<12.6g} ref {m['reference']:<12.6g} tol {tol:10s} "
-                      f"{verdict}", flush=True)
+                verdict = (
+                    f"info ({'within' if m['within_tolerance'] else 'outside'} tol)"
+                    if m.get("info")
+                    else "ok"
+                    if m["passed"]
+                    else "FAIL"
+                )
+                print(
+                    f"    {k:40s} {m['value']:<12.6g} ref {m['reference']:<12.6g} tol {tol:10s} {verdict}", flush=True
+                )
     if not args.json:
-        print(f"{len(names)} case(s) in {time.perf_counter() - t0:.0f} s: "
-              f"{'all passed' if ok else 'SOME FAILED'}")
+        print(f"{len(names)} case(s) in {time.perf_counter() - t0:.0f} s: {'all passed' if ok else 'SOME FAILED'}")
     return 0 if ok else 1
 
 
@@ -243,10 +304,17 @@ def _cmd_validate(args) -> int:
 # sum to 16.5 min in the test suite's run of 2026-12-17 (docs/validation_results.json), plus imports
 DEFAULT_VALIDATE_MINUTES = "about 20 min"
 
-BENCH_CASES = {"dem-pour": "dem_pour.py", "fluid-step": "fluid_step.py",
-               "taylor-green-error": "taylor_green_error.py", "ibm-cost": "ibm_cost.py", "bed": "bed.py",
-               "bed-resolution": "bed_resolution.py", "sweep-throughput": "sweep_throughput.py",
-               "grad-cost": "grad_cost.py", "meso-scale": "meso_scale.py"}
+BENCH_CASES = {
+    "dem-pour": "dem_pour.py",
+    "fluid-step": "fluid_step.py",
+    "taylor-green-error": "taylor_green_error.py",
+    "ibm-cost": "ibm_cost.py",
+    "bed": "bed.py",
+    "bed-resolution": "bed_resolution.py",
+    "sweep-throughput": "sweep_throughput.py",
+    "grad-cost": "grad_cost.py",
+    "meso-scale": "meso_scale.py",
+}
 
 
 def _bench_dir() -> pathlib.Path:
@@ -269,8 +337,12 @@ def _cmd_bench(args) -> int:
         if name not in scripts:
             print(f"unknown benchmark {name!r}; see `ibmdem bench --list`", file=sys.stderr)
             return 2
-        cmd = ([sys.executable, str(scripts[name])] + (["--json"] if args.json else [])
-               + (["--quick"] if args.quick else []) + list(getattr(args, "script_args", [])))
+        cmd = (
+            [sys.executable, str(scripts[name])]
+            + (["--json"] if args.json else [])
+            + (["--quick"] if args.quick else [])
+            + list(getattr(args, "script_args", []))
+        )
         env = dict(os.environ, PYTHONPATH=str(bdir.parent) + os.pathsep + os.environ.get("PYTHONPATH", ""))
         rc |= subprocess.call(cmd, cwd=bdir.parent, env=env)
     return rc
@@ -278,18 +350,21 @@ def _cmd_bench(args) -> int:
 
 def _cmd_plot(args) -> int:
     from . import plots
+
     files = plots.plot_run(args.run, args.out, t0=args.t0)
     for f in files:
         print(f)
     reports = [f for f in files if f.endswith("_report.json")]
-    if reports:                          # a bed: its headline numbers, each with its window
+    if reports:  # a bed: its headline numbers, each with its window
         from .bed_report import summary_lines
+
         with open(reports[0]) as fh:
             rep = json.load(fh)
         if "dp_over_weight" in rep:
             print("\n".join(["bed report:", *("  " + line for line in summary_lines(rep))]))
-        elif rep.get("observables") and not rep.get("parameters"):     # a seed ensemble
+        elif rep.get("observables") and not rep.get("parameters"):  # a seed ensemble
             from .sweep_report import ensemble_lines
+
             print("\n".join(["ensemble:", *("  " + line for line in ensemble_lines(rep))]))
     return 0
 
@@ -299,59 +374,105 @@ def _cmd_calibrate(args) -> int:
     trajectory in calibration.h5 + a plot, and one JSON object as the last line of stdout."""
     from . import calibration
     from .errors import SceneError, SimulationError
+
     try:
         cfg = calibration.load_config(args.config, args.target)
         if args.baselines:
             cfg.opts["baselines"] = True
         out = pathlib.Path(args.out or cfg.opts["output"])
-        result = calibration.run(cfg, out, log=lambda *a: print(*a, flush=True), progress=not args.quiet,
-                                 resume=args.resume)
+        result = calibration.run(
+            cfg, out, log=lambda *a: print(*a, flush=True), progress=not args.quiet, resume=args.resume
+        )
     except SceneError as exc:
         print(f"config error: {exc}", file=sys.stderr)
         return 2
     except SimulationError as exc:
         print(f"simulation error: {exc} (the iterations so far are in the output file: --resume)", file=sys.stderr)
         return 3
-    brief = {k: result.get(k) for k in ("recovered", "loss", "simulations", "baseline_simulations", "wall_s",
-                                        "wall_s_total", "relative_error", "iterations", "noise_floor_loss")}
+    brief = {
+        k: result.get(k)
+        for k in (
+            "recovered",
+            "loss",
+            "simulations",
+            "baseline_simulations",
+            "wall_s",
+            "wall_s_total",
+            "relative_error",
+            "iterations",
+            "noise_floor_loss",
+        )
+    }
     brief["baseline_simulations"] = result.get("baseline_simulations", {})
-    if result.get("uncertainty"):     # the recovered point's sampling 1σ (calibration.parameter_uncertainty)
+    if result.get("uncertainty"):  # the recovered point's sampling 1σ (calibration.parameter_uncertainty)
         brief["uncertainty"] = result["uncertainty"]["sigma"]
-        print("recovered: " + ", ".join(f"{n} = {v:.4g} ± {result['uncertainty']['sigma'][n]:.2g} (1σ from the "
-                                        "ensembles' sampling error)" for n, v in result["recovered"].items()))
+        print(
+            "recovered: "
+            + ", ".join(
+                f"{n} = {v:.4g} ± {result['uncertainty']['sigma'][n]:.2g} (1σ from the ensembles' sampling error)"
+                for n, v in result["recovered"].items()
+            )
+        )
     print(f"wrote {out} and {out.with_suffix('.png')}", file=sys.stderr)
     print(json.dumps(brief))
     return 0
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="ibmdem", description=__doc__.split("\n\n")[0],
-                                 epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        prog="ibmdem",
+        description=__doc__.split("\n\n")[0],
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     sub = ap.add_subparsers(dest="cmd", required=True)
-    r = sub.add_parser("run", help="run a scene file", epilog="`ibmdem run --keys` lists every scene key",
-                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    r = sub.add_parser(
+        "run",
+        help="run a scene file",
+        epilog="`ibmdem run --keys` lists every scene key",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     r.add_argument("scene", nargs="?", help="scene TOML file")
     r.add_argument("--out", help="HDF5 run file (default: [output] file, else SCENE.h5 here)")
-    r.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
-                   help="override a scene key (TOML value); repeatable")
+    r.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="SECTION.KEY=VALUE",
+        help="override a scene key (TOML value); repeatable",
+    )
     r.add_argument("--resume", action="store_true", help="continue from the checkpoint in --out")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.add_argument("--json", action="store_true", help="print the summary as JSON")
     r.add_argument("--keys", action="store_true", help="list all scene keys with defaults and ranges")
-    r.add_argument("--sweep", action="append", default=[], metavar="SECTION.KEY=START:STOP:N|V1,V2,...",
-                   help="sweep a parameter over a range or a list (repeatable: the full grid); the members run "
-                        "as one batch and --out gets a member axis (docs/sweeps.md)")
-    r.add_argument("--seeds", type=int, default=None, metavar="N",
-                   help="replicas per sweep point with perturbed initial states (seed 0: the scene as written)")
+    r.add_argument(
+        "--sweep",
+        action="append",
+        default=[],
+        metavar="SECTION.KEY=START:STOP:N|V1,V2,...",
+        help="sweep a parameter over a range or a list (repeatable: the full grid); the members run "
+        "as one batch and --out gets a member axis (docs/sweeps.md)",
+    )
+    r.add_argument(
+        "--seeds",
+        type=int,
+        default=None,
+        metavar="N",
+        help="replicas per sweep point with perturbed initial states (seed 0: the scene as written)",
+    )
     r.set_defaults(fn=_cmd_run)
     v = sub.add_parser("validate", help="run validation cases against published/analytic references")
     v.add_argument("cases", nargs="*", help="case names (default: every case of the default tier)")
     v.add_argument("--list", action="store_true", help="the cases by tier, with the reason for each non-default one")
     v.add_argument("--all", action="store_true", help="every case, slow, contradicted and not-met included")
     v.add_argument("--json", action="store_true", help="one JSON object per case")
-    v.add_argument("--record", metavar="FILE", default=None,
-                   help="also keep the results in FILE (JSON, updated after each case; the docs' results "
-                        "table is docs/validation_results.json)")
+    v.add_argument(
+        "--record",
+        metavar="FILE",
+        default=None,
+        help="also keep the results in FILE (JSON, updated after each case; the docs' results "
+        "table is docs/validation_results.json)",
+    )
     v.set_defaults(fn=_cmd_validate)
     b = sub.add_parser("bench", help="performance cases (scripts in benchmarks/)")
     b.add_argument("cases", nargs="*")
@@ -359,28 +480,46 @@ def main(argv=None) -> int:
     b.add_argument("--json", action="store_true", help="one JSON object per case")
     b.add_argument("--quick", action="store_true", help="smaller, faster variant where the case has one")
     b.set_defaults(fn=_cmd_bench)
-    b.epilog = ("any other option goes to the case's script, e.g. `ibmdem bench bed --json --baseline e50f3cf` "
-                "(this checkout against an older commit) or `ibmdem bench dem-pour --scaling`")
-    c = sub.add_parser("calibrate", help="calibrate contact parameters against measured or twin observables",
-                       description=_cmd_calibrate.__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
-                       epilog="config format: docs/calibration.md; example: experiments/calibrate_twin_pour.toml")
+    b.epilog = (
+        "any other option goes to the case's script, e.g. `ibmdem bench bed --json --baseline e50f3cf` "
+        "(this checkout against an older commit) or `ibmdem bench dem-pour --scaling`"
+    )
+    c = sub.add_parser(
+        "calibrate",
+        help="calibrate contact parameters against measured or twin observables",
+        description=_cmd_calibrate.__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="config format: docs/calibration.md; example: experiments/calibrate_twin_pour.toml",
+    )
     c.add_argument("config", help="calibration TOML ([calibration], [[targets]], optional [twin])")
-    c.add_argument("--target", action="append", default=[], metavar="NAME=VALUE",
-                   help="a measured value for a target (its name, its observable, or OBSERVABLE_mm=millimetres, "
-                        "e.g. --target bed_height_mm=48.6); repeatable")
+    c.add_argument(
+        "--target",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="a measured value for a target (its name, its observable, or OBSERVABLE_mm=millimetres, "
+        "e.g. --target bed_height_mm=48.6); repeatable",
+    )
     c.add_argument("--baselines", action="store_true", help="also run CMA-ES and Nelder-Mead on the same loss")
     c.add_argument("--out", help="trajectory file (default: calibration.output, calibration.h5)")
     c.add_argument("--quiet", action="store_true", help="no progress bar")
-    c.add_argument("--resume", action="store_true",
-                   help="continue the calibration file (--out) from its last iteration (every iteration is saved)")
+    c.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the calibration file (--out) from its last iteration (every iteration is saved)",
+    )
     c.set_defaults(fn=_cmd_calibrate)
     p = sub.add_parser("plot", help="figures of a run file (PNG)")
     p.add_argument("run")
     p.add_argument("--out", default="figures", help="output folder")
-    p.add_argument("--t0", type=float, default=None,
-                   help="coupled runs: start of the averaging window of the bed report, s "
-                        "(default: 0.5 s after the start-up plug for runs of 1.5 s and longer, else 0.3 s or "
-                        "a third of the run); a frequency is reported only from a window of ≥ 3 periods")
+    p.add_argument(
+        "--t0",
+        type=float,
+        default=None,
+        help="coupled runs: start of the averaging window of the bed report, s "
+        "(default: 0.5 s after the start-up plug for runs of 1.5 s and longer, else 0.3 s or "
+        "a third of the run); a frequency is reported only from a window of ≥ 3 periods",
+    )
     p.set_defaults(fn=_cmd_plot)
     args, extra = ap.parse_known_args(argv)
     if extra:
@@ -388,9 +527,10 @@ def main(argv=None) -> int:
             ap.error(f"unrecognized arguments: {' '.join(extra)}")
         args.script_args = extra
     from .errors import Interrupted
+
     try:
         return args.fn(args)
-    except Interrupted as exc:           # SIGTERM / SIGINT: the final checkpoint is written
+    except Interrupted as exc:  # SIGTERM / SIGINT: the final checkpoint is written
         print(f"interrupted: {exc}", file=sys.stderr)
         return 128 + exc.signum
 

@@ -20,6 +20,7 @@ With ``output.fields_every`` = n > 0, every n-th frame (and the last) also write
 Checkpoints store the DEM checkpoint of :mod:`io` plus the gas fields and the coupling arrays under
 ``/checkpoint/coupled``, so ``--resume`` restarts from the exact state.
 """
+
 from __future__ import annotations
 
 import functools
@@ -52,6 +53,7 @@ def step_builders(static):
     the unresolved point-source one (``meso.step``, no IBM compiled; its DEM is never multirate)."""
     if _is_meso(static):
         from .meso.step import make_meso_step
+
         return make_meso_step(static), (lambda state, params: state)
     return make_coupled_step(static), make_dem_flush(static)
 
@@ -69,8 +71,10 @@ def _chunk_fn(static: CoupledStatic, batched: bool = False):
         def body(c):
             s, k = c
             return step(s, params), k + 1
+
         # a multirate DEM is brought to the gas time: frames and checkpoints are synchronised
         return flush(jax.lax.while_loop(cond, body, (state, jnp.int32(0)))[0], params)
+
     return jax.jit(jax.vmap(one, in_axes=(0, 0, None, 0, None)) if batched else one)
 
 
@@ -84,11 +88,13 @@ def _diag_fn(static: CoupledStatic, z_tap: float, batched: bool):
         d["gas_dt"] = jnp.where(started, f.dt_prev, jnp.nan)
         d["gas_cfl"] = jnp.where(started, stability_numbers(f.u, f.dt_prev, static.fluid, params.fluid)[0], jnp.nan)
         return d
+
     return jax.jit(jax.vmap(one) if batched else one)
 
 
-def coupled_diagnostics(static: CoupledStatic, params: CoupledParams, state: CoupledState,
-                        z_tap: float, dem_dt=None, batched: bool = False) -> dict:
+def coupled_diagnostics(
+    static: CoupledStatic, params: CoupledParams, state: CoupledState, z_tap: float, dem_dt=None, batched: bool = False
+) -> dict:
     """Frame diagnostics (floats; arrays over the members of a batch); ``dem_dt``: the mean DEM
     step over the frame (multirate), else gas_dt / substeps."""
     d = {k: np.asarray(v, np.float64) for k, v in _diag_fn(static, float(z_tap), batched)(params, state).items()}
@@ -127,6 +133,7 @@ class _Times:
 
 # --- checkpoints ----------------------------------------------------------------------------------
 
+
 def _extra_fields(state) -> tuple:
     """The state's arrays besides the gas and the bodies (coupling arrays of either model)."""
     return tuple(k for k in type(state)._fields if k not in ("fluid", "bodies"))
@@ -152,17 +159,21 @@ def read_checkpoint(path, static: CoupledStatic, template: CoupledState) -> Coup
         g = f["checkpoint/coupled"]
         fluid = FluidState(**{k: jnp.asarray(g[f"fluid_{k}"][()]) for k in FluidState._fields})
         # checkpoints written before the multirate DEM have no lag (chunks end synchronised anyway)
-        rest = {k: jnp.asarray(g[k][()]) if k in g else jnp.zeros_like(getattr(template, k))
-                for k in _extra_fields(template)}
+        rest = {
+            k: jnp.asarray(g[k][()]) if k in g else jnp.zeros_like(getattr(template, k))
+            for k in _extra_fields(template)
+        }
     return type(template)(fluid, bodies, **rest)
 
 
 # --- the run ----------------------------------------------------------------------------------------
 
+
 @functools.lru_cache(maxsize=8)
 def _solid_fraction_fn(static: CoupledStatic, batched: bool = False):
     if _is_meso(static):
         from .meso.step import gas_fraction
+
         f = lambda b: 1.0 - gas_fraction(static, b.position)
     else:
         f = lambda b: solid_fraction(static.ibm, b.position, b.orientation)
@@ -206,8 +217,9 @@ class CoupledModel:
         fbits, dbits = int(s.fluid.error) & _HARD, int(s.bodies.error) & _HARD
         if fbits:
             return f"gas solver stopped at step {int(s.fluid.error_step)}: " + "; ".join(errors.describe(fbits))
-        return (f"DEM stopped at gas step {int(s.fluid.step)} (t = {float(s.fluid.t):.6g} s): "
-                + "; ".join(errors.describe(dbits)))
+        return f"DEM stopped at gas step {int(s.fluid.step)} (t = {float(s.fluid.t):.6g} s): " + "; ".join(
+            errors.describe(dbits)
+        )
 
     def outside(self, state, b):
         x = np.asarray(state.bodies.position)
@@ -229,8 +241,9 @@ class CoupledModel:
     def write_fields(self, writer, state):
         f = state.fluid
         sf = _solid_fraction_fn(self.static, self.batched)(state.bodies)
-        writer.append_fields(np.asarray(state.bodies.step), np.asarray(f.t, np.float64), self.static.fluid.grid,
-                             f.u, f.p, sf)
+        writer.append_fields(
+            np.asarray(state.bodies.step), np.asarray(f.t, np.float64), self.static.fluid.grid, f.u, f.p, sf
+        )
 
     def write_checkpoint(self, writer, state, params):
         writer.edit(lambda f: write_checkpoint(f, state, params))
@@ -246,33 +259,70 @@ class CoupledModel:
     def summary(self, params, state, stats, wall, members):
         diag = coupled_diagnostics(self.static, params, state, self.z_tap, None, self.batched)
         steps = np.asarray(state.fluid.step) - self._step0
-        common = {"substeps": self.static.substeps, "dem_multirate": self.static.dem_dt_cap > 0, "wall_s": wall,
-                  "neighbour_reallocations": stats["reallocations"],
-                  "pressure_tap_height": pressure_tap_weights(self.static.fluid.grid, self.z_tap)[3]}
+        common = {
+            "substeps": self.static.substeps,
+            "dem_multirate": self.static.dem_dt_cap > 0,
+            "wall_s": wall,
+            "neighbour_reallocations": stats["reallocations"],
+            "pressure_tap_height": pressure_tap_weights(self.static.fluid.grid, self.z_tap)[3],
+        }
         if self.batched:
-            return {"members": len(members.status), "status": list(members.status), **common,
-                    "gas_steps": steps.tolist(), "dem_steps": (np.asarray(state.bodies.step) - self._dem0).tolist(),
-                    "sim_time_s": self.time(state).tolist(),
-                    "wall_per_gas_step_s": wall / max(int(np.max(steps)), 1),
-                    "bodies_outside_domain": [self.outside(state, b).tolist() for b in range(len(members.status))],
-                    "failures": [m for m in members.message if m], **{k: v.tolist() for k, v in diag.items()}}
-        return {"gas_steps": int(steps), "dem_steps": int(state.bodies.step) - int(self._dem0), **common,
-                "sim_time_s": float(state.fluid.t), "wall_per_gas_step_s": wall / max(int(steps), 1),
-                "bodies_outside_domain": self.outside(state, 0).tolist(), **diag}
+            return {
+                "members": len(members.status),
+                "status": list(members.status),
+                **common,
+                "gas_steps": steps.tolist(),
+                "dem_steps": (np.asarray(state.bodies.step) - self._dem0).tolist(),
+                "sim_time_s": self.time(state).tolist(),
+                "wall_per_gas_step_s": wall / max(int(np.max(steps)), 1),
+                "bodies_outside_domain": [self.outside(state, b).tolist() for b in range(len(members.status))],
+                "failures": [m for m in members.message if m],
+                **{k: v.tolist() for k, v in diag.items()},
+            }
+        return {
+            "gas_steps": int(steps),
+            "dem_steps": int(state.bodies.step) - int(self._dem0),
+            **common,
+            "sim_time_s": float(state.fluid.t),
+            "wall_per_gas_step_s": wall / max(int(steps), 1),
+            "bodies_outside_domain": self.outside(state, 0).tolist(),
+            **diag,
+        }
 
 
-def run(static: CoupledStatic, params: CoupledParams, state: CoupledState, t_end: float, *, writer=None,
-        output_interval: float | None = None, checkpoint_interval: float = 0.0, chunk_steps: int = 500,
-        z_tap: float = 0.2, progress: bool = True, label: str = "bed",
-        fields_every: int = 0) -> tuple[CoupledState, dict]:
+def run(
+    static: CoupledStatic,
+    params: CoupledParams,
+    state: CoupledState,
+    t_end: float,
+    *,
+    writer=None,
+    output_interval: float | None = None,
+    checkpoint_interval: float = 0.0,
+    chunk_steps: int = 500,
+    z_tap: float = 0.2,
+    progress: bool = True,
+    label: str = "bed",
+    fields_every: int = 0,
+) -> tuple[CoupledState, dict]:
     """Run from ``state`` to gas time ``t_end``; returns the final state and a summary. With a
     ``writer``, every output frame is appended, and every ``fields_every``-th frame (counting from
     t = 0) also writes a gas snapshot."""
     model = CoupledModel(static, z_tap)
     model._step0, model._dem0 = np.asarray(state.fluid.step), np.asarray(state.bodies.step)
-    state, summary, _ = runner.run(model, params, state, t_end, writer=writer, output_interval=output_interval,
-                                   checkpoint_interval=checkpoint_interval, chunk_steps=chunk_steps,
-                                   progress=progress, label=label, fields_every=fields_every)
+    state, summary, _ = runner.run(
+        model,
+        params,
+        state,
+        t_end,
+        writer=writer,
+        output_interval=output_interval,
+        checkpoint_interval=checkpoint_interval,
+        chunk_steps=chunk_steps,
+        progress=progress,
+        label=label,
+        fields_every=fields_every,
+    )
     return state, summary
 
 
@@ -288,36 +338,57 @@ def run_scene(scene, out, *, resume: bool = False, progress: bool = True) -> dic
         try:
             state = read_checkpoint(out, c.static, c.state)
         except errors.NoCheckpoint:
-            print(f"--resume: {out} holds no checkpoint yet (stopped before its first): starting the scene from "
-                  "t = 0", file=sys.stderr)
+            print(
+                f"--resume: {out} holds no checkpoint yet (stopped before its first): starting the scene from t = 0",
+                file=sys.stderr,
+            )
             resume = False
     if resume:
-        with h5py.File(out, "r") as f:    # wall time of the earlier legs (a leg cut short adds none)
+        with h5py.File(out, "r") as f:  # wall time of the earlier legs (a leg cut short adds none)
             wall_before = float(f.attrs.get("wall_s_total", f.attrs.get("summary_wall_s", 0.0)))
         writer = io.RunWriter(out, c.static.dem.n_bodies, resume_at_step=int(state.bodies.step))
     else:
-        writer = io.RunWriter(out, c.static.dem.n_bodies, scene.text, attrs=attrs,
-                              extra_particles=EXTRA_PARTICLES, extra_diagnostics=EXTRA_DIAGNOSTICS)
+        writer = io.RunWriter(
+            out,
+            c.static.dem.n_bodies,
+            scene.text,
+            attrs=attrs,
+            extra_particles=EXTRA_PARTICLES,
+            extra_diagnostics=EXTRA_DIAGNOSTICS,
+        )
         z = pressure_tap_weights(c.static.fluid.grid, cfg["output"]["pressure_tap_height"])[3]
 
         def describe(f):
             f["diagnostics/pressure_drop"].attrs["definition"] = (
                 "mean cell-centre pressure of the first cell layer minus the mean at z_tap (linear "
                 "interpolation between the two cell-centre layers around it); includes the gas's "
-                "hydrostatic head")
+                "hydrostatic head"
+            )
             f["diagnostics/pressure_drop"].attrs["z_tap"] = z
             f["diagnostics/gas_dt"].attrs["definition"] = "the last gas step of the frame"
             f["diagnostics/dem_dt"].attrs["definition"] = (
                 "multirate DEM: the frame's simulated time / its DEM steps (each at most time.dt); "
-                "otherwise gas_dt / substeps (DEM sub-step)")
+                "otherwise gas_dt / substeps (DEM sub-step)"
+            )
+
         writer.edit(describe)
-    state, summary = run(c.static, c.params, state, cfg["time"]["end"], writer=writer,
-                         output_interval=cfg["output"]["interval"],
-                         checkpoint_interval=cfg["output"]["checkpoint_interval"],
-                         chunk_steps=cfg["time"]["chunk_steps"],
-                         z_tap=cfg["output"]["pressure_tap_height"], progress=progress, label=scene.name,
-                         fields_every=cfg["output"]["fields_every"])
+    state, summary = run(
+        c.static,
+        c.params,
+        state,
+        cfg["time"]["end"],
+        writer=writer,
+        output_interval=cfg["output"]["interval"],
+        checkpoint_interval=cfg["output"]["checkpoint_interval"],
+        chunk_steps=cfg["time"]["chunk_steps"],
+        z_tap=cfg["output"]["pressure_tap_height"],
+        progress=progress,
+        label=scene.name,
+        fields_every=cfg["output"]["fields_every"],
+    )
     summary["wall_s_total"] = wall_before + summary["wall_s"]
-    writer.set_attrs(wall_s_total=summary["wall_s_total"],
-                     **{f"summary_{k}": v for k, v in summary.items() if not isinstance(v, list)})
+    writer.set_attrs(
+        wall_s_total=summary["wall_s_total"],
+        **{f"summary_{k}": v for k, v in summary.items() if not isinstance(v, list)},
+    )
     return summary

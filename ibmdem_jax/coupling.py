@@ -35,6 +35,7 @@ end of every chunk, so frames and checkpoints hold synchronised states).
 ``dem=None`` gives prescribed kinematics: bodies keep their pose and (v, ω) (a fixed or rotating
 particle, the drag study); no contact model or neighbour list is compiled.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -51,6 +52,7 @@ from .ibm import IbmStatic, component_boxes, direct_forcing, enclosed_momentum
 
 class Bodies(NamedTuple):
     """Prescribed-kinematics particles (``dem=None``): pose and rigid-body velocity, held fixed."""
+
     position: Float[Array, "n 3"]
     orientation: Float[Array, "n 4"]
     velocity: Float[Array, "n 3"]
@@ -63,23 +65,24 @@ class CoupledStatic:
     ibm: IbmStatic
     dem: DemStatic | None = None
     substeps: int = 1
-    enclosed_fluid: bool = True     # False: drop d/dt ∫ρ_f u dV (the seed's eq. 7; fine for ρ_p/ρ_f ≫ 1)
-    inlet_ramp: float = 0.0         # s: inlet velocity × min(t / inlet_ramp, 1) (0: constant)
-    dem_dt_cap: float = 0.0         # s: > 0 = multirate DEM, its steps at most this long (module doc)
+    enclosed_fluid: bool = True  # False: drop d/dt ∫ρ_f u dV (the seed's eq. 7; fine for ρ_p/ρ_f ≫ 1)
+    inlet_ramp: float = 0.0  # s: inlet velocity × min(t / inlet_ramp, 1) (0: constant)
+    dem_dt_cap: float = 0.0  # s: > 0 = multirate DEM, its steps at most this long (module doc)
 
     def __post_init__(self):
         if self.substeps < 1:
             raise ValueError(f"DEM substeps per gas step must be >= 1, got {self.substeps}")
         if self.dem_dt_cap < 0 or (self.dem_dt_cap > 0 and self.substeps != 1):
-            raise ValueError(f"dem_dt_cap = {self.dem_dt_cap} must be >= 0, and > 0 only with substeps = 1 "
-                             f"(got {self.substeps})")
+            raise ValueError(
+                f"dem_dt_cap = {self.dem_dt_cap} must be >= 0, and > 0 only with substeps = 1 (got {self.substeps})"
+            )
         if self.fluid.grid != self.ibm.grid:
             raise ValueError("the IBM and the gas solver must share one grid")
 
 
 class CoupledParams(NamedTuple):
     fluid: FluidParams
-    dem: Any          # DemParams, or None for prescribed kinematics
+    dem: Any  # DemParams, or None for prescribed kinematics
     # the IBM's time-consistent reference step as a traced value, or None for the static one: a sweep
     # over fluid.viscosity or boundary.inlet_velocity gives each member its own (sweep.build)
     ibm_relax_dt: Any = None
@@ -87,14 +90,14 @@ class CoupledParams(NamedTuple):
 
 class CoupledState(NamedTuple):
     fluid: FluidState
-    bodies: Any                       # DemState or Bodies
+    bodies: Any  # DemState or Bodies
     fluid_force: Float[Array, "n 3"]  # the load held over the DEM sub-steps (buoyancy included)
     fluid_torque: Float[Array, "n 3"]
-    enclosed_p: Float[Array, "n 3"]   # ρ_f ∫ α_i u dV after the last projection
-    enclosed_l: Float[Array, "n 3"]   # ρ_f ∫ α_i r × u dV
-    dem_lag: Float[Array, ""]         # multirate: gas time since the DEM's last step (0 otherwise)
-    impulse_f: Float[Array, "n 3"]    # multirate: ∫ F dt over those gas steps
-    impulse_t: Float[Array, "n 3"]    # multirate: ∫ T dt
+    enclosed_p: Float[Array, "n 3"]  # ρ_f ∫ α_i u dV after the last projection
+    enclosed_l: Float[Array, "n 3"]  # ρ_f ∫ α_i r × u dV
+    dem_lag: Float[Array, ""]  # multirate: gas time since the DEM's last step (0 otherwise)
+    impulse_f: Float[Array, "n 3"]  # multirate: ∫ F dt over those gas steps
+    impulse_t: Float[Array, "n 3"]  # multirate: ∫ T dt
 
 
 def init_coupled_state(static: CoupledStatic, params: CoupledParams, fluid: FluidState, bodies):
@@ -107,24 +110,28 @@ def init_coupled_state(static: CoupledStatic, params: CoupledParams, fluid: Flui
 
 def _dem_advance(static: CoupledStatic, dem_step):
     """``advance(bodies, dem_params, dt, force, torque)``: ``substeps`` DEM steps of dt/substeps."""
+
     def advance(b, dem_params, dt, force, torque):
         dp = dem_params._replace(dt=(dt / static.substeps).astype(dem_params.dt.dtype))
-        b, _ = jax.lax.scan(lambda bs, _: (dem_step(bs, dp, force, torque), None), b, None,
-                            length=static.substeps)
+        b, _ = jax.lax.scan(lambda bs, _: (dem_step(bs, dp, force, torque), None), b, None, length=static.substeps)
         return b
+
     return advance
 
 
 def _dem_catch_up(advance, state: CoupledState, dem_params, due) -> CoupledState:
     """Multirate: where ``due``, one DEM step of the lag with the mean loads; lag and impulses reset.
     Only the DEM's part of the state goes through the branch (the gas fields would be copied)."""
+
     def go(part):
         b, lag, imp_f, imp_t = part
         tau = jnp.where(lag > 0, lag, 1.0)
         z = jnp.zeros_like(imp_f)
         return advance(b, dem_params, tau, imp_f / tau, imp_t / tau), jnp.zeros_like(lag), z, z
-    b, lag, imp_f, imp_t = jax.lax.cond(due, go, lambda part: part,
-                                        (state.bodies, state.dem_lag, state.impulse_f, state.impulse_t))
+
+    b, lag, imp_f, imp_t = jax.lax.cond(
+        due, go, lambda part: part, (state.bodies, state.dem_lag, state.impulse_f, state.impulse_t)
+    )
     return state._replace(bodies=b, dem_lag=lag, impulse_f=imp_f, impulse_t=imp_t)
 
 
@@ -150,6 +157,7 @@ def ibm_stage(static: CoupledStatic, u_star, p, bodies, dt, fp: FluidParams, rel
     custom call on CPU (:mod:`ibmdem_jax.ibm.native_forcing`, the same function), the pure-JAX
     reference elsewhere."""
     from .ibm import native_forcing
+
     ibm, fluid = static.ibm, static.fluid
     args = (u_star, p, bodies.position, bodies.orientation, bodies.velocity, bodies.angular_velocity)
 
@@ -158,10 +166,12 @@ def ibm_stage(static: CoupledStatic, u_star, p, bodies, dt, fp: FluidParams, rel
         boxes = component_boxes(ibm, bodies.position, bodies.orientation)
         f, F, T = direct_forcing(ibm, boxes, u_hat, bodies.velocity, bodies.angular_velocity, dt, fp.rho, relax_dt)
         return u_star + dt * f, F, T
+
     if not ibm.native:
         return ref()
     return jax.lax.platform_dependent(
-        cpu=lambda: native_forcing.forced_velocity(ibm, fluid, *args, dt, fp.rho, relax_dt), default=ref)
+        cpu=lambda: native_forcing.forced_velocity(ibm, fluid, *args, dt, fp.rho, relax_dt), default=ref
+    )
 
 
 def make_coupled_step(static: CoupledStatic):
@@ -174,16 +184,17 @@ def make_coupled_step(static: CoupledStatic):
     def step(state: CoupledState, params: CoupledParams) -> CoupledState:
         fp = ramped_inlet(static, state, params.fluid)
         u_star, R, dt = predict(state.fluid, fp)
-        if multirate:   # catch the DEM up first if this gas step would take its lag past the cap
+        if multirate:  # catch the DEM up first if this gas step would take its lag past the cap
             due = (state.dem_lag > 0) & (state.dem_lag + dt > static.dem_dt_cap * (1.0 + 1e-6))
             state = _dem_catch_up(advance, state, params.dem, due)
         b = state.bodies
         with jax.named_scope("ibm"):
-            if static.enclosed_fluid:     # the boxes are needed again for the enclosed momentum
+            if static.enclosed_fluid:  # the boxes are needed again for the enclosed momentum
                 u_hat = u_star - dt * gradient_centre_to_face(state.fluid.p / fp.rho, static.fluid)
                 boxes = component_boxes(static.ibm, b.position, b.orientation)
-                f, F_ibm, T_ibm = direct_forcing(static.ibm, boxes, u_hat, b.velocity, b.angular_velocity,
-                                                 dt, fp.rho, params.ibm_relax_dt)
+                f, F_ibm, T_ibm = direct_forcing(
+                    static.ibm, boxes, u_hat, b.velocity, b.angular_velocity, dt, fp.rho, params.ibm_relax_dt
+                )
                 u_forced = u_star + dt * f
             else:
                 u_forced, F_ibm, T_ibm = ibm_stage(static, u_star, state.fluid.p, b, dt, fp, params.ibm_relax_dt)

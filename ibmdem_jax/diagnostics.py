@@ -13,6 +13,7 @@ between the two cell-centre layers around z_tap (default 0.2 m, DESIGN §2's upp
 clipped to [Δ/2, top cell centre]. It includes the gas's own hydrostatic head ρ_f g (z_tap − Δ/2)
 (≈ 2.3 Pa for air over 0.2 m), which is not subtracted.
 """
+
 from __future__ import annotations
 
 import jax.numpy as jnp
@@ -39,16 +40,21 @@ def surface_height(position) -> jnp.ndarray:
 
 
 def rms_velocity(velocity) -> jnp.ndarray:
-    return jnp.sqrt(jnp.mean(jnp.sum(velocity ** 2, -1)))
+    return jnp.sqrt(jnp.mean(jnp.sum(velocity**2, -1)))
 
 
 def frame_diagnostics(static: DemStatic, params: DemParams, state: DemState) -> dict:
     m, inertia = _mass_props(static, params)
-    tr, rot = rigid_body.kinetic_energy(m, jnp.broadcast_to(inertia, state.position.shape),
-                                        state.orientation, state.velocity, state.angular_velocity)
-    return {"bed_height": bed_height(state.position), "surface_height": surface_height(state.position),
-            "kinetic_energy": jnp.sum(tr),
-            "rotational_energy": jnp.sum(rot), "rms_velocity": rms_velocity(state.velocity)}
+    tr, rot = rigid_body.kinetic_energy(
+        m, jnp.broadcast_to(inertia, state.position.shape), state.orientation, state.velocity, state.angular_velocity
+    )
+    return {
+        "bed_height": bed_height(state.position),
+        "surface_height": surface_height(state.position),
+        "kinetic_energy": jnp.sum(tr),
+        "rotational_energy": jnp.sum(rot),
+        "rms_velocity": rms_velocity(state.velocity),
+    }
 
 
 def pressure_tap_weights(grid, z_tap: float):

@@ -6,6 +6,7 @@ in the batched DEM chunk of the host loop (:class:`simulation.DemModel`), the st
 start are kept, and the window gradients are evaluated for all (window, member) pairs with ``vmap``
 in blocks of ``block`` rollouts (memory: ``block`` checkpointed window rollouts at a time).
 """
+
 from __future__ import annotations
 
 import functools
@@ -30,6 +31,7 @@ def forward_windows(static: DemStatic, params: DemParams, states, n_steps: int, 
     the capacity the overflowing build needed."""
     from . import errors
     from .dem.model import reallocate
+
     model = DemModel(static, batched=True)
     B = int(np.asarray(states.step).shape[0])
     pb = tile(params, B)
@@ -39,7 +41,7 @@ def forward_windows(static: DemStatic, params: DemParams, states, n_steps: int, 
         for k in range(0, n_steps, window):
             starts.append(s)
             target = (step0 + min(k + window, n_steps)).astype(np.int32)
-            s = model.chunk(s, pb, target, np.ones(B, bool), 10 ** 9)
+            s = model.chunk(s, pb, target, np.ones(B, bool), 10**9)
             if s.pairs is not None and np.any(np.asarray(s.error) & errors.Flag.NEIGHBOUR_OVERFLOW):
                 overflow = np.asarray(s.pairs.needed).reshape(-1, 3).max(0)
                 break
@@ -58,13 +60,24 @@ def _window_grad_fn(static: DemStatic, observable: str, names: tuple, window: in
         def change(theta):
             s, _ = G.rollout(step, x, G.with_params(params, theta), window, checkpoints=checkpoints)
             return obs(s) - obs(x)
+
         theta = {k: getattr(params, k) for k in names}
         return jax.grad(change)(theta)
+
     return jax.jit(jax.vmap(one, in_axes=(None, 0)))
 
 
-def windowed_gradient(static: DemStatic, params: DemParams, starts, names, window: int, observable="bed_height",
-                      block: int = 32, checkpoints=None, active=None):
+def windowed_gradient(
+    static: DemStatic,
+    params: DemParams,
+    starts,
+    names,
+    window: int,
+    observable="bed_height",
+    block: int = 32,
+    checkpoints=None,
+    active=None,
+):
     """Per-member windowed gradients {name: (B,)} from the window starts (n_windows, B, ...):
     Σ over windows of ∂θ[A(Φ_W(x)) − A(x)]; ``active`` (n_windows, B) bool skips windows (e.g. those
     in which nothing moves), counting them as zero."""
@@ -74,10 +87,10 @@ def windowed_gradient(static: DemStatic, params: DemParams, starts, names, windo
     fn = _window_grad_fn(static, observable, tuple(names), window, checkpoints)
     out = {k: np.zeros(nw * B) for k in names}
     for i in range(0, len(idx), block):
-        sel = idx[i:i + block]
+        sel = idx[i : i + block]
         pad = block - len(sel)
         take = np.concatenate([sel, np.repeat(sel[-1:], pad)]) if pad else sel
         g = fn(params, jax.tree_util.tree_map(lambda a: a[take], flat))
         for k in names:
-            out[k][sel] = np.asarray(g[k])[:len(sel)]
+            out[k][sel] = np.asarray(g[k])[: len(sel)]
     return {k: v.reshape(nw, B).sum(0) for k, v in out.items()}

@@ -3,6 +3,7 @@
 Jitted code cannot raise, so every stage ORs a bit into ``State.error`` and the host loop, between
 chunks, decodes the bits into a :class:`SimulationError` (or a warning for soft conditions).
 """
+
 from __future__ import annotations
 
 import enum
@@ -12,11 +13,11 @@ import jax.numpy as jnp
 
 class Flag(enum.IntFlag):
     NONE = 0
-    NEIGHBOUR_OVERFLOW = 1 << 0   # pair buffer too small: host reallocates and replays the chunk
-    NON_FINITE = 1 << 1           # NaN/Inf in positions or velocities
-    LEFT_DOMAIN = 1 << 2          # a body centre left the domain box (soft: reported)
-    CFL_EXCEEDED = 1 << 3         # fluid CFL above its limit
-    OVERLAP_TOO_DEEP = 1 << 4     # a contact overlap above the allowed fraction of the radius
+    NEIGHBOUR_OVERFLOW = 1 << 0  # pair buffer too small: host reallocates and replays the chunk
+    NON_FINITE = 1 << 1  # NaN/Inf in positions or velocities
+    LEFT_DOMAIN = 1 << 2  # a body centre left the domain box (soft: reported)
+    CFL_EXCEEDED = 1 << 3  # fluid CFL above its limit
+    OVERLAP_TOO_DEEP = 1 << 4  # a contact overlap above the allowed fraction of the radius
 
 
 SOFT = Flag.LEFT_DOMAIN
@@ -26,7 +27,7 @@ MESSAGES = {
     Flag.LEFT_DOMAIN: "a particle left the domain",
     Flag.CFL_EXCEEDED: "CFL number above its limit",
     Flag.OVERLAP_TOO_DEEP: "contact overlap deeper than the allowed fraction of the sphere radius "
-                           "(time step too large or impact too fast for k_n)",
+    "(time step too large or impact too fast for k_n)",
 }
 
 

@@ -27,6 +27,7 @@ further than W steps, which is where the exponential growth lives. W → n recov
 gradient; the bias and variance against finite differences of the ensemble mean with common random
 numbers are measured in docs/calibration.md.
 """
+
 from __future__ import annotations
 
 import functools
@@ -46,8 +47,15 @@ def default_checkpoints(n_steps: int) -> int:
     return max(16, int(math.ceil(math.sqrt(n_steps))))
 
 
-def rollout(step: Callable, state, params, n_steps: int, *, checkpoints: int | str | None = None,
-            accumulate: Callable | None = None):
+def rollout(
+    step: Callable,
+    state,
+    params,
+    n_steps: int,
+    *,
+    checkpoints: int | str | None = None,
+    accumulate: Callable | None = None,
+):
     """(state after ``n_steps``, Σ over the steps of ``accumulate(state)`` or 0), reverse-mode
     differentiable with checkpointed memory (module doc). ``step(state, params) -> state``.
     ``checkpoints``: the number of stored states for treeverse (default ~√n); ``"all"``: a plain
@@ -56,10 +64,12 @@ def rollout(step: Callable, state, params, n_steps: int, *, checkpoints: int | s
     backward pass recomputes one segment at a time with every step's residuals kept (each step run
     forward twice in all, whatever n: the cheapest flat-memory scheme when S step residuals fit;
     memory S residuals + n/S states)."""
+
     def body(carry, _):
         s, acc = carry
         s = step(s, params)
         return (s, acc + (accumulate(s) if accumulate is not None else 0.0)), None
+
     zero = jnp.zeros((), jnp.result_type(float))
     if checkpoints == "all":
         (s, acc), _ = jax.lax.scan(body, (state, zero), None, length=n_steps)
@@ -78,13 +88,15 @@ def rollout(step: Callable, state, params, n_steps: int, *, checkpoints: int | s
         @remat
         def segment(carry, _):
             return jax.lax.scan(body, carry, None, length=seg)[0], None
+
         carry, _ = jax.lax.scan(segment, (state, zero), None, length=n_seg)
         if rest:
             carry, _ = jax.lax.scan(remat(body), carry, None, length=rest)
         return carry
     ck = default_checkpoints(n_steps) if checkpoints is None else checkpoints
-    (s, acc), _ = eqxi.scan(body, (state, zero), None, length=n_steps, kind="checkpointed",
-                            checkpoints=min(ck, max(n_steps, 1)))
+    (s, acc), _ = eqxi.scan(
+        body, (state, zero), None, length=n_steps, kind="checkpointed", checkpoints=min(ck, max(n_steps, 1))
+    )
     return s, acc
 
 
@@ -108,9 +120,11 @@ def with_params(params, values: dict):
 
 def final_observable_grad(step, observable, state, params, names, n_steps: int, checkpoints=None):
     """(A(state after n_steps), {name: dA/dθ}) by reverse mode through the whole rollout."""
+
     def f(theta):
         s, _ = rollout(step, state, with_params(params, theta), n_steps, checkpoints=checkpoints)
         return observable(s)
+
     theta = {k: getattr(params, k) for k in names}
     v, g = jax.value_and_grad(f)(theta)
     return v, g
@@ -119,9 +133,11 @@ def final_observable_grad(step, observable, state, params, names, n_steps: int, 
 def windowed_gradient(step, observable, starts, params, names, window: int, checkpoints=None):
     """Σ_k ∂_θ [A(Φ_W(x_k; θ)) − A(x_k)] over the window starts ``starts`` (a state pytree with a
     leading window axis), each window's start held fixed (module doc). Returns {name: gradient}."""
+
     def change(theta, x):
         s, _ = rollout(step, x, with_params(params, theta), window, checkpoints=checkpoints)
         return observable(s) - observable(x)
+
     theta = {k: getattr(params, k) for k in names}
     g = jax.vmap(jax.grad(change), in_axes=(None, 0))(theta, starts)
     return {k: jnp.sum(v, axis=0) for k, v in g.items()}

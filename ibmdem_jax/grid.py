@@ -14,6 +14,7 @@ wall, inlet). So a fixed-size array per component suffices for every boundary ki
 
 The grid is a frozen dataclass (hashable, a change recompiles); it holds no arrays.
 """
+
 from __future__ import annotations
 
 import dataclasses

@@ -21,6 +21,7 @@ renamed over ``RUN.h5`` (``os.replace``, atomic) — at every checkpoint, at lea
 run file as of its last commit: complete frames, and a checkpoint that resumes bit for bit (the
 frames after it are recomputed on ``--resume``). The cost is one file copy per commit.
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -40,14 +41,38 @@ from .dem.model import DemState
 from .dem.neighbours import PairList
 from .dem.vec3 import V3
 
-PARTICLE_FIELDS = {"position": ("position", "m"), "orientation": ("orientation", "1"),
-                   "velocity": ("velocity", "m/s"), "angular_velocity": ("angular_velocity", "rad/s"),
-                   "contact_force": ("contact_force", "N")}
-DIAGNOSTICS = {"bed_height": "m", "surface_height": "m", "kinetic_energy": "J", "rotational_energy": "J",
-               "rms_velocity": "m/s"}
-_STATE_ARRAYS = ("position", "orientation", "velocity", "angular_velocity", "force", "torque",
-                 "contact_force", "pair_idx", "pair_shear", "pair_segment", "wall_idx", "wall_shear",
-                 "wall_segment", "time", "step", "error")
+PARTICLE_FIELDS = {
+    "position": ("position", "m"),
+    "orientation": ("orientation", "1"),
+    "velocity": ("velocity", "m/s"),
+    "angular_velocity": ("angular_velocity", "rad/s"),
+    "contact_force": ("contact_force", "N"),
+}
+DIAGNOSTICS = {
+    "bed_height": "m",
+    "surface_height": "m",
+    "kinetic_energy": "J",
+    "rotational_energy": "J",
+    "rms_velocity": "m/s",
+}
+_STATE_ARRAYS = (
+    "position",
+    "orientation",
+    "velocity",
+    "angular_velocity",
+    "force",
+    "torque",
+    "contact_force",
+    "pair_idx",
+    "pair_shear",
+    "pair_segment",
+    "wall_idx",
+    "wall_shear",
+    "wall_segment",
+    "time",
+    "step",
+    "error",
+)
 
 
 _V3_FIELDS = ("pair_shear", "wall_shear")
@@ -56,8 +81,12 @@ _V3_FIELDS = ("pair_shear", "wall_shear")
 def git_commit() -> str:
     try:
         here = pathlib.Path(__file__).resolve().parent
-        return subprocess.run(["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True,
-                              timeout=5).stdout.strip() or "unknown"
+        return (
+            subprocess.run(
+                ["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True, timeout=5
+            ).stdout.strip()
+            or "unknown"
+        )
     except (OSError, subprocess.SubprocessError):
         return "unknown"
 
@@ -98,8 +127,10 @@ def check_output_path(path, estimate_bytes: int = 0) -> None:
         raise OSError(f"output {path} is not writable (permissions of {path if path.exists() else parent})")
     free = shutil.disk_usage(parent).free
     if estimate_bytes and free < 2 * estimate_bytes:
-        raise OSError(f"not enough disk for {path}: the run writes about {estimate_bytes / 1e6:.0f} MB (twice that "
-                      f"during a commit), {free / 1e6:.0f} MB free in {parent}")
+        raise OSError(
+            f"not enough disk for {path}: the run writes about {estimate_bytes / 1e6:.0f} MB (twice that "
+            f"during a commit), {free / 1e6:.0f} MB free in {parent}"
+        )
 
 
 class RunWriter:
@@ -114,10 +145,19 @@ class RunWriter:
     last commit. ``edit(fn)`` queues any other write, ``fn(f)`` with the open file.
     """
 
-    def __init__(self, path, n_bodies: int, scene_text: str = "", attrs: dict | None = None,
-                 resume_at_step: int | None = None, extra_particles: dict | None = None,
-                 extra_diagnostics: dict | None = None, members: int | None = None,
-                 resume: bool = False, commit_interval: float = 10.0):
+    def __init__(
+        self,
+        path,
+        n_bodies: int,
+        scene_text: str = "",
+        attrs: dict | None = None,
+        resume_at_step: int | None = None,
+        extra_particles: dict | None = None,
+        extra_diagnostics: dict | None = None,
+        members: int | None = None,
+        resume: bool = False,
+        commit_interval: float = 10.0,
+    ):
         """``extra_particles`` / ``extra_diagnostics``: {name: unit} of further (frames, N, 3) and
         (frames,) datasets; ``append`` then takes their values (``particles=`` and ``diag``).
         Resuming (``resume`` or ``resume_at_step``) keeps the frames the checkpoint had written
@@ -137,8 +177,9 @@ class RunWriter:
                     keep, keep_fields = int(ck.attrs["frames"]), int(ck.attrs.get("field_frames", 0))
                 else:
                     keep = int(np.searchsorted(f["step"][:], resume_at_step, side="right"))
-                    keep_fields = (int(np.searchsorted(f["fields/step"][:], resume_at_step, side="right"))
-                                   if "fields" in f else 0)
+                    keep_fields = (
+                        int(np.searchsorted(f["fields/step"][:], resume_at_step, side="right")) if "fields" in f else 0
+                    )
                 for ds in _frame_datasets(f):
                     ds.resize(keep, axis=ax)
                 if "fields" in f:
@@ -161,10 +202,16 @@ class RunWriter:
 
             def frames(group, name, tail, dtype, unit):
                 shape = lead + (0,) + tail
-                ds = group.create_dataset(name, shape, maxshape=lead + (None,) + tail, dtype=dtype,
-                                          chunks=lead + (1,) + tail if tail else None)
+                ds = group.create_dataset(
+                    name,
+                    shape,
+                    maxshape=lead + (None,) + tail,
+                    dtype=dtype,
+                    chunks=lead + (1,) + tail if tail else None,
+                )
                 ds.attrs["units"] = unit
                 return ds
+
             frames(f, "time", (), "f8", "s")
             frames(f, "step", (), "i8", "1")
             g = f.create_group("particles")
@@ -215,8 +262,9 @@ class RunWriter:
         value carries the leading member axis."""
         ax = self._axis
         frame = {"time": np.asarray(state.time, np.float64), "step": np.asarray(state.step)}
-        frame.update({f"particles/{name}": np.asarray(getattr(state, field))
-                      for name, (field, _) in PARTICLE_FIELDS.items()})
+        frame.update(
+            {f"particles/{name}": np.asarray(getattr(state, field)) for name, (field, _) in PARTICLE_FIELDS.items()}
+        )
         frame.update({f"particles/{name}": np.asarray(v) for name, v in (particles or {}).items()})
         frame.update({f"diagnostics/{name}": np.asarray(v, np.float64) for name, v in diag.items()})
 
@@ -226,6 +274,7 @@ class RunWriter:
             for ds in _frame_datasets(f):
                 ds.resize(n + 1, axis=ax)
                 ds[at] = frame[ds.name.lstrip("/")]
+
         self._frames += 1
         self.edit(write)
 
@@ -235,37 +284,55 @@ class RunWriter:
         solid fraction (nx, ny, nz); float32, gzip-compressed, one chunk per snapshot (and member)."""
         lead = () if self.members is None else (self.members,)
         ax = self._axis
-        snap = {"time": np.asarray(time, np.float64), "step": np.asarray(step), "velocity": np.asarray(velocity),
-                "pressure": np.asarray(pressure), "solid_fraction": np.asarray(solid_fraction)}
+        snap = {
+            "time": np.asarray(time, np.float64),
+            "step": np.asarray(step),
+            "velocity": np.asarray(velocity),
+            "pressure": np.asarray(pressure),
+            "solid_fraction": np.asarray(solid_fraction),
+        }
 
         def write(f):
             if "fields" not in f:
                 g = f.create_group("fields")
                 g.attrs["origin"], g.attrs["spacing"] = np.asarray(grid.origin), np.asarray(grid.spacing)
                 g.attrs["shape"] = np.asarray(grid.shape)
-                for name, shape, unit, dt in (("time", (), "s", "f8"), ("step", (), "1", "i8"),
-                                              ("velocity", (3,) + tuple(grid.shape), "m/s", "f4"),
-                                              ("pressure", tuple(grid.shape), "Pa", "f4"),
-                                              ("solid_fraction", tuple(grid.shape), "1", "f4")):
-                    kw = dict(chunks=(1,) * len(lead) + (1,) + shape, compression="gzip", compression_opts=1) if shape else {}
-                    g.create_dataset(name, lead + (0,) + shape, maxshape=lead + (None,) + shape, dtype=dt,
-                                     **kw).attrs["units"] = unit
+                for name, shape, unit, dt in (
+                    ("time", (), "s", "f8"),
+                    ("step", (), "1", "i8"),
+                    ("velocity", (3,) + tuple(grid.shape), "m/s", "f4"),
+                    ("pressure", tuple(grid.shape), "Pa", "f4"),
+                    ("solid_fraction", tuple(grid.shape), "1", "f4"),
+                ):
+                    kw = (
+                        dict(chunks=(1,) * len(lead) + (1,) + shape, compression="gzip", compression_opts=1)
+                        if shape
+                        else {}
+                    )
+                    g.create_dataset(name, lead + (0,) + shape, maxshape=lead + (None,) + shape, dtype=dt, **kw).attrs[
+                        "units"
+                    ] = unit
                 g["velocity"].attrs["staggering"] = "component d at x_d = origin_d + (k + 1) dx; others at cell centres"
-                g["pressure"].attrs["definition"] = "gas pressure at cell centres (Pa), 0 at the outlet face; includes the gas's hydrostatic head"
+                g["pressure"].attrs["definition"] = (
+                    "gas pressure at cell centres (Pa), 0 at the outlet face; includes the gas's hydrostatic head"
+                )
             g = f["fields"]
             n = g["time"].shape[ax]
             at = (slice(None), n) if ax else (n,)
             for name, ds in g.items():
                 ds.resize(n + 1, axis=ax)
                 ds[at] = snap[name]
+
         self._field_frames += 1
         self.edit(write)
 
     def set_attrs(self, **attrs):
         """Root attributes, committed at once (with everything queued before)."""
+
         def write(f):
             for k, v in attrs.items():
                 f.attrs[k] = v
+
         self._queue.append(write)
         self.flush()
 
@@ -283,6 +350,7 @@ class RunWriter:
             f["checkpoint"].attrs["field_frames"] = nf
             for k, v in attrs.items():
                 f["checkpoint"].attrs[k] = v
+
         self._queue.append(write)
         self.flush()
 
@@ -331,6 +399,7 @@ def read_checkpoint(path, static, template_state: DemState | None = None):
     with h5py.File(path, "r") as f:
         if "checkpoint" not in f:
             from .errors import NoCheckpoint
+
             raise NoCheckpoint(f"{path} holds no checkpoint to resume from")
         g = f["checkpoint"]
         arrays = {k: jnp.asarray(g[k][()]) for k in _STATE_ARRAYS}
@@ -341,8 +410,10 @@ def read_checkpoint(path, static, template_state: DemState | None = None):
         if "pair_list" in g:
             pairs = PairList(**{k: jnp.asarray(g["pair_list"][k][()]) for k in PairList._fields})
         elif "neighbour_list" in g:
-            raise ValueError(f"{path}: the checkpoint holds a jax-md neighbour list (written before "
-                             "2026-12-16); it cannot be resumed by this version — rerun from the start")
+            raise ValueError(
+                f"{path}: the checkpoint holds a jax-md neighbour list (written before "
+                "2026-12-16); it cannot be resumed by this version — rerun from the start"
+            )
     return DemState(pairs=pairs, **arrays), params
 
 

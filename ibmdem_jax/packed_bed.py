@@ -14,6 +14,7 @@ the same window, fitted by a straight line over the bed's interior z ∈ [0.2 H,
 leaves out what Ergun's correlation does not describe — the entrance and exit of a five-particle-deep
 bed, the loose top layer — and so is the cleaner of the two comparisons.
 """
+
 from __future__ import annotations
 
 import fcntl
@@ -40,8 +41,8 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 BOX = (0.150, 0.020, 0.300)
 D, RHO, MU, PLENUM = 0.010, 1.205, 1.81e-5, 0.010
 RHO_P = 900.0
-V_P = np.pi * (D / 2) ** 2 * D       # one L = D cylinder
-D_V, PHI = 11.447e-3, 0.874          # volume-equivalent diameter and sphericity of the L = D cylinder
+V_P = np.pi * (D / 2) ** 2 * D  # one L = D cylinder
+D_V, PHI = 11.447e-3, 0.874  # volume-equivalent diameter and sphericity of the L = D cylinder
 Z_TAP = 0.2
 
 
@@ -89,8 +90,15 @@ def interior_gradient(z, p_layer, eps_layer, height: float, u_s: float, lo: floa
     return grad, float(analysis.ergun_gradient(u_s, eps, D_V, PHI, RHO, MU)), eps
 
 
-def frozen_bed(packing, dp_over_dx: int, u_s: float, t_end: float | None = None, inlet_ramp: float = 0.01,
-               alpha_ramp: float = 0.75, relax_scale: float = 1.0) -> dict:
+def frozen_bed(
+    packing,
+    dp_over_dx: int,
+    u_s: float,
+    t_end: float | None = None,
+    inlet_ramp: float = 0.01,
+    alpha_ramp: float = 0.75,
+    relax_scale: float = 1.0,
+) -> dict:
     """Run the gas through the frozen ``packing`` (``io.read_final_frame``) at d_p/Δ and u_s; returns
     the mean Δp (Pa), its history, Ergun's Δp over the grid's own layer voidage, the interior gradient
     and Ergun's at the interior voidage (module doc), step counts, wall s. ``relax_scale`` multiplies
@@ -98,16 +106,21 @@ def frozen_bed(packing, dp_over_dx: int, u_s: float, t_end: float | None = None,
     a sensitivity knob: how much the partial cells' relaxation rate still matters at this d_p/Δ)."""
     t_end = settle_time(u_s) if t_end is None else t_end
     h = D / dp_over_dx
-    grid = Grid((round(BOX[0] / h), round(BOX[1] / h), round((BOX[2] + PLENUM) / h)), (h,) * 3,
-                (0.0, 0.0, -PLENUM))
+    grid = Grid((round(BOX[0] / h), round(BOX[1] / h), round((BOX[2] + PLENUM) / h)), (h,) * 3, (0.0, 0.0, -PLENUM))
     fs = FluidStatic(grid, (("wall", "wall"), ("wall", "wall"), ("inlet", "outlet")))
     pos, q = packing["position"], packing["orientation"]
     relax_dt = relax_scale * expected_gas_step(h, u_s, MU / RHO, 0.4)
     ibm = IbmStatic.for_fluid(fs, Geometry("cylinder", D, D), len(pos), ramp=alpha_ramp, relax_dt=relax_dt)
     cs = CoupledStatic(fs, ibm, None, enclosed_fluid=False, inlet_ramp=inlet_ramp)
     # max_dt: a gas at rest has only the viscous limit (18 ms at d/Δ = 5), which would step over the ramp
-    fp = make_params(fs, nu=MU / RHO, rho=RHO, gravity=(0, 0, -9.81), inlet_velocity=u_s,
-                     max_dt=inlet_ramp / 10 if inlet_ramp > 0 else float("inf"))
+    fp = make_params(
+        fs,
+        nu=MU / RHO,
+        rho=RHO,
+        gravity=(0, 0, -9.81),
+        inlet_velocity=u_s,
+        max_dt=inlet_ramp / 10 if inlet_ramp > 0 else float("inf"),
+    )
     cp = CoupledParams(fp, None)
     batch = fixed_bodies_batch(cs, cp, init_state(fs), pos, q)
     b = jax.tree_util.tree_map(lambda a: a[0], batch.bodies)
@@ -121,20 +134,31 @@ def frozen_bed(packing, dp_over_dx: int, u_s: float, t_end: float | None = None,
     eps_z = 1.0 - np.asarray(solid_fraction(ibm, b.position, b.orientation)).mean(axis=(0, 1))
     ergun_layers = float(np.sum(analysis.ergun_gradient(u_s, eps_z[zc > 0], D_V, PHI, RHO, MU)) * h)
     grad, grad_ergun, eps_in = interior_gradient(zc, p_layer[late].mean(0), eps_z, packing_voidage(packing)[1], u_s)
-    return {"dp_over_dx": dp_over_dx, "u_s": u_s, "t_end_s": t_end, "cells": grid.n_cells,
-            "steps": int(len(t)), "wall_s": wall, "ergun_layers_pa": ergun_layers,
-            "dp_mean_pa": float(dp[late].mean() - head), "interior_gradient_pa_m": grad,
-            "interior_ergun_pa_m": grad_ergun, "interior_voidage": eps_in, "dp_drift_pa": float(dp[late][-1] - dp[late][0]),
-            "gas_dt_last": float(t[-1] - t[-2]), "u_max": float(jnp.max(jnp.abs(state.fluid.u))),
-            "t": t[::10].tolist(), "dp": (dp[::10] - head).tolist()}
+    return {
+        "dp_over_dx": dp_over_dx,
+        "u_s": u_s,
+        "t_end_s": t_end,
+        "cells": grid.n_cells,
+        "steps": int(len(t)),
+        "wall_s": wall,
+        "ergun_layers_pa": ergun_layers,
+        "dp_mean_pa": float(dp[late].mean() - head),
+        "interior_gradient_pa_m": grad,
+        "interior_ergun_pa_m": grad_ergun,
+        "interior_voidage": eps_in,
+        "dp_drift_pa": float(dp[late][-1] - dp[late][0]),
+        "gas_dt_last": float(t[-1] - t[-2]),
+        "u_max": float(jnp.max(jnp.abs(state.fluid.u))),
+        "t": t[::10].tolist(),
+        "dp": (dp[::10] - head).tolist(),
+    }
 
 
 def ergun_coefficients(packing) -> tuple[float, float]:
     """Ergun's Δp = a u + b u² over the packing's height H at its voidage ε: (a, b) in Pa s/m, Pa s²/m²."""
     eps, H = packing_voidage(packing)
     d_e = PHI * D_V
-    return (150.0 * MU * (1 - eps) ** 2 / (eps ** 3 * d_e ** 2) * H,
-            1.75 * RHO * (1 - eps) / (eps ** 3 * d_e) * H)
+    return (150.0 * MU * (1 - eps) ** 2 / (eps**3 * d_e**2) * H, 1.75 * RHO * (1 - eps) / (eps**3 * d_e) * H)
 
 
 def ergun_pressure_drop(u_s: float, packing) -> float:
@@ -158,7 +182,10 @@ def ensure_packing(name: str = "pour_h50"):
         fcntl.flock(lock, fcntl.LOCK_EX)
         if not path.is_file():
             tmp = ROOT / f".{name}.{os.getpid()}.h5"
-            subprocess.run([sys.executable, "-m", "ibmdem_jax.cli", "run", str(scene), "--out", str(tmp),
-                            "--quiet"], check=True, cwd=ROOT)
+            subprocess.run(
+                [sys.executable, "-m", "ibmdem_jax.cli", "run", str(scene), "--out", str(tmp), "--quiet"],
+                check=True,
+                cwd=ROOT,
+            )
             os.replace(tmp, path)
     return path

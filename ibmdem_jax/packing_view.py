@@ -1,6 +1,7 @@
 """Drawing the particles of one frame in a 2-D view: cylinder outlines (the convex hull of the
 projected end discs) or sphere circles, coloured by a per-particle value. Used by :mod:`plots`
 and :mod:`bed_report`; it depends on neither."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -8,10 +9,14 @@ import numpy as np
 
 def _rotation_matrices(q: np.ndarray) -> np.ndarray:
     w, x, y, z = q.T
-    return np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1)], -2)
+    return np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+        ],
+        -2,
+    )
 
 
 def _cross2(a, b):
@@ -29,6 +34,7 @@ def _convex_hull(p: np.ndarray) -> np.ndarray:
                 out.pop()
             out.append(q)
         return out[:-1]
+
     return np.array(half(p) + half(p[::-1]))
 
 
@@ -45,16 +51,24 @@ def plot_packing(ax, pos, quat, diameter, length, kind, axes=(0, 2), colour_by=N
     """Draw the bodies' silhouettes on ``axes`` (mm), coloured by depth (mm) or by ``colour_by``
     (per body, as given); returns the PolyCollection."""
     from matplotlib.collections import PolyCollection
+
     Rs = _rotation_matrices(quat)
     if kind == "sphere":
         t = np.linspace(0, 2 * np.pi, 40)
-        polys = [np.stack([c[axes[0]] + diameter / 2 * np.cos(t), c[axes[1]] + diameter / 2 * np.sin(t)], 1) for c in pos]
+        polys = [
+            np.stack([c[axes[0]] + diameter / 2 * np.cos(t), c[axes[1]] + diameter / 2 * np.sin(t)], 1) for c in pos
+        ]
     else:
         polys = [cylinder_outline(c, R, diameter, length, axes) for c, R in zip(pos, Rs)]
     depth_axis = ({0, 1, 2} - set(axes)).pop()
     order = np.argsort(pos[:, depth_axis])[::-1]  # draw far bodies first
-    col = PolyCollection([np.asarray(polys[i]) * 1e3 for i in order], edgecolors="k", linewidths=0.5,
-                         array=(pos[:, depth_axis] * 1e3 if colour_by is None else np.asarray(colour_by))[order],
-                         cmap="viridis", alpha=0.9)
+    col = PolyCollection(
+        [np.asarray(polys[i]) * 1e3 for i in order],
+        edgecolors="k",
+        linewidths=0.5,
+        array=(pos[:, depth_axis] * 1e3 if colour_by is None else np.asarray(colour_by))[order],
+        cmap="viridis",
+        alpha=0.9,
+    )
     ax.add_collection(col)
     return col

@@ -1,5 +1,6 @@
 """Figures of a run file: packing views with the true cylinder outlines, and the height / energy
 history (``ibmdem plot RUN.h5``)."""
+
 from __future__ import annotations
 
 import pathlib
@@ -15,12 +16,15 @@ def plot_run(path, out_dir="figures", t0: float | None = None) -> list[str]:
     (:mod:`ibmdem_jax.bed_report`, averaging after ``t0``: default :func:`bed_report.default_t0`, 0.5 s for runs of 1.5 s and longer). A sweep
     file (member axis) gets the sweep figures instead (:func:`sweep_report.plot`)."""
     from . import sweep_report
+
     if sweep_report.is_sweep(path):
         return sweep_report.plot(path, out_dir, t0)
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     import tomllib
+
     out = pathlib.Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     with h5py.File(path, "r") as f:
@@ -64,7 +68,7 @@ def plot_run(path, out_dir="figures", t0: float | None = None) -> list[str]:
     b1, b2 = axes[0], axes[-1]
     b1.plot(t, diag["bed_height"] * 1e3)
     b1.set_ylabel("bed height 2⟨z⟩ (mm)")
-    if coupled:   # coupled scenes: the pressure drop between the plenum and the upper tap
+    if coupled:  # coupled scenes: the pressure drop between the plenum and the upper tap
         axes[1].plot(t, diag["pressure_drop"], lw=0.8)
         axes[1].set_ylabel("pressure drop (Pa)")
     b2.semilogy(t, np.maximum(diag["kinetic_energy"], 1e-12), label="translational")
@@ -79,6 +83,7 @@ def plot_run(path, out_dir="figures", t0: float | None = None) -> list[str]:
     files.append(str(fn))
     if coupled:
         from .bed_report import analyse, default_t0
+
         rep = analyse(path, out, t0=default_t0(float(t[-1])) if t0 is None else t0, name=stem)
         files += rep["figures"] + [str(out / f"{stem}_report.json")]
     return files

@@ -16,6 +16,7 @@ the whole batch, and a member that hits a hard error (NaN, too deep an overlap, 
 blow-up) is frozen (``active`` false: its chunk no longer steps) and reported with its step and
 cause while the others go on. A single run raises :class:`errors.SimulationError` instead.
 """
+
 from __future__ import annotations
 
 import math
@@ -38,22 +39,30 @@ HARD = ~int(errors.SOFT)
 @dataclass
 class Members:
     """Per-member bookkeeping of a batch (B members; a single run is B = 1)."""
-    active: np.ndarray                  # bool (B,): still stepping
-    status: list = field(default_factory=list)     # "running" | "done" | "at_rest" | "failed"
-    message: list = field(default_factory=list)    # why a member failed ("" otherwise)
-    failed_step: np.ndarray = None      # int (B,), -1 if not failed
+
+    active: np.ndarray  # bool (B,): still stepping
+    status: list = field(default_factory=list)  # "running" | "done" | "at_rest" | "failed"
+    message: list = field(default_factory=list)  # why a member failed ("" otherwise)
+    failed_step: np.ndarray = None  # int (B,), -1 if not failed
     failed_time: np.ndarray = None
     left_warned: np.ndarray = None
 
     @classmethod
     def fresh(cls, n: int, active=None):
         a = np.ones(n, bool) if active is None else np.asarray(active, bool).copy()
-        return cls(a, ["running" if x else "padding" for x in a], [""] * n, np.full(n, -1), np.full(n, np.nan),
-                   np.zeros(n, bool))
+        return cls(
+            a,
+            ["running" if x else "padding" for x in a],
+            [""] * n,
+            np.full(n, -1),
+            np.full(n, np.nan),
+            np.zeros(n, bool),
+        )
 
 
-def replay_on_overflow(dem_static, run_chunk, state, stats: dict, dem_of=lambda s: s,
-                       with_dem=lambda s, d: d, max_reallocations: int = 8):
+def replay_on_overflow(
+    dem_static, run_chunk, state, stats: dict, dem_of=lambda s: s, with_dem=lambda s, d: d, max_reallocations: int = 8
+):
     """Host side: ``run_chunk(state)``; while the DEM part of the result (``dem_of``) flags a
     neighbour-list overflow, give the *starting* state lists with room for what the overflowing
     build needed (``needed`` of the result, × the capacity multiplier; histories carried over) and
@@ -63,6 +72,7 @@ def replay_on_overflow(dem_static, run_chunk, state, stats: dict, dem_of=lambda 
     After a reallocation ``stats["start"]`` holds the reallocated starting state, for callers that
     replay the same start again (calibration evaluations)."""
     from .dem.model import reallocate
+
     for _ in range(max_reallocations + 1):
         new = run_chunk(state)
         dem = dem_of(new)
@@ -81,10 +91,25 @@ def _members(x, batched: bool) -> np.ndarray:
     return a if batched else a[None]
 
 
-def run(model, params, state, t_end: float, *, writer=None, output_interval: float | None = None,
-        checkpoint_interval: float = 0.0, chunk_steps: int = 2000, stop_at_rest: bool = False,
-        rest_velocity: float = 0.01, rest_min_time: float = 0.0, progress: bool = True, label: str = "run",
-        fields_every: int = 0, members: Members | None = None, describe_member=None):
+def run(
+    model,
+    params,
+    state,
+    t_end: float,
+    *,
+    writer=None,
+    output_interval: float | None = None,
+    checkpoint_interval: float = 0.0,
+    chunk_steps: int = 2000,
+    stop_at_rest: bool = False,
+    rest_velocity: float = 0.01,
+    rest_min_time: float = 0.0,
+    progress: bool = True,
+    label: str = "run",
+    fields_every: int = 0,
+    members: Members | None = None,
+    describe_member=None,
+):
     """Run from ``state`` to ``t_end`` (see the module doc); returns (state, summary, members).
 
     ``writer``: an ``io.RunWriter`` (every frame is appended; frame 0 when the run starts at t = 0);
@@ -97,12 +122,22 @@ def run(model, params, state, t_end: float, *, writer=None, output_interval: flo
     members = members or Members.fresh(B)
     stats = {"reallocations": 0}
     k = sched.first_frame(state)
-    next_ckpt = ((math.floor(sched.time(k - 1) / checkpoint_interval + 1e-6) + 1) * checkpoint_interval
-                 if checkpoint_interval > 0 else None)
+    next_ckpt = (
+        (math.floor(sched.time(k - 1) / checkpoint_interval + 1e-6) + 1) * checkpoint_interval
+        if checkpoint_interval > 0
+        else None
+    )
     eps = 1e-9 * max(1.0, t_end)
-    bar = tqdm(total=round(t_end * 1e3, 6), initial=round(min(sched.time(k - 1), t_end) * 1e3, 6), desc=label,
-               unit="ms", file=sys.stderr, disable=not progress, dynamic_ncols=True,
-               bar_format="{l_bar}{bar}| {n:.2f}/{total:.2f} ms [{elapsed}<{remaining}{postfix}]")
+    bar = tqdm(
+        total=round(t_end * 1e3, 6),
+        initial=round(min(sched.time(k - 1), t_end) * 1e3, 6),
+        desc=label,
+        unit="ms",
+        file=sys.stderr,
+        disable=not progress,
+        dynamic_ncols=True,
+        bar_format="{l_bar}{bar}| {n:.2f}/{total:.2f} ms [{elapsed}<{remaining}{postfix}]",
+    )
     last = model.frame_marker(state)
     if writer is not None and sched.at_start(state):
         diag = model.diagnostics(params, state, None)
@@ -119,26 +154,33 @@ def run(model, params, state, t_end: float, *, writer=None, output_interval: flo
             target = sched.target(k)
             good = state
             state = replay_on_overflow(
-                model.dem_static, lambda s: model.chunk(s, params, target, members.active, chunk_steps), state, stats,
-                model.dem_of, model.with_dem)
+                model.dem_static,
+                lambda s: model.chunk(s, params, target, members.active, chunk_steps),
+                state,
+                stats,
+                model.dem_of,
+                model.with_dem,
+            )
             try:
                 _check(model, state, members, batched, describe_member)
             except errors.SimulationError as exc:
                 if writer is None:
                     raise
                 good = stats.get("start", good) if stats["reallocations"] else good
-                model.write_checkpoint(writer, good, params)      # the last good state, committed
+                model.write_checkpoint(writer, good, params)  # the last good state, committed
                 t_good = float(np.min(model.time(good)))
-                raise errors.SimulationError(f"{exc}; the last good state (t = {t_good:.6g} s, before the failing "
-                                             f"chunk) is the checkpoint of {writer.path}") from None
+                raise errors.SimulationError(
+                    f"{exc}; the last good state (t = {t_good:.6g} s, before the failing "
+                    f"chunk) is the checkpoint of {writer.path}"
+                ) from None
             now = model.time(state)
             live = members.active
             shown = float(np.min(now[live])) if live.any() else float(np.max(now))
             bar.update(max(0.0, min(bar.total, round(min(shown, t_end) * 1e3, 6)) - bar.n))
             if not np.all(sched.reached(state, target)[live]):
                 if stop:
-                    break             # a signal: stop after this chunk (a checkpoint between frames)
-                continue              # the step budget ran out before the frame: another chunk
+                    break  # a signal: stop after this chunk (a checkpoint between frames)
+                continue  # the step budget ran out before the frame: another chunk
             diag = model.diagnostics(params, state, last)
             last = model.frame_marker(state)
             if writer is not None:
@@ -147,7 +189,9 @@ def run(model, params, state, t_end: float, *, writer=None, output_interval: flo
                     model.write_fields(writer, state)
             bar.set_postfix(model.postfix(diag, members))
             if stop_at_rest:
-                rest = (now >= rest_min_time) & (_members(diag["rms_velocity"], batched) < rest_velocity) & members.active
+                rest = (
+                    (now >= rest_min_time) & (_members(diag["rms_velocity"], batched) < rest_velocity) & members.active
+                )
                 for b in np.nonzero(rest)[0]:
                     members.active[b], members.status[b] = False, "at_rest"
             tk = sched.time(k)
@@ -157,19 +201,22 @@ def run(model, params, state, t_end: float, *, writer=None, output_interval: flo
                     next_ckpt += checkpoint_interval
             k += 1
             if stop:
-                break                 # a signal: stop after this frame
-        if stop:                  # SIGTERM / SIGINT: a final checkpoint of the last chunk's state, then stop
+                break  # a signal: stop after this frame
+        if stop:  # SIGTERM / SIGINT: a final checkpoint of the last chunk's state, then stop
             model.write_checkpoint(writer, state, params)
             writer.flush()
             t_stop = float(np.min(model.time(state)))
             name = signal.Signals(stop["signum"]).name
-            raise errors.Interrupted(f"{name} received: stopped at t = {t_stop:.6g} s with a checkpoint in "
-                                     f"{writer.path}; continue with --resume", stop["signum"])
+            raise errors.Interrupted(
+                f"{name} received: stopped at t = {t_stop:.6g} s with a checkpoint in "
+                f"{writer.path}; continue with --resume",
+                stop["signum"],
+            )
     finally:
         if restore is not None:
             restore()
         if writer is not None:
-            writer.flush()        # the frames so far reach the disk whatever happens
+            writer.flush()  # the frames so far reach the disk whatever happens
     bar.close()
     wall = time.perf_counter() - t0
     for b in range(B):
@@ -193,11 +240,13 @@ def _stop_on_signals(stop: dict):
         if signum == signal.SIGINT and stop:
             raise KeyboardInterrupt
         stop.setdefault("signum", signum)
+
     old = {sig: signal.signal(sig, handler) for sig in (signal.SIGTERM, signal.SIGINT)}
 
     def restore():
         for sig, h in old.items():
             signal.signal(sig, h)
+
     return restore
 
 
@@ -215,13 +264,16 @@ def _check(model, state, members: Members, batched: bool, describe_member) -> No
         members.active[b] = False
         members.status[b], members.message[b] = "failed", f"{who}: {text}"
         members.failed_step[b], members.failed_time[b] = int(step[b]), float(now[b])
-        warnings.warn(f"sweep {who} failed and is frozen (the others go on): {text}")
+        warnings.warn(f"sweep {who} failed and is frozen (the others go on): {text}", stacklevel=2)
     for b in np.nonzero((bits & int(errors.Flag.LEFT_DOMAIN)) != 0)[0]:
         if not members.left_warned[b]:
             members.left_warned[b] = True
             who = f" ({describe_member(b) if describe_member else f'member {b}'})" if batched else ""
-            warnings.warn(f"t = {float(now[b]):.4g} s{who}: bodies {model.outside(state, b)[:10].tolist()} left the "
-                          "domain; they are kept and reported in the summary")
+            warnings.warn(
+                f"t = {float(now[b]):.4g} s{who}: bodies {model.outside(state, b)[:10].tolist()} left the "
+                "domain; they are kept and reported in the summary",
+                stacklevel=2,
+            )
 
 
 def member(tree, b: int):

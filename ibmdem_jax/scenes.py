@@ -5,6 +5,7 @@ uses the fixed all-pairs list instead of a neighbour list. A scene with ``[fluid
 IBM-DEM scene: ``Scene.coupled`` then holds the coupled containers (:mod:`ibmdem_jax.bed`); for a
 DEM-only scene it is None and no gas solver is imported or compiled.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -16,7 +17,16 @@ import numpy as np
 
 from . import schema
 from .dem import quaternion as quat
-from .dem.model import FLOAT, MIN_STEPS_STIFFEST, DemParams, DemStatic, collision_time, critical_time_step, init_state, make_params
+from .dem.model import (
+    FLOAT,
+    MIN_STEPS_STIFFEST,
+    DemParams,
+    DemStatic,
+    collision_time,
+    critical_time_step,
+    init_state,
+    make_params,
+)
 from .dem.shapes import Shape, make_shape
 from .dem.walls import box_walls
 from .errors import SceneError
@@ -30,6 +40,7 @@ class Scene:
     """A validated scene: its config (every key with its default filled in), the static model
     choices (``static``), the differentiable parameters (``params``, a ``DemParams``), the initial
     state and the time-step report. Build one with :meth:`from_dict` or :meth:`from_file`."""
+
     config: dict
     text: str
     static: DemStatic
@@ -37,7 +48,7 @@ class Scene:
     state: object
     dt_info: dict
     name: str = "scene"
-    coupled: object = None     # bed.Coupled for a scene with [fluid], else None (DEM-only)
+    coupled: object = None  # bed.Coupled for a scene with [fluid], else None (DEM-only)
 
     @classmethod
     def from_dict(cls, raw: dict, base_dir=".", name: str = "scene") -> "Scene":
@@ -79,13 +90,21 @@ def random_quaternions(n: int, rng: np.random.Generator) -> np.ndarray:
     """Uniformly distributed unit quaternions (Shoemake 1992)."""
     u1, u2, u3 = rng.random((3, n))
     a, b = np.sqrt(1 - u1), np.sqrt(u1)
-    q = np.stack([a * np.sin(2 * np.pi * u2), a * np.cos(2 * np.pi * u2),
-                  b * np.sin(2 * np.pi * u3), b * np.cos(2 * np.pi * u3)], axis=1)
+    q = np.stack(
+        [
+            a * np.sin(2 * np.pi * u2),
+            a * np.cos(2 * np.pi * u2),
+            b * np.sin(2 * np.pi * u3),
+            b * np.cos(2 * np.pi * u3),
+        ],
+        axis=1,
+    )
     return q[:, [3, 0, 1, 2]]
 
 
-def lattice_positions(count: int, region, spacing: float, margin: float, jitter: float,
-                      rng: np.random.Generator) -> np.ndarray:
+def lattice_positions(
+    count: int, region, spacing: float, margin: float, jitter: float, rng: np.random.Generator
+) -> np.ndarray:
     """Bodies on a lattice filling ``region`` from the bottom up (x fastest, then y, z). Odd layers
     are shifted by half a spacing in x (one site fewer per row), so that bodies dropped from the
     lattice land on gaps instead of stacking into stable columns; ``jitter`` moves each site by up
@@ -112,9 +131,11 @@ def lattice_positions(count: int, region, spacing: float, margin: float, jitter:
         if len(sites) >= count:
             break
     if count > len(sites):
-        raise SceneError(f"particles.count = {count} does not fit the lattice: at most {len(sites)} bodies "
-                         f"at spacing {spacing:g} m in the fill region; enlarge fill_region or the domain, "
-                         "or reduce count")
+        raise SceneError(
+            f"particles.count = {count} does not fit the lattice: at most {len(sites)} bodies "
+            f"at spacing {spacing:g} m in the fill region; enlarge fill_region or the domain, "
+            "or reduce count"
+        )
     pos = np.asarray(sites[:count])
     gap = np.maximum(np.where(n > 1, step, 2 * margin) - 2 * margin, 0.0)
     gap[n <= 1] = np.maximum(ext[n <= 1], 0.0)
@@ -124,6 +145,7 @@ def lattice_positions(count: int, region, spacing: float, margin: float, jitter:
 
 def _bodies_from_file(path: pathlib.Path):
     from .io import read_final_frame
+
     if not path.is_file():
         raise SceneError(f"particles.packing: file not found: {path}")
     return read_final_frame(path)
@@ -133,6 +155,7 @@ def check_overlaps(static: DemStatic, position, orientation, tol: float = 1e-9):
     """Raise SceneError when two bodies' spheres, or a sphere and a wall, overlap at t = 0
     (across periodic faces too)."""
     from scipy.spatial import cKDTree
+
     off = np.asarray(static.shape.offsets)
     rad = np.asarray(static.shape.radii)
     R = np.asarray(quat.to_matrix(np.asarray(orientation, np.float32)))
@@ -141,7 +164,7 @@ def check_overlaps(static: DemStatic, position, orientation, tol: float = 1e-9):
     S = static.shape.n_spheres
     if static.n_bodies > 1:
         per = np.asarray(static.period)
-        if np.any(per > 0):          # a toroidal tree on the periodic axes, a box wide enough elsewhere
+        if np.any(per > 0):  # a toroidal tree on the periodic axes, a box wide enough elsewhere
             pts = xs - np.where(per > 0, 0.0, xs.min(axis=0))
             pts = np.where(per > 0, np.mod(pts, np.where(per > 0, per, 1.0)), pts)
             box = np.where(per > 0, per, 4.0 * (pts.max(axis=0) + 2 * rad.max()) + 1.0)
@@ -157,9 +180,11 @@ def check_overlaps(static: DemStatic, position, orientation, tol: float = 1e-9):
             bad = ((i // S) != (j // S)) & (ov > tol)
             if bad.any():
                 k = int(np.argmax(np.where(bad, ov, -np.inf)))
-                raise SceneError(f"initially overlapping particles: bodies {i[k] // S} and {j[k] // S} overlap "
-                                 f"by {ov[k]:.3g} m ({int(bad.sum())} sphere pairs); move them apart, "
-                                 "increase particles.spacing or reduce particles.count")
+                raise SceneError(
+                    f"initially overlapping particles: bodies {i[k] // S} and {j[k] // S} overlap "
+                    f"by {ov[k]:.3g} m ({int(bad.sum())} sphere pairs); move them apart, "
+                    "increase particles.spacing or reduce particles.count"
+                )
     for w in static.walls:
         ov = r - (xs - np.asarray(w.point)) @ np.asarray(w.normal)
         if np.any(ov > tol):
@@ -175,19 +200,22 @@ def _check_fixed(cfg: dict, shape: Shape, vel, ang) -> None:
         raise SceneError("particles.fixed = true needs a [fluid] section (fixed bodies in a DEM-only scene never move)")
     moving = (vel is not None and np.any(vel != 0)) or any(par["initial_velocity"]) or par["velocity_jitter"] > 0
     if moving:
-        raise SceneError("particles.fixed = true: fixed bodies keep their pose, so particles.velocities / "
-                         "initial_velocity / velocity_jitter must be 0")
+        raise SceneError(
+            "particles.fixed = true: fixed bodies keep their pose, so particles.velocities / "
+            "initial_velocity / velocity_jitter must be 0"
+        )
     if ang is not None and np.any(ang != 0) and par["shape"] != "sphere":
-        raise SceneError("particles.angular_velocities: only fixed spheres may spin in place (a spinning "
-                         f"{par['shape']} changes its pose)")
+        raise SceneError(
+            "particles.angular_velocities: only fixed spheres may spin in place (a spinning "
+            f"{par['shape']} changes its pose)"
+        )
 
 
 def build(raw: dict, base_dir=".", text: str = "", name: str = "scene") -> Scene:
     cfg = schema.validate(raw)
     dom, par, con, tim = cfg["domain"], cfg["particles"], cfg["contact"], cfg["time"]
     try:
-        shape: Shape = make_shape(par["shape"], par["diameter"], par["length"] or par["diameter"],
-                                  par["template"])
+        shape: Shape = make_shape(par["shape"], par["diameter"], par["length"] or par["diameter"], par["template"])
     except ValueError as exc:
         raise SceneError(str(exc)) from None
     size = tuple(dom["size"])
@@ -237,13 +265,31 @@ def build(raw: dict, base_dir=".", text: str = "", name: str = "scene") -> Scene
         mode = "all" if n <= 4 or fixed else "neighbour_list"
     walls = box_walls(size, faces=tuple(dom["walls"]))
     period = tuple(size[a] if "xyz"[a] in dom["periodic"] else 0.0 for a in range(3))
-    static = DemStatic(shape=shape, n_bodies=n, domain=size, walls=walls, pair_mode=mode,
-                       skin=con["neighbour_skin"], capacity_multiplier=con["capacity_multiplier"],
-                       clip_tension=con["clip_tension"], shared_damping=con["shared_damping"],
-                       max_overlap_fraction=con["max_overlap"], period=period, fixed=fixed, kernels=con["kernels"])
-    params = make_params(dt=0.0, density=par["density"], k_n=con["k_n"], k_t=con["k_t"],
-                         restitution=con["restitution"], friction_pp=con["friction_pp"],
-                         friction_pw=con["friction_pw"], gravity=dom["gravity"])
+    static = DemStatic(
+        shape=shape,
+        n_bodies=n,
+        domain=size,
+        walls=walls,
+        pair_mode=mode,
+        skin=con["neighbour_skin"],
+        capacity_multiplier=con["capacity_multiplier"],
+        clip_tension=con["clip_tension"],
+        shared_damping=con["shared_damping"],
+        max_overlap_fraction=con["max_overlap"],
+        period=period,
+        fixed=fixed,
+        kernels=con["kernels"],
+    )
+    params = make_params(
+        dt=0.0,
+        density=par["density"],
+        k_n=con["k_n"],
+        k_t=con["k_t"],
+        restitution=con["restitution"],
+        friction_pp=con["friction_pp"],
+        friction_pw=con["friction_pw"],
+        gravity=dom["gravity"],
+    )
     dt_auto, tc = critical_time_step(params, static, tim["dem_steps_per_collision"])
     if tim["dt"] == "auto":
         dt = dt_auto
@@ -251,24 +297,32 @@ def build(raw: dict, base_dir=".", text: str = "", name: str = "scene") -> Scene
         dt = tim["dt"]
         limit = tc / MIN_STEPS_STIFFEST
         if dt > limit:
-            raise SceneError(f"time.dt = {dt:g} s is above the DEM stability/accuracy limit t_c/8 = {limit:.4g} s "
-                             f"(stiffest collision t_c = {tc:.4g} s with {shape.n_parallel} sphere pairs in "
-                             f"parallel at k_n = {con['k_n']:g} N/m); use dt <= {limit:.4g} or dt = 'auto' "
-                             f"({dt_auto:.4g} s)")
+            raise SceneError(
+                f"time.dt = {dt:g} s is above the DEM stability/accuracy limit t_c/8 = {limit:.4g} s "
+                f"(stiffest collision t_c = {tc:.4g} s with {shape.n_parallel} sphere pairs in "
+                f"parallel at k_n = {con['k_n']:g} N/m); use dt <= {limit:.4g} or dt = 'auto' "
+                f"({dt_auto:.4g} s)"
+            )
     params = params._replace(dt=jnp.asarray(dt, FLOAT()))
     # a packing read from a run file is a resting bed: its contacts carry the small overlaps of the
     # soft springs (~0.1 mm under the bed's weight at k_n = 810 N/m); accept up to FILE_OVERLAP of
     # the smallest sphere radius there (its contact histories start from zero)
     tol = FILE_OVERLAP * float(np.min(np.asarray(shape.radii))) if fill == "file" else 1e-9
-    if not fixed:                # fixed bodies never touch: overlapping obstacles are a union of shapes
+    if not fixed:  # fixed bodies never touch: overlapping obstacles are a union of shapes
         check_overlaps(static, pos, ori, tol=tol)
     state = init_state(static, params, pos, ori, vel, ang)
     tc1 = collision_time(params, static, 1, wall=static.n_bodies < 2)
-    dt_info = {"dt": float(dt), "dt_auto": float(dt_auto), "t_collision_min": float(tc),
-               "t_collision_single": float(tc1), "steps_per_stiffest_collision": float(tc / dt),
-               "steps_per_single_collision": float(tc1 / dt), "mode": "auto" if tim["dt"] == "auto" else "fixed"}
+    dt_info = {
+        "dt": float(dt),
+        "dt_auto": float(dt_auto),
+        "t_collision_min": float(tc),
+        "t_collision_single": float(tc1),
+        "steps_per_stiffest_collision": float(tc / dt),
+        "steps_per_single_collision": float(tc1 / dt),
+        "mode": "auto" if tim["dt"] == "auto" else "fixed",
+    }
     coupled = None
-    if cfg["fluid"] is not None:         # the static model choice: only the chosen model is imported
+    if cfg["fluid"] is not None:  # the static model choice: only the chosen model is imported
         if cfg["fluid"]["model"] == "unresolved":
             from .meso.scene import build_meso as build_coupled
         else:

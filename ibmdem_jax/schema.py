@@ -4,6 +4,7 @@ Validation is strict: an unknown section or key, a wrong type or a value outside
 :class:`~ibmdem_jax.errors.SceneError` naming ``section.key`` and what is allowed. ``ibmdem run
 --help`` prints this table (``describe()``).
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -18,13 +19,13 @@ REQUIRED = object()
 
 @dataclasses.dataclass(frozen=True)
 class Key:
-    kind: str                  # float | int | bool | str | choice | vec3 | list | box | dt | auto | any
+    kind: str  # float | int | bool | str | choice | vec3 | list | box | dt | auto | any
     default: Any = REQUIRED
     lo: float | None = None
     hi: float | None = None
     choices: tuple = ()
     doc: str = ""
-    lo_open: bool = False      # exclusive lower bound
+    lo_open: bool = False  # exclusive lower bound
 
     def range_text(self) -> str:
         if self.kind == "choice":
@@ -84,7 +85,7 @@ def check_value(name: str, key: Key, v):
             if key.choices and x not in key.choices:
                 raise SceneError(f"{name}: {x!r} is not allowed; each entry one of {key.choices}")
         return v
-    if k in ("dt", "auto"):     # "auto" or a number (dt: a time step)
+    if k in ("dt", "auto"):  # "auto" or a number (dt: a time step)
         if v == "auto":
             return v
         if isinstance(v, str):
@@ -98,39 +99,76 @@ AXES = ("x", "y", "z")
 FACE_KINDS = ("wall", "slip", "inlet", "outlet", "periodic")
 DEFAULT_FACES = {"x-": "wall", "x+": "wall", "y-": "wall", "y+": "wall", "z-": "inlet", "z+": "outlet"}
 FACE_OPTIONS = {
-    "wall": {"velocity": Key("vec3", [0.0, 0.0, 0.0], -100.0, 100.0,
-                             doc="velocity of the wall, m/s (tangential components only: a moving lid or belt)")},
-    "inlet": {"profile": Key("choice", "uniform", choices=("uniform", "parabolic"),
-                             doc="uniform, or parabolic over the non-periodic transverse axes (same mean)")},
-    "slip": {}, "outlet": {}, "periodic": {},
+    "wall": {
+        "velocity": Key(
+            "vec3",
+            [0.0, 0.0, 0.0],
+            -100.0,
+            100.0,
+            doc="velocity of the wall, m/s (tangential components only: a moving lid or belt)",
+        )
+    },
+    "inlet": {
+        "profile": Key(
+            "choice",
+            "uniform",
+            choices=("uniform", "parabolic"),
+            doc="uniform, or parabolic over the non-periodic transverse axes (same mean)",
+        )
+    },
+    "slip": {},
+    "outlet": {},
+    "periodic": {},
 }
 
 SCHEMA: dict[str, dict[str, Key]] = {
     "domain": {
         "size": Key("vec3", REQUIRED, 1e-4, 100.0, doc="box extent (L_x, L_y, L_z) in m; the box is [0, L]"),
-        "walls": Key("list", ["x-", "x+", "y-", "y+", "z-"], choices=FACES,
-                     doc="faces that are solid walls for the particles (top z+ open by default; faces of a "
-                         "periodic axis are left out of the default and refused when listed)"),
-        "periodic": Key("list", [], choices=AXES,
-                        doc="axes along which the box is periodic: the particles wrap there (contacts "
-                            "across the faces too) and, with [fluid], the gas (its faces on the axis are "
-                            "'periodic'; a periodic pair in boundary.faces adds the axis here)"),
+        "walls": Key(
+            "list",
+            ["x-", "x+", "y-", "y+", "z-"],
+            choices=FACES,
+            doc="faces that are solid walls for the particles (top z+ open by default; faces of a "
+            "periodic axis are left out of the default and refused when listed)",
+        ),
+        "periodic": Key(
+            "list",
+            [],
+            choices=AXES,
+            doc="axes along which the box is periodic: the particles wrap there (contacts "
+            "across the faces too) and, with [fluid], the gas (its faces on the axis are "
+            "'periodic'; a periodic pair in boundary.faces adds the axis here)",
+        ),
         "gravity": Key("vec3", [0.0, 0.0, -9.81], -1000.0, 1000.0, doc="gravitational acceleration, m/s²"),
     },
     "particles": {
         "shape": Key("choice", "cylinder", choices=("cylinder", "sphere"), doc="true particle shape"),
         "diameter": Key("float", REQUIRED, 0.0, 10.0, lo_open=True, doc="particle diameter D, m"),
         "length": Key("float", None, 0.0, 10.0, lo_open=True, doc="cylinder length L, m (default D)"),
-        "template": Key("choice", None, choices=("1-sphere", "2-sphere", "3-sphere", "21-sphere"),
-                        doc="multi-sphere contact template (seed Fig. 3); default 21-sphere (cylinder) / 1-sphere"),
+        "template": Key(
+            "choice",
+            None,
+            choices=("1-sphere", "2-sphere", "3-sphere", "21-sphere"),
+            doc="multi-sphere contact template (seed Fig. 3); default 21-sphere (cylinder) / 1-sphere",
+        ),
         "density": Key("float", REQUIRED, 0.0, 1e5, lo_open=True, doc="particle density, kg/m³"),
         "count": Key("int", None, 1, 20000, doc="number of bodies (fill = lattice)"),
-        "fill": Key("choice", "lattice", choices=("lattice", "file", "list"),
-                    doc="lattice: regular loose lattice in fill_region, bottom up; file: the final frame of "
-                        "a run file (packing); list: explicit positions"),
+        "fill": Key(
+            "choice",
+            "lattice",
+            choices=("lattice", "file", "list"),
+            doc="lattice: regular loose lattice in fill_region, bottom up; file: the final frame of "
+            "a run file (packing); list: explicit positions",
+        ),
         "fill_region": Key("box", None, -100.0, 100.0, doc="[[x0,y0,z0],[x1,y1,z1]] for the lattice (default: domain)"),
-        "spacing": Key("float", None, 0.0, 10.0, lo_open=True,
-                       doc="lattice spacing, m (default: 1.2 × the clump's bounding diameter)"),
+        "spacing": Key(
+            "float",
+            None,
+            0.0,
+            10.0,
+            lo_open=True,
+            doc="lattice spacing, m (default: 1.2 × the clump's bounding diameter)",
+        ),
         "jitter": Key("float", 0.5, 0.0, 1.0, doc="random lattice offset, fraction of the free gap"),
         "random_orientation": Key("bool", True, doc="uniformly random initial orientations"),
         "packing": Key("str", None, doc="run file whose last frame is the initial packing (fill = file)"),
@@ -139,13 +177,21 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "velocities": Key("list", None, doc="[[vx, vy, vz], ...] (fill = list)"),
         "angular_velocities": Key("list", None, doc="[[wx, wy, wz], ...] lab frame (fill = list)"),
         "initial_velocity": Key("vec3", [0.0, 0.0, 0.0], -100.0, 100.0, doc="velocity of every body at t = 0"),
-        "velocity_jitter": Key("float", 0.0, 0.0, 100.0,
-                               doc="random extra velocity per component, uniform in ±value, m/s (breaks lattice symmetry)"),
-        "seed": Key("int", 0, 0, 2 ** 31 - 1, doc="random seed for the fill"),
-        "fixed": Key("bool", False,
-                     doc="prescribed kinematics (needs [fluid]): the bodies keep their pose (a frozen packing, "
-                         "an obstacle array); no contact model is compiled; spheres may spin "
-                         "(angular_velocities), translation is refused"),
+        "velocity_jitter": Key(
+            "float",
+            0.0,
+            0.0,
+            100.0,
+            doc="random extra velocity per component, uniform in ±value, m/s (breaks lattice symmetry)",
+        ),
+        "seed": Key("int", 0, 0, 2**31 - 1, doc="random seed for the fill"),
+        "fixed": Key(
+            "bool",
+            False,
+            doc="prescribed kinematics (needs [fluid]): the bodies keep their pose (a frozen packing, "
+            "an obstacle array); no contact model is compiled; spheres may spin "
+            "(angular_velocities), translation is refused",
+        ),
     },
     "contact": {
         "k_n": Key("float", 810.0, 0.0, 1e12, lo_open=True, doc="normal spring stiffness per sphere pair, N/m"),
@@ -154,30 +200,58 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "friction_pp": Key("float", 0.64, 0.0, 10.0, doc="particle–particle Coulomb friction μ"),
         "friction_pw": Key("float", 0.34, 0.0, 10.0, doc="particle–wall Coulomb friction μ"),
         "clip_tension": Key("bool", False, doc="clip the attractive tail of the normal force (raises the effective e)"),
-        "shared_damping": Key("bool", True, doc="divide η by sqrt(n) for n sphere pairs of the same two bodies in contact"),
-        "pair_mode": Key("choice", "auto", choices=("auto", "neighbour_list", "all"),
-                         doc="candidate pairs: jax-md cell/neighbour list, or all inter-body pairs (auto: all for ≤ 4 bodies)"),
-        "neighbour_skin": Key("float", 0.0, 0.0, 1.0, doc="neighbour-list skin, m (0: half the smallest sphere radius)"),
+        "shared_damping": Key(
+            "bool", True, doc="divide η by sqrt(n) for n sphere pairs of the same two bodies in contact"
+        ),
+        "pair_mode": Key(
+            "choice",
+            "auto",
+            choices=("auto", "neighbour_list", "all"),
+            doc="candidate pairs: jax-md cell/neighbour list, or all inter-body pairs (auto: all for ≤ 4 bodies)",
+        ),
+        "neighbour_skin": Key(
+            "float", 0.0, 0.0, 1.0, doc="neighbour-list skin, m (0: half the smallest sphere radius)"
+        ),
         "capacity_multiplier": Key("float", 1.5, 1.0, 10.0, doc="neighbour-list headroom"),
-        "kernels": Key("choice", "auto", choices=("auto", "native", "reference"),
-                       doc="the contact loads and neighbour-list updates: 'native' (C++ XLA custom calls built by "
-                           "the install, on CPU), 'reference' (pure JAX: the GPU path, and forward-mode jvp), 'auto' "
-                           "(native when built); the same function either way (tests/test_native.py)"),
-        "max_overlap": Key("float", 1.0, 0.0, 2.0, lo_open=True,
-                           doc="overlap / sphere radius that stops the run as unphysical (impact too fast for k_n)"),
+        "kernels": Key(
+            "choice",
+            "auto",
+            choices=("auto", "native", "reference"),
+            doc="the contact loads and neighbour-list updates: 'native' (C++ XLA custom calls built by "
+            "the install, on CPU), 'reference' (pure JAX: the GPU path, and forward-mode jvp), 'auto' "
+            "(native when built); the same function either way (tests/test_native.py)",
+        ),
+        "max_overlap": Key(
+            "float",
+            1.0,
+            0.0,
+            2.0,
+            lo_open=True,
+            doc="overlap / sphere radius that stops the run as unphysical (impact too fast for k_n)",
+        ),
     },
     "time": {
         "end": Key("float", REQUIRED, 0.0, 1e5, lo_open=True, doc="simulated end time, s"),
-        "dt": Key("dt", "auto", 0.0, 1.0, lo_open=True,
-                  doc="'auto' (stiffest collision / dem_steps_per_collision) or a fixed DEM step, s"),
-        "dem_steps_per_collision": Key("float", 20.0, 8.0, 1e6,
-                                       doc="steps per stiffest collision for dt = auto; a fixed dt must give ≥ 8"),
-        "chunk_steps": Key("int", 2000, 1, 10 ** 7, doc="max steps per jitted chunk between host checks"),
-        "dem_multirate": Key("bool", True,
-                             doc="coupled scenes: when the gas step is shorter than the DEM step (time.dt), the DEM "
-                                 "steps once per several gas steps, never longer than time.dt, with the gas load "
-                                 "averaged over them (its impulse is kept exactly; docs/bed.md); only for ρ_p/ρ_f > 100, "
-                                 "lighter particles always step with the gas; false: one DEM step per gas step"),
+        "dt": Key(
+            "dt",
+            "auto",
+            0.0,
+            1.0,
+            lo_open=True,
+            doc="'auto' (stiffest collision / dem_steps_per_collision) or a fixed DEM step, s",
+        ),
+        "dem_steps_per_collision": Key(
+            "float", 20.0, 8.0, 1e6, doc="steps per stiffest collision for dt = auto; a fixed dt must give ≥ 8"
+        ),
+        "chunk_steps": Key("int", 2000, 1, 10**7, doc="max steps per jitted chunk between host checks"),
+        "dem_multirate": Key(
+            "bool",
+            True,
+            doc="coupled scenes: when the gas step is shorter than the DEM step (time.dt), the DEM "
+            "steps once per several gas steps, never longer than time.dt, with the gas load "
+            "averaged over them (its impulse is kept exactly; docs/bed.md); only for ρ_p/ρ_f > 100, "
+            "lighter particles always step with the gas; false: one DEM step per gas step",
+        ),
         "stop_at_rest": Key("bool", False, doc="stop when the rms body speed falls below rest_velocity"),
         "rest_velocity": Key("float", 0.01, 0.0, 100.0, lo_open=True, doc="rest threshold on rms body speed, m/s"),
         "rest_min_time": Key("float", 0.05, 0.0, 1e5, doc="never stop at rest before this time, s"),
@@ -185,75 +259,146 @@ SCHEMA: dict[str, dict[str, Key]] = {
     "output": {
         "file": Key("str", None, doc="HDF5 run file (default: the scene name with .h5)"),
         "interval": Key("float", 0.01, 0.0, 1e5, lo_open=True, doc="time between output frames, s"),
-        "checkpoint_interval": Key("float", 0.1, 0.0, 1e5, doc="time between restart checkpoints, s (0: only at the end)"),
-        "pressure_tap_height": Key("float", 0.2, 0.0, 100.0, lo_open=True,
-                                   doc="coupled scenes: height of the upper pressure tap of /diagnostics/pressure_drop, m "
-                                       "(clipped to the top cell centre)"),
-        "fields_every": Key("int", 0, 0, 10 ** 6,
-                            doc="coupled scenes: write gas snapshots /fields/{velocity, pressure, solid_fraction} "
-                                "every this many output frames (0: none)"),
+        "checkpoint_interval": Key(
+            "float", 0.1, 0.0, 1e5, doc="time between restart checkpoints, s (0: only at the end)"
+        ),
+        "pressure_tap_height": Key(
+            "float",
+            0.2,
+            0.0,
+            100.0,
+            lo_open=True,
+            doc="coupled scenes: height of the upper pressure tap of /diagnostics/pressure_drop, m "
+            "(clipped to the top cell centre)",
+        ),
+        "fields_every": Key(
+            "int",
+            0,
+            0,
+            10**6,
+            doc="coupled scenes: write gas snapshots /fields/{velocity, pressure, solid_fraction} "
+            "every this many output frames (0: none)",
+        ),
     },
     # optional sections: a scene with [fluid] is a coupled (IBM-DEM) scene; without it, DEM-only
     "fluid": {
-        "model": Key("choice", "resolved", choices=("resolved", "unresolved"),
-                     doc="resolved: the IBM on cells of D / cells_per_diameter (particle-resolved); unresolved: "
-                         "volume-averaged gas on coarse cells (fluid.cell_size) with a drag closure, point "
-                         "particles (docs/meso.md); a static choice: an unresolved scene compiles no IBM"),
-        "closure": Key("choice", "gidaspow", choices=("gidaspow", "di_felice", "beetstra"),
-                       doc="unresolved model: the drag closure (Gidaspow = Ergun/Wen-Yu, Di Felice 1994, "
-                           "Beetstra et al. 2007)"),
-        "rotational_drag": Key("bool", False,
-                               doc="unresolved model: a drag torque on each particle's spin relative to the gas, "
-                                   "−π μ d_v³ f(Re_r) (ω − ½ ∇×u) (Stokes' torque, Dennis et al. 1980 above Re_r = 32; "
-                                   "docs/meso.md); false: point particles feel no fluid torque. Resolved model: unused "
-                                   "(the IBM gives the torque)"),
-        "cell_size": Key("auto", "auto", 0.0, 10.0, lo_open=True,
-                         doc="unresolved model: the target gas cell size, m ('auto': 2 equal-volume particle "
-                             "diameters, the seed's 20 mm); each axis gets a whole number (at least 4) of cells"),
+        "model": Key(
+            "choice",
+            "resolved",
+            choices=("resolved", "unresolved"),
+            doc="resolved: the IBM on cells of D / cells_per_diameter (particle-resolved); unresolved: "
+            "volume-averaged gas on coarse cells (fluid.cell_size) with a drag closure, point "
+            "particles (docs/meso.md); a static choice: an unresolved scene compiles no IBM",
+        ),
+        "closure": Key(
+            "choice",
+            "gidaspow",
+            choices=("gidaspow", "di_felice", "beetstra"),
+            doc="unresolved model: the drag closure (Gidaspow = Ergun/Wen-Yu, Di Felice 1994, Beetstra et al. 2007)",
+        ),
+        "rotational_drag": Key(
+            "bool",
+            False,
+            doc="unresolved model: a drag torque on each particle's spin relative to the gas, "
+            "−π μ d_v³ f(Re_r) (ω − ½ ∇×u) (Stokes' torque, Dennis et al. 1980 above Re_r = 32; "
+            "docs/meso.md); false: point particles feel no fluid torque. Resolved model: unused "
+            "(the IBM gives the torque)",
+        ),
+        "cell_size": Key(
+            "auto",
+            "auto",
+            0.0,
+            10.0,
+            lo_open=True,
+            doc="unresolved model: the target gas cell size, m ('auto': 2 equal-volume particle "
+            "diameters, the seed's 20 mm); each axis gets a whole number (at least 4) of cells",
+        ),
         "density": Key("float", 1.205, 0.0, 1e5, lo_open=True, doc="gas density ρ_f, kg/m³ (air at 20 °C)"),
         "viscosity": Key("float", 1.81e-5, 0.0, 1e3, lo_open=True, doc="dynamic viscosity μ_f, Pa·s (air at 20 °C)"),
         "cells_per_diameter": Key("int", 15, 4, 40, doc="grid resolution d_p/Δ (uniform cubic cells)"),
         "cfl": Key("float", 0.4, 0.0, 0.5, lo_open=True, doc="advective CFL number of the adaptive gas step"),
-        "fixed_dt": Key("dt", "auto", 0.0, 1.0, lo_open=True,
-                        doc="'auto' (adaptive CFL step) or a fixed gas step, s (refused when unstable)"),
+        "fixed_dt": Key(
+            "dt",
+            "auto",
+            0.0,
+            1.0,
+            lo_open=True,
+            doc="'auto' (adaptive CFL step) or a fixed gas step, s (refused when unstable)",
+        ),
         "fluid_torque": Key("bool", True, doc="apply the fluid torque to the particles (false: seed Fig. 16)"),
         "ramp": Key("float", 0.75, 0.25, 4.0, doc="IBM solid-fraction ramp width, cells"),
-        "time_consistent_forcing": Key("bool", True,
-                                       doc="IBM partial cells relax at the rate Kajishima's forcing has at the expected "
-                                           "gas step, whatever the actual step (false: the published per-step form, whose "
-                                           "blockage grows as the step shrinks)"),
-        "kernels": Key("choice", "auto", choices=("auto", "native", "reference"),
-                       doc="resolved model: the IBM stage (solid fraction, forcing, loads): 'native' (a C++ XLA custom "
-                           "call built by the install, on CPU), 'reference' (pure JAX: the GPU path), 'auto' (native when "
-                           "built); the same function either way (tests/test_native.py); with the enclosed-fluid "
-                           "inertia (light particles) the reference is used"),
-        "plenum": Key("float", 0.01, 0.0, 1.0,
-                      doc="gas space below the distributor (the DEM floor z = 0), m: the inlet is at z = -plenum "
-                          "and the lower pressure tap at its first cell layer (seed: tap 10 mm below the plate); only "
-                          "when boundary.faces z- is an inlet (any other z- face has no plenum)"),
+        "time_consistent_forcing": Key(
+            "bool",
+            True,
+            doc="IBM partial cells relax at the rate Kajishima's forcing has at the expected "
+            "gas step, whatever the actual step (false: the published per-step form, whose "
+            "blockage grows as the step shrinks)",
+        ),
+        "kernels": Key(
+            "choice",
+            "auto",
+            choices=("auto", "native", "reference"),
+            doc="resolved model: the IBM stage (solid fraction, forcing, loads): 'native' (a C++ XLA custom "
+            "call built by the install, on CPU), 'reference' (pure JAX: the GPU path), 'auto' (native when "
+            "built); the same function either way (tests/test_native.py); with the enclosed-fluid "
+            "inertia (light particles) the reference is used",
+        ),
+        "plenum": Key(
+            "float",
+            0.01,
+            0.0,
+            1.0,
+            doc="gas space below the distributor (the DEM floor z = 0), m: the inlet is at z = -plenum "
+            "and the lower pressure tap at its first cell layer (seed: tap 10 mm below the plate); only "
+            "when boundary.faces z- is an inlet (any other z- face has no plenum)",
+        ),
     },
     "boundary": {
-        "inlet_velocity": Key("float", 2.8, -100.0, 100.0,
-                              doc="uniform superficial gas velocity u_s at the inlet (bottom of the plenum), m/s "
-                                  "(side walls no-slip, pressure outlet p = 0 at the top)"),
-        "ramp_time": Key("float", 0.1, 0.0, 100.0,
-                         doc="the gas starts at rest and the inlet velocity rises linearly to u_s over this time, s "
-                             "(0: impulsive start)"),
-        "outlet_sponge": Key("auto", "auto", 0.0, 100.0,
-                             doc="thickness of the damping layer below the open top, m (0: none; 'auto': the upper half "
-                                 "of the gas space above output.pressure_tap_height, 50 mm for the seed's box): velocity "
-                                 "deviations from each horizontal plane's mean are relaxed away there, so slug eruptions "
-                                 "cannot drive gas back in through the zero-gradient outlet (docs/gas.md); must stay "
-                                 "above output.pressure_tap_height"),
-        "sponge_rate": Key("float", 2000.0, 0.0, 1e8, lo_open=True,
-                           doc="peak relaxation rate of the outlet sponge at the top face, 1/s (quadratic onset)"),
-        "faces": Key("any", None,
-                     doc="[boundary.faces]: per face x-, x+, y-, y+, z-, z+ one of 'wall' (no-slip; as a table "
-                         "{kind = 'wall', velocity = [u, v, w]} a moving wall), 'slip', 'inlet' (low faces only; "
-                         "{kind = 'inlet', profile = 'parabolic'}; velocity boundary.inlet_velocity, ramp "
-                         "boundary.ramp_time), 'outlet' (high faces only, p = 0) or 'periodic' (both faces of "
-                         "the axis); unnamed faces keep the seed's bed: walls, inlet z-, outlet z+ "
-                         "(docs/scenes.md)"),
+        "inlet_velocity": Key(
+            "float",
+            2.8,
+            -100.0,
+            100.0,
+            doc="uniform superficial gas velocity u_s at the inlet (bottom of the plenum), m/s "
+            "(side walls no-slip, pressure outlet p = 0 at the top)",
+        ),
+        "ramp_time": Key(
+            "float",
+            0.1,
+            0.0,
+            100.0,
+            doc="the gas starts at rest and the inlet velocity rises linearly to u_s over this time, s "
+            "(0: impulsive start)",
+        ),
+        "outlet_sponge": Key(
+            "auto",
+            "auto",
+            0.0,
+            100.0,
+            doc="thickness of the damping layer below the open top, m (0: none; 'auto': the upper half "
+            "of the gas space above output.pressure_tap_height, 50 mm for the seed's box): velocity "
+            "deviations from each horizontal plane's mean are relaxed away there, so slug eruptions "
+            "cannot drive gas back in through the zero-gradient outlet (docs/gas.md); must stay "
+            "above output.pressure_tap_height",
+        ),
+        "sponge_rate": Key(
+            "float",
+            2000.0,
+            0.0,
+            1e8,
+            lo_open=True,
+            doc="peak relaxation rate of the outlet sponge at the top face, 1/s (quadratic onset)",
+        ),
+        "faces": Key(
+            "any",
+            None,
+            doc="[boundary.faces]: per face x-, x+, y-, y+, z-, z+ one of 'wall' (no-slip; as a table "
+            "{kind = 'wall', velocity = [u, v, w]} a moving wall), 'slip', 'inlet' (low faces only; "
+            "{kind = 'inlet', profile = 'parabolic'}; velocity boundary.inlet_velocity, ramp "
+            "boundary.ramp_time), 'outlet' (high faces only, p = 0) or 'periodic' (both faces of "
+            "the axis); unnamed faces keep the seed's bed: walls, inlet z-, outlet z+ "
+            "(docs/scenes.md)",
+        ),
     },
 }
 OPTIONAL_SECTIONS = ("fluid", "boundary")
@@ -267,13 +412,15 @@ def validate(raw: dict) -> dict:
         raise SceneError("scene: expected a TOML table")
     for sec in raw:
         if sec not in SCHEMA and sec not in EXTRA_SECTIONS:
-            raise SceneError(f"unknown section [{sec}]; allowed sections: {', '.join(list(SCHEMA) + list(EXTRA_SECTIONS))}")
+            raise SceneError(
+                f"unknown section [{sec}]; allowed sections: {', '.join(list(SCHEMA) + list(EXTRA_SECTIONS))}"
+            )
     if "boundary" in raw and "fluid" not in raw:
         raise SceneError("[boundary] needs a [fluid] section (a scene without [fluid] is DEM-only)")
     out = {}
     for sec, keys in SCHEMA.items():
         if sec in OPTIONAL_SECTIONS and "fluid" not in raw:
-            out[sec] = None          # DEM-only scene: no gas, no grid
+            out[sec] = None  # DEM-only scene: no gas, no grid
             continue
         given = raw.get(sec, {})
         if not isinstance(given, dict):
@@ -319,11 +466,15 @@ def check_faces(given, periodic=()) -> tuple[dict, list]:
         if axis in periodic:
             bad = [f for f, k in zip((lo, hi), kinds) if k not in (None, "periodic")]
             if bad:
-                raise SceneError(f"boundary.faces.{bad[0]}: {faces[bad[0]]['kind']!r} on the axis domain.periodic "
-                                 f"makes periodic; it must be 'periodic' (or left out)")
+                raise SceneError(
+                    f"boundary.faces.{bad[0]}: {faces[bad[0]]['kind']!r} on the axis domain.periodic "
+                    f"makes periodic; it must be 'periodic' (or left out)"
+                )
         if "periodic" in kinds and kinds != ["periodic", "periodic"]:
-            raise SceneError(f"boundary.faces: periodic on one face of the {axis} axis only ({lo} = {kinds[0]!r}, "
-                             f"{hi} = {kinds[1]!r}); periodic needs both faces of the axis")
+            raise SceneError(
+                f"boundary.faces: periodic on one face of the {axis} axis only ({lo} = {kinds[0]!r}, "
+                f"{hi} = {kinds[1]!r}); periodic needs both faces of the axis"
+            )
         if kinds == ["periodic", "periodic"] and axis not in axes:
             axes.append(axis)
     for face in FACES:
@@ -332,23 +483,33 @@ def check_faces(given, periodic=()) -> tuple[dict, list]:
             faces[face] = {"kind": kind, **check_table("", FACE_OPTIONS[kind], {})}
     for face, f in faces.items():
         if f["kind"] == "inlet" and face.endswith("+"):
-            raise SceneError(f"boundary.faces.{face}: an inlet must be on a low face (x-, y- or z-): the gas "
-                             "solver's inflow runs towards +axis; mirror the scene")
+            raise SceneError(
+                f"boundary.faces.{face}: an inlet must be on a low face (x-, y- or z-): the gas "
+                "solver's inflow runs towards +axis; mirror the scene"
+            )
         if f["kind"] == "outlet" and face.endswith("-"):
-            raise SceneError(f"boundary.faces.{face}: an outlet must be on a high face (x+, y+ or z+): the gas "
-                             "solver's outflow runs towards +axis; mirror the scene")
+            raise SceneError(
+                f"boundary.faces.{face}: an outlet must be on a high face (x+, y+ or z+): the gas "
+                "solver's outflow runs towards +axis; mirror the scene"
+            )
         if f["kind"] == "wall" and f["velocity"][AXES.index(face[0])] != 0.0:
-            raise SceneError(f"boundary.faces.{face}.velocity: the component normal to the wall must be 0 "
-                             f"(got {f['velocity']}); a wall moves only in its own plane")
+            raise SceneError(
+                f"boundary.faces.{face}.velocity: the component normal to the wall must be 0 "
+                f"(got {f['velocity']}); a wall moves only in its own plane"
+            )
     inlets = [f for f in FACES if faces[f]["kind"] == "inlet"]
     outlets = [f for f in FACES if faces[f]["kind"] == "outlet"]
     if len(inlets) > 1 or len(outlets) > 1:
         many = inlets if len(inlets) > 1 else outlets
-        raise SceneError(f"boundary.faces: {len(many)} {faces[many[0]]['kind']}s ({', '.join(many)}); the gas solver "
-                         "supports at most one inlet face and one outlet face")
+        raise SceneError(
+            f"boundary.faces: {len(many)} {faces[many[0]]['kind']}s ({', '.join(many)}); the gas solver "
+            "supports at most one inlet face and one outlet face"
+        )
     if inlets and not outlets:
-        raise SceneError(f"boundary.faces: an inlet ({inlets[0]}) needs an outlet face: the gas it brings in must "
-                         "leave the box (make a high face 'outlet', or the inlet a 'wall' for a closed box)")
+        raise SceneError(
+            f"boundary.faces: an inlet ({inlets[0]}) needs an outlet face: the gas it brings in must "
+            "leave the box (make a high face 'outlet', or the inlet a 'wall' for a closed box)"
+        )
     return faces, axes
 
 
@@ -364,8 +525,10 @@ def _check_periodic(raw: dict, cfg: dict) -> None:
     explicit = isinstance(raw.get("domain"), dict) and "walls" in raw["domain"]
     on_axis = [w for w in dom["walls"] if w[0] in periodic]
     if on_axis and explicit:
-        raise SceneError(f"domain.walls: {on_axis[0]!r} lies on the periodic axis {on_axis[0][0]} (domain.periodic / "
-                         "boundary.faces); remove it: the particles wrap there")
+        raise SceneError(
+            f"domain.walls: {on_axis[0]!r} lies on the periodic axis {on_axis[0][0]} (domain.periodic / "
+            "boundary.faces); remove it: the particles wrap there"
+        )
     dom["walls"] = [w for w in dom["walls"] if w[0] not in periodic]
 
 
@@ -434,7 +597,7 @@ SWEEPABLE = {
     "fluid.density": "gas density (coupled scenes)",
     "boundary.inlet_velocity": "superficial inlet velocity u_s (coupled scenes)",
     "fluid.cfl": "advective CFL number of the adaptive gas step (coupled scenes without fluid.fixed_dt; "
-                 "the members must share the DEM sub-step count)",
+    "the members must share the DEM sub-step count)",
 }
 REFUSED_WHY = {
     "fluid.cells_per_diameter": "it sets the grid's shape",
@@ -449,14 +612,17 @@ REFUSED_WHY = {
     "time.dt": "the DEM step follows each member's parameters (dt = 'auto') or is the scene's",
 }
 SWEEP_SECTION_KEYS = {
-    "mode": Key("choice", "grid", choices=("grid", "zip", "lhs"),
-                       doc="grid: full product of the value lists; zip: element-wise; lhs: Latin hypercube"),
+    "mode": Key(
+        "choice",
+        "grid",
+        choices=("grid", "zip", "lhs"),
+        doc="grid: full product of the value lists; zip: element-wise; lhs: Latin hypercube",
+    ),
     "points": Key("int", None, 1, 100000, doc="number of Latin-hypercube points (mode = 'lhs')"),
     "seeds": Key("int", 1, 1, 100000, doc="replicas per point (seed 0 = the scene as written)"),
-    "seed_mode": Key("choice", "velocity", choices=("velocity", "position", "fill"),
-                            doc="how replicas are perturbed"),
+    "seed_mode": Key("choice", "velocity", choices=("velocity", "position", "fill"), doc="how replicas are perturbed"),
     "seed_velocity": Key("float", 0.05, 0.0, 100.0, lo_open=True, doc="m/s, uniform ± per component"),
     "seed_position": Key("float", 1e-4, 0.0, 0.01, lo_open=True, doc="m, uniform ± per component"),
-    "lhs_seed": Key("int", 0, 0, 2 ** 31 - 1, doc="random seed of the Latin hypercube"),
+    "lhs_seed": Key("int", 0, 0, 2**31 - 1, doc="random seed of the Latin hypercube"),
 }
 RANGE_KEYS = ("start", "stop", "num", "log")

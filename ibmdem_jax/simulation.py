@@ -7,6 +7,7 @@ the first step at or after k · interval, the last at ``ceil(t_end / dt)``. A ch
 neighbour list overflowed is replayed from its starting state with a larger list (histories
 carried over), so overflow never corrupts a run.
 """
+
 from __future__ import annotations
 
 import functools
@@ -34,7 +35,9 @@ def _chunk(static: DemStatic, batched: bool):
         def body(c):
             s, k = c
             return step(s, params), k + 1
+
         return jax.lax.while_loop(cond, body, (state, jnp.int32(0)))[0]
+
     return jax.jit(jax.vmap(one, in_axes=(0, 0, 0, 0, None)) if batched else one)
 
 
@@ -115,7 +118,9 @@ class DemModel:
 
     def describe_error(self, state, b, bits):
         s = runner.member(state, b) if self.batched else state
-        return (f"stopped at step {int(s.step)} (t = {float(s.time):.6g} s): " + "; ".join(errors.describe(bits & runner.HARD)))
+        return f"stopped at step {int(s.step)} (t = {float(s.time):.6g} s): " + "; ".join(
+            errors.describe(bits & runner.HARD)
+        )
 
     def outside(self, state, b):
         x = np.asarray(state.position)
@@ -144,45 +149,93 @@ class DemModel:
     def summary(self, params, state, stats, wall, members):
         diag = self.diagnostics(params, state, None)
         if self.batched:
-            return {"members": len(members.status), "status": list(members.status), "wall_s": wall,
-                    "steps": np.asarray(state.step).tolist(), "sim_time_s": self.time(state).tolist(),
-                    "dt": np.asarray(params.dt, np.float64).tolist(), "neighbour_reallocations": stats["reallocations"],
-                    "pair_capacity": int(state.pair_idx.shape[-1]),
-                    "bodies_outside_domain": [self.outside(state, b).tolist() for b in range(len(members.status))],
-                    "failures": [m for m in members.message if m], **{k: v.tolist() for k, v in diag.items()}}
-        return {"steps": int(state.step) - self._step0, "sim_time_s": float(state.time), "wall_s": wall,
-                "dt": float(params.dt), "at_rest": members.status[0] == "at_rest",
-                "neighbour_reallocations": stats["reallocations"], "pair_capacity": int(state.pair_idx.shape[1]),
-                "bodies_outside_domain": self.outside(state, 0).tolist(), **{k: float(v) for k, v in diag.items()}}
+            return {
+                "members": len(members.status),
+                "status": list(members.status),
+                "wall_s": wall,
+                "steps": np.asarray(state.step).tolist(),
+                "sim_time_s": self.time(state).tolist(),
+                "dt": np.asarray(params.dt, np.float64).tolist(),
+                "neighbour_reallocations": stats["reallocations"],
+                "pair_capacity": int(state.pair_idx.shape[-1]),
+                "bodies_outside_domain": [self.outside(state, b).tolist() for b in range(len(members.status))],
+                "failures": [m for m in members.message if m],
+                **{k: v.tolist() for k, v in diag.items()},
+            }
+        return {
+            "steps": int(state.step) - self._step0,
+            "sim_time_s": float(state.time),
+            "wall_s": wall,
+            "dt": float(params.dt),
+            "at_rest": members.status[0] == "at_rest",
+            "neighbour_reallocations": stats["reallocations"],
+            "pair_capacity": int(state.pair_idx.shape[1]),
+            "bodies_outside_domain": self.outside(state, 0).tolist(),
+            **{k: float(v) for k, v in diag.items()},
+        }
 
 
-def advance(static: DemStatic, params: DemParams, state: DemState, n_steps: int,
-            max_reallocations: int = 8, stats: dict | None = None) -> DemState:
+def advance(
+    static: DemStatic,
+    params: DemParams,
+    state: DemState,
+    n_steps: int,
+    max_reallocations: int = 8,
+    stats: dict | None = None,
+) -> DemState:
     """Advance ``n_steps`` (one jitted chunk); reallocate and replay on neighbour overflow; raise
     :class:`SimulationError` on a hard error."""
     stats = stats if stats is not None else {"reallocations": 0}
     model = DemModel(static)
     target = np.int32(int(state.step) + n_steps)
-    new = replay_on_overflow(static, lambda s: model.chunk(s, params, target, True, n_steps), state, stats,
-                             max_reallocations=max_reallocations)
+    new = replay_on_overflow(
+        static,
+        lambda s: model.chunk(s, params, target, True, n_steps),
+        state,
+        stats,
+        max_reallocations=max_reallocations,
+    )
     hard = int(new.error) & runner.HARD
     if hard:
         raise errors.SimulationError(
             f"stopped between steps {int(state.step)} and {int(new.step)} "
-            f"(t = {float(state.time):.6g}–{float(new.time):.6g} s): " + "; ".join(errors.describe(hard)))
+            f"(t = {float(state.time):.6g}–{float(new.time):.6g} s): " + "; ".join(errors.describe(hard))
+        )
     return new
 
 
-def run(static: DemStatic, params: DemParams, state: DemState, t_end: float, *, writer=None,
-        output_interval: float | None = None, checkpoint_interval: float = 0.0, chunk_steps: int = 2000,
-        stop_at_rest: bool = False, rest_velocity: float = 0.01, rest_min_time: float = 0.0,
-        progress: bool = True, label: str = "run") -> tuple[DemState, dict]:
+def run(
+    static: DemStatic,
+    params: DemParams,
+    state: DemState,
+    t_end: float,
+    *,
+    writer=None,
+    output_interval: float | None = None,
+    checkpoint_interval: float = 0.0,
+    chunk_steps: int = 2000,
+    stop_at_rest: bool = False,
+    rest_velocity: float = 0.01,
+    rest_min_time: float = 0.0,
+    progress: bool = True,
+    label: str = "run",
+) -> tuple[DemState, dict]:
     """Run from ``state`` to ``t_end``; returns the final state and a summary (``runner.run``)."""
     model = DemModel(static)
     model._step0 = int(state.step)
-    state, summary, _ = runner.run(model, params, state, t_end, writer=writer, output_interval=output_interval,
-                                   checkpoint_interval=checkpoint_interval, chunk_steps=chunk_steps,
-                                   stop_at_rest=stop_at_rest, rest_velocity=rest_velocity,
-                                   rest_min_time=rest_min_time, progress=progress, label=label)
+    state, summary, _ = runner.run(
+        model,
+        params,
+        state,
+        t_end,
+        writer=writer,
+        output_interval=output_interval,
+        checkpoint_interval=checkpoint_interval,
+        chunk_steps=chunk_steps,
+        stop_at_rest=stop_at_rest,
+        rest_velocity=rest_velocity,
+        rest_min_time=rest_min_time,
+        progress=progress,
+        label=label,
+    )
     return state, summary
-

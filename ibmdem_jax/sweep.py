@@ -36,6 +36,7 @@ relaxation reference step is each member's own (``CoupledParams.ibm_relax_dt``) 
 differ (sweeps over the viscosity, the inlet velocity or the CFL number). A sweep over ``fluid.cfl``
 is refused where the members' gas steps would need different DEM sub-step counts (static).
 """
+
 from __future__ import annotations
 
 import copy
@@ -61,12 +62,13 @@ from .schema import SWEEP_SECTION_KEYS as SECTION_KEYS
 @dataclasses.dataclass
 class SweepSpec:
     """A validated ``[sweep]``: the members' parameter values and seeds."""
-    names: list            # swept parameters ("contact.friction_pp", ...)
-    values: np.ndarray     # (M, len(names)) float64
-    seeds: np.ndarray      # (M,) int: replica index (0 = unperturbed)
-    point: np.ndarray      # (M,) int: parameter point index
-    options: dict          # mode, seeds, seed_mode, seed_velocity, seed_position, lhs_seed, points
-    shape: tuple           # grid: values per parameter; else (points,)
+
+    names: list  # swept parameters ("contact.friction_pp", ...)
+    values: np.ndarray  # (M, len(names)) float64
+    seeds: np.ndarray  # (M,) int: replica index (0 = unperturbed)
+    point: np.ndarray  # (M,) int: parameter point index
+    options: dict  # mode, seeds, seed_mode, seed_velocity, seed_position, lhs_seed, points
+    shape: tuple  # grid: values per parameter; else (points,)
 
     @property
     def size(self) -> int:
@@ -81,7 +83,7 @@ def _flatten(table: dict, prefix="") -> dict:
     out = {}
     for k, v in table.items():
         name = f"{prefix}{k}"
-        leaf = "." in name and name.split(".", 1)[0] in schema.SCHEMA     # section.key: a value table
+        leaf = "." in name and name.split(".", 1)[0] in schema.SCHEMA  # section.key: a value table
         if isinstance(v, dict) and not leaf and k not in SECTION_KEYS:
             out.update(_flatten(v, name + "."))
         else:
@@ -141,18 +143,24 @@ def parse(raw_sweep: dict | None, cfg: dict) -> SweepSpec | None:
     for name in flat:
         if name in SWEEPABLE:
             if name.split(".")[0] in ("fluid", "boundary") and not coupled:
-                raise SceneError(f"sweep.{name}: the scene is DEM-only (no [fluid]); sweepable here: "
-                                 + ", ".join(n for n in SWEEPABLE if n.startswith(("contact", "particles"))))
+                raise SceneError(
+                    f"sweep.{name}: the scene is DEM-only (no [fluid]); sweepable here: "
+                    + ", ".join(n for n in SWEEPABLE if n.startswith(("contact", "particles")))
+                )
             if name == "fluid.cfl" and cfg["fluid"].get("fixed_dt") not in (None, "auto", 0, 0.0):
-                raise SceneError(f"sweep.fluid.cfl: the scene's gas step is fixed (fluid.fixed_dt = "
-                                 f"{cfg['fluid']['fixed_dt']}), so the CFL number does not act; drop fluid.fixed_dt")
+                raise SceneError(
+                    f"sweep.fluid.cfl: the scene's gas step is fixed (fluid.fixed_dt = "
+                    f"{cfg['fluid']['fixed_dt']}), so the CFL number does not act; drop fluid.fixed_dt"
+                )
             continue
         sec, _, key = name.partition(".")
         if sec in schema.SCHEMA and key in schema.SCHEMA[sec]:
             why = REFUSED_WHY.get(name, "it fixes array shapes or a compiled code path (static)")
             raise SceneError(f"sweep.{name} cannot be swept: {why}; sweepable: {', '.join(SWEEPABLE)}")
-        raise SceneError(f"unknown key sweep.{name}; sweepable parameters: {', '.join(SWEEPABLE)}; "
-                         f"options: {', '.join(SECTION_KEYS)}")
+        raise SceneError(
+            f"unknown key sweep.{name}; sweepable parameters: {', '.join(SWEEPABLE)}; "
+            f"options: {', '.join(SECTION_KEYS)}"
+        )
     names = list(flat)
     mode = opts["mode"]
     lists = [_values(n, flat[n], mode == "lhs") for n in names]
@@ -162,7 +170,9 @@ def parse(raw_sweep: dict | None, cfg: dict) -> SweepSpec | None:
     elif mode == "zip":
         lens = {len(v) for v in lists}
         if len(lens) > 1:
-            raise SceneError(f"sweep: mode = 'zip' needs value lists of one length, got {dict(zip(names, map(len, lists)))}")
+            raise SceneError(
+                f"sweep: mode = 'zip' needs value lists of one length, got {dict(zip(names, map(len, lists)))}"
+            )
         pts = list(zip(*lists)) if names else [()]
         shape = (len(pts),)
     else:
@@ -171,6 +181,7 @@ def parse(raw_sweep: dict | None, cfg: dict) -> SweepSpec | None:
         if not names:
             raise SceneError("sweep: mode = 'lhs' needs at least one parameter range")
         from scipy.stats import qmc
+
         u = qmc.LatinHypercube(d=len(names), seed=opts["lhs_seed"]).random(opts["points"])
         cols = []
         for j, (lo, hi, log) in enumerate(lists):
@@ -182,8 +193,10 @@ def parse(raw_sweep: dict | None, cfg: dict) -> SweepSpec | None:
     seeds = np.tile(np.arange(S), len(pts))
     point = np.repeat(np.arange(len(pts)), S)
     if opts["seed_mode"] == "fill" and cfg["particles"]["fill"] != "lattice" and S > 1:
-        raise SceneError("sweep.seed_mode = 'fill' needs particles.fill = 'lattice' (a file or list packing is one "
-                         "fixed packing: use seed_mode = 'velocity' or 'position')")
+        raise SceneError(
+            "sweep.seed_mode = 'fill' needs particles.fill = 'lattice' (a file or list packing is one "
+            "fixed packing: use seed_mode = 'velocity' or 'position')"
+        )
     return SweepSpec(names, values, seeds, point, opts, shape)
 
 
@@ -211,6 +224,7 @@ def from_flags(raw: dict, sweep_flags: list[str], seeds: int | None) -> dict:
 
 # --- building the batch --------------------------------------------------------------------------------
 
+
 def _member_raw(raw: dict, names, vals) -> dict:
     r = copy.deepcopy({k: v for k, v in raw.items() if k != "sweep"})
     for n, v in zip(names, vals):
@@ -237,19 +251,21 @@ def _perturb(spec: SweepSpec, b: int, base_seed: int, pos, vel, scene_static):
 @dataclasses.dataclass
 class Batch:
     """The batched containers of a sweep (``coupled`` is None for a DEM-only scene)."""
-    scene: object          # the base scene (scenes.Scene), built at the smallest member DEM step
+
+    scene: object  # the base scene (scenes.Scene), built at the smallest member DEM step
     spec: SweepSpec
-    static: object         # DemStatic or CoupledStatic
-    params: object         # batched, leading axis B (padded)
+    static: object  # DemStatic or CoupledStatic
+    params: object  # batched, leading axis B (padded)
     state: object
-    active: np.ndarray     # (B,) False for padding
-    dt: np.ndarray         # (M,) DEM step of each member
+    active: np.ndarray  # (B,) False for padding
+    dt: np.ndarray  # (M,) DEM step of each member
 
 
 def build(raw: dict, spec: SweepSpec, base_dir=".", text: str = "", name: str = "sweep") -> Batch:
     """The batched containers: members from ``spec``, padded to a multiple of the device count."""
     from . import scenes
     from .dem.model import init_batch
+
     fill = spec.options["seed_mode"] == "fill"
     seed0 = int(schema.validate({k: v for k, v in raw.items() if k != "sweep"})["particles"]["seed"])
     built = {}
@@ -262,25 +278,30 @@ def build(raw: dict, spec: SweepSpec, base_dir=".", text: str = "", name: str = 
                 r.setdefault("particles", {})["seed"] = seed0 + int(spec.seeds[b])
             built[key] = scenes.build(r, base_dir=base_dir, text=text, name=name)
         return built[key]
+
     members = [scene_of(b) for b in range(spec.size)]
     dts = np.asarray([m.dt_info["dt"] for m in members])
     base_raw = _member_raw(raw, [], [])
     coupled = members[0].coupled is not None
     if coupled and dts.min() < members[0].dt_info["dt"] * (1 - 1e-9):
-        base_raw.setdefault("time", {})["dt"] = float(dts.min())      # the statics at the smallest DEM step
+        base_raw.setdefault("time", {})["dt"] = float(dts.min())  # the statics at the smallest DEM step
     base = scenes.build(base_raw, base_dir=base_dir, text=text, name=name)
     if coupled:
         ratio = {bool(m.coupled.static.enclosed_fluid) for m in members}
         if len(ratio) > 1:
-            raise SceneError("sweep: the members' particles.density / fluid.density cross ρ_p/ρ_f = 100, where the "
-                             "coupled model switches the enclosed-fluid inertia on or off (a static choice); "
-                             "split the sweep there")
+            raise SceneError(
+                "sweep: the members' particles.density / fluid.density cross ρ_p/ρ_f = 100, where the "
+                "coupled model switches the enclosed-fluid inertia on or off (a static choice); "
+                "split the sweep there"
+            )
         if "fluid.cfl" in spec.names:
             rate = lambda s: (s.substeps, s.dem_dt_cap > 0)
             own = {rate(m.coupled.static) for m in members} | {rate(base.coupled.static)}
             if len(own) > 1:
-                raise SceneError("sweep.fluid.cfl: the members' gas steps give different DEM sub-step counts "
-                                 f"(substeps, multirate) = {sorted(own)}, a static choice; split the sweep there")
+                raise SceneError(
+                    "sweep.fluid.cfl: the members' gas steps give different DEM sub-step counts "
+                    f"(substeps, multirate) = {sorted(own)}, a static choice; split the sweep there"
+                )
     ndev = jax.device_count()
     M = spec.size
     B = -(-M // ndev) * ndev
@@ -291,14 +312,23 @@ def build(raw: dict, spec: SweepSpec, base_dir=".", text: str = "", name: str = 
         p, v = np.asarray(st.position, np.float64), np.asarray(st.velocity, np.float64)
         if b < M:
             p, v = _perturb(spec, b, seed0, p, v, dstatic)
-        pos.append(p), ori.append(np.asarray(st.orientation)), vel.append(v), ang.append(np.asarray(st.angular_velocity))
+        (
+            pos.append(p),
+            ori.append(np.asarray(st.orientation)),
+            vel.append(v),
+            ang.append(np.asarray(st.angular_velocity)),
+        )
     if spec.options["seed_mode"] == "position" and spec.options["seeds"] > 1:
         for b in range(M):
             try:
-                scenes.check_overlaps(dstatic, pos[b], ori[b], tol=scenes.FILE_OVERLAP * dstatic.shape.min_sphere_radius)
+                scenes.check_overlaps(
+                    dstatic, pos[b], ori[b], tol=scenes.FILE_OVERLAP * dstatic.shape.min_sphere_radius
+                )
             except SceneError as exc:
-                raise SceneError(f"sweep.seed_position = {spec.options['seed_position']:g} m: {spec.describe(b)}: "
-                                 f"{exc}; use a smaller value") from None
+                raise SceneError(
+                    f"sweep.seed_position = {spec.options['seed_position']:g} m: {spec.describe(b)}: "
+                    f"{exc}; use a smaller value"
+                ) from None
     pad = lambda xs: [xs[min(b, M - 1)] if b < M else xs[0] for b in range(B)]
     dem_params = _stack(pad([m.params for m in members]))
     dem_state = init_batch(dstatic, dem_params, np.stack(pos), np.stack(ori), np.stack(vel), np.stack(ang))
@@ -306,16 +336,26 @@ def build(raw: dict, spec: SweepSpec, base_dir=".", text: str = "", name: str = 
     if not coupled:
         return Batch(base, spec, dstatic, dem_params, dem_state, active, dts)
     from .coupling import CoupledParams
+
     c = base.coupled
-    fparams = _stack(pad([c.params.fluid._replace(nu=m.coupled.params.fluid.nu, rho=m.coupled.params.fluid.rho,
-                                                  inlet_velocity=m.coupled.params.fluid.inlet_velocity,
-                                                  cfl=m.coupled.params.fluid.cfl)
-                          for m in members]))
+    fparams = _stack(
+        pad(
+            [
+                c.params.fluid._replace(
+                    nu=m.coupled.params.fluid.nu,
+                    rho=m.coupled.params.fluid.rho,
+                    inlet_velocity=m.coupled.params.fluid.inlet_velocity,
+                    cfl=m.coupled.params.fluid.cfl,
+                )
+                for m in members
+            ]
+        )
+    )
     relax = None
     ibm = getattr(c.static, "ibm", None)
     if ibm is not None and ibm.relax_dt > 0:
         own = np.asarray(pad([m.coupled.static.ibm.relax_dt for m in members]))
-        if np.any(own != ibm.relax_dt):       # members of a viscosity or velocity sweep: their own
+        if np.any(own != ibm.relax_dt):  # members of a viscosity or velocity sweep: their own
             relax = jnp.asarray(own, jnp.float32)
     params = CoupledParams(fparams, dem_params, relax)
     fstate = jax.tree_util.tree_map(lambda a: jnp.broadcast_to(jnp.asarray(a), (B,) + jnp.shape(a)), c.state.fluid)
@@ -344,6 +384,7 @@ def shard(tree):
 
 # --- the run ----------------------------------------------------------------------------------------------
 
+
 class _Sliced:
     """The run file sees the first M members only (the padding is never written)."""
 
@@ -352,7 +393,7 @@ class _Sliced:
         self.path = writer.path
 
     def _cut(self, tree):
-        return jax.tree_util.tree_map(lambda a: np.asarray(a)[:self.m], tree)
+        return jax.tree_util.tree_map(lambda a: np.asarray(a)[: self.m], tree)
 
     def append(self, state, diag, particles=None):
         self.w.append(self._cut(state._replace(pairs=None)), self._cut(diag), self._cut(particles))
@@ -407,7 +448,7 @@ def read_members(path, n: int) -> runner.Members:
         msg = [s.decode() if isinstance(s, bytes) else str(s) for s in g["message"][:]]
         for b in range(M):
             m.status[b], m.message[b] = st[b], msg[b]
-            m.active[b] = st[b] in ("running", "done")   # frozen (failed, at rest) members stay frozen
+            m.active[b] = st[b] in ("running", "done")  # frozen (failed, at rest) members stay frozen
             m.status[b] = "running" if m.active[b] else st[b]
             m.failed_step[b] = g["failed_step"][b]
         for b in range(M, n):
@@ -415,11 +456,11 @@ def read_members(path, n: int) -> runner.Members:
     return m
 
 
-def run(raw: dict, spec: SweepSpec, out, *, base_dir=".", text="", name="sweep", resume=False,
-        progress=True) -> dict:
+def run(raw: dict, spec: SweepSpec, out, *, base_dir=".", text="", name="sweep", resume=False, progress=True) -> dict:
     """``ibmdem run`` of a scene with a sweep: build the batch, run it, write ``out``; the summary."""
     from .coupled_run import EXTRA_DIAGNOSTICS, EXTRA_PARTICLES
     import time as _time
+
     t_build = _time.perf_counter()
     batch = build(raw, spec, base_dir=base_dir, text=text, name=name)
     sc = batch.scene
@@ -439,20 +480,32 @@ def run(raw: dict, spec: SweepSpec, out, *, base_dir=".", text="", name="sweep",
         try:
             _read_checkpoint(out, batch, coupled)
         except errors.NoCheckpoint:
-            print(f"--resume: {out} holds no checkpoint yet (stopped before its first): starting the sweep from "
-                  "t = 0", file=sys.stderr)
+            print(
+                f"--resume: {out} holds no checkpoint yet (stopped before its first): starting the sweep from t = 0",
+                file=sys.stderr,
+            )
             resume = False
     if resume:
         state = _read_checkpoint(out, batch, coupled)
         members = read_members(out, B)
         writer = io.RunWriter(out, batch.static.dem.n_bodies if coupled else batch.static.n_bodies, resume=True)
-        print(f"resuming sweep {out} ({M} members) at t = {float(np.min(model.time(state)[:M])):.6g} s", file=sys.stderr)
+        print(
+            f"resuming sweep {out} ({M} members) at t = {float(np.min(model.time(state)[:M])):.6g} s", file=sys.stderr
+        )
     else:
         n_bodies = batch.static.dem.n_bodies if coupled else batch.static.n_bodies
-        writer = io.RunWriter(out, n_bodies, text, attrs=attrs, members=M,
-                              extra_particles=EXTRA_PARTICLES if coupled else None,
-                              extra_diagnostics=EXTRA_DIAGNOSTICS if coupled else None)
-    table = lambda: writer.edit(functools.partial(write_members, spec=spec, members=copy.deepcopy(members), dt=batch.dt))
+        writer = io.RunWriter(
+            out,
+            n_bodies,
+            text,
+            attrs=attrs,
+            members=M,
+            extra_particles=EXTRA_PARTICLES if coupled else None,
+            extra_diagnostics=EXTRA_DIAGNOSTICS if coupled else None,
+        )
+    table = lambda: writer.edit(
+        functools.partial(write_members, spec=spec, members=copy.deepcopy(members), dt=batch.dt)
+    )
     if not resume:
         table()
         writer.flush()
@@ -464,24 +517,43 @@ def run(raw: dict, spec: SweepSpec, out, *, base_dir=".", text="", name="sweep",
     tim = cfg["time"]
     write_checkpoint = model.write_checkpoint
 
-    def checkpoint(_sliced, s, p):      # the whole (padded) batch, and the member table with it
+    def checkpoint(_sliced, s, p):  # the whole (padded) batch, and the member table with it
         table()
         write_checkpoint(writer, s, p)
+
     model.write_checkpoint = checkpoint
     state, summary, members = runner.run(
-        model, params, state, tim["end"], writer=sliced, output_interval=cfg["output"]["interval"],
-        checkpoint_interval=cfg["output"]["checkpoint_interval"], chunk_steps=tim["chunk_steps"],
-        stop_at_rest=tim["stop_at_rest"], rest_velocity=tim["rest_velocity"], rest_min_time=tim["rest_min_time"],
-        progress=progress, label=f"{name} ×{M}", fields_every=cfg["output"]["fields_every"] if coupled else 0,
-        members=members, describe_member=spec.describe)
+        model,
+        params,
+        state,
+        tim["end"],
+        writer=sliced,
+        output_interval=cfg["output"]["interval"],
+        checkpoint_interval=cfg["output"]["checkpoint_interval"],
+        chunk_steps=tim["chunk_steps"],
+        stop_at_rest=tim["stop_at_rest"],
+        rest_velocity=tim["rest_velocity"],
+        rest_min_time=tim["rest_min_time"],
+        progress=progress,
+        label=f"{name} ×{M}",
+        fields_every=cfg["output"]["fields_every"] if coupled else 0,
+        members=members,
+        describe_member=spec.describe,
+    )
     table()
     writer.flush()
     cut = lambda v: v[:M] if isinstance(v, list) and len(v) == B else v
     summary = {k: cut(v) for k, v in summary.items()}
-    summary.update(members=M, padded_to=B, devices=jax.device_count(), build_s=build_s,
-                   parameters=spec.names, file=str(out))
-    writer.set_attrs(**{f"summary_{k}": v for k, v in summary.items()
-                        if isinstance(v, (int, float, str, bool)) and not isinstance(v, list)})
+    summary.update(
+        members=M, padded_to=B, devices=jax.device_count(), build_s=build_s, parameters=spec.names, file=str(out)
+    )
+    writer.set_attrs(
+        **{
+            f"summary_{k}": v
+            for k, v in summary.items()
+            if isinstance(v, (int, float, str, bool)) and not isinstance(v, list)
+        }
+    )
     return summary
 
 
@@ -495,9 +567,16 @@ def run_batch(raw: dict, table: dict, *, base_dir=".", t_end: float | None = Non
     cfg = batch.scene.config
     model = _model(batch)
     _count_from(model, batch.state, batch.scene.coupled is not None)
-    state, summary, _ = runner.run(model, shard(batch.params), shard(batch.state), t_end or cfg["time"]["end"],
-                                   output_interval=cfg["output"]["interval"], chunk_steps=cfg["time"]["chunk_steps"],
-                                   progress=False, members=runner.Members.fresh(len(batch.active), batch.active))
+    state, summary, _ = runner.run(
+        model,
+        shard(batch.params),
+        shard(batch.state),
+        t_end or cfg["time"]["end"],
+        output_interval=cfg["output"]["interval"],
+        chunk_steps=cfg["time"]["chunk_steps"],
+        progress=False,
+        members=runner.Members.fresh(len(batch.active), batch.active),
+    )
     return batch, state, summary
 
 
@@ -505,8 +584,10 @@ def _model(batch: Batch):
     """The batched model of :func:`runner.run` for the batch's scene (coupled or DEM-only)."""
     if batch.scene.coupled is not None:
         from .coupled_run import CoupledModel
+
         return CoupledModel(batch.static, batch.scene.config["output"]["pressure_tap_height"], batched=True)
     from .simulation import DemModel
+
     return DemModel(batch.static, batched=True)
 
 
@@ -520,7 +601,7 @@ def _count_from(model, state, coupled: bool) -> None:
 def _read_checkpoint(path, batch: Batch, coupled: bool):
     if coupled:
         from .coupled_run import read_checkpoint
+
         return read_checkpoint(path, batch.static, batch.state)
     st, _ = io.read_checkpoint(path, batch.static)
     return st
-

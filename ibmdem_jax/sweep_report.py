@@ -16,6 +16,7 @@ standard deviation of the members around their point's mean) and two ratios: ``s
 = |b_j| × (the swept range of p_j) / σ — how many seed-σ the observable moves across the range —
 and ``t`` = b_j / stderr(b_j). An observable identifies p_j when span_over_noise is well above 1.
 """
+
 from __future__ import annotations
 
 import json
@@ -50,10 +51,15 @@ def members_table(path) -> dict:
     with h5py.File(path, "r") as f:
         g = f["members"]
         names = [n.decode() if isinstance(n, bytes) else str(n) for n in g.attrs["parameters"]]
-        out = {"parameters": names, "values": np.stack([g[n][:] for n in names], 1) if names else np.zeros((g["seed"].shape[0], 0)),
-               "seed": g["seed"][:], "point": g["point"][:],
-               "status": [s.decode() for s in g["status"][:]], "grid_shape": tuple(g.attrs["grid_shape"]),
-               "mode": str(g.attrs["mode"])}
+        out = {
+            "parameters": names,
+            "values": np.stack([g[n][:] for n in names], 1) if names else np.zeros((g["seed"].shape[0], 0)),
+            "seed": g["seed"][:],
+            "point": g["point"][:],
+            "status": [s.decode() for s in g["status"][:]],
+            "grid_shape": tuple(g.attrs["grid_shape"]),
+            "mode": str(g.attrs["mode"]),
+        }
     return out
 
 
@@ -71,7 +77,7 @@ def member_observables(path, t0: float | None = None) -> dict:
             n = f["particles/position"].shape[2]
             weight, head = bed_report.weight_and_head(attrs, n)
             T = t[0, -1]
-            t0 = bed_report.default_t0(float(T)) if t0 is None else t0   # the single-run report's rule
+            t0 = bed_report.default_t0(float(T)) if t0 is None else t0  # the single-run report's rule
             H, dp = dg["bed_height"][:], dg["pressure_drop"][:]
             keys = ("bed_height_mean", "dp_std", "dominant_frequency", "mean_abs_omega", "dp_over_weight")
             for k in keys:
@@ -80,7 +86,7 @@ def member_observables(path, t0: float | None = None) -> dict:
                 sel = bed_report._window(t[b], t0)
                 nums, _ = bed_report._window_numbers(t[b], dp[b], H[b], weight, head, sel)
                 k = np.nonzero(sel)[0]
-                w = f["particles/angular_velocity"][b, k[0]:k[-1] + 1]
+                w = f["particles/angular_velocity"][b, k[0] : k[-1] + 1]
                 out["bed_height_mean"][b] = nums["bed_height_mean_m"]
                 out["dp_std"][b] = nums["dp_std_pa"]
                 out["dp_over_weight"][b] = nums["dp_over_weight"]
@@ -132,31 +138,55 @@ def sensitivity(table: dict, obs: np.ndarray) -> list[dict]:
     for j, name in enumerate(table["parameters"]):
         b, se = float(coef[j + 1]), float(np.sqrt(max(cov[j + 1, j + 1], 0.0)))
         span = float(np.ptp(X[:, j]))
-        out.append({"parameter": name, "slope": b, "slope_stderr": se, "seed_noise": float(noise),
-                    "span": span, "span_over_noise": abs(b) * span / noise if noise > 0 else np.inf,
-                    "t": b / se if se > 0 else np.inf, "seed_noise_dof": n_dof})
+        out.append(
+            {
+                "parameter": name,
+                "slope": b,
+                "slope_stderr": se,
+                "seed_noise": float(noise),
+                "span": span,
+                "span_over_noise": abs(b) * span / noise if noise > 0 else np.inf,
+                "t": b / se if se > 0 else np.inf,
+                "seed_noise_dof": n_dof,
+            }
+        )
     return out
 
 
-UNITS = {"bed_height": ("settled bed height 2⟨z⟩", "mm", 1e3), "surface_height": ("surface height (top 20 %)", "mm", 1e3),
-         "bed_height_mean": ("time-mean bed height", "mm", 1e3), "dp_std": ("Δp standard deviation", "Pa", 1.0),
-         "dominant_frequency": ("dominant Δp frequency", "Hz", 1.0), "mean_abs_omega": ("mean |ω|", "rad/s", 1.0),
-         "dp_over_weight": ("mean Δp / bed weight", "1", 1.0)}
+UNITS = {
+    "bed_height": ("settled bed height 2⟨z⟩", "mm", 1e3),
+    "surface_height": ("surface height (top 20 %)", "mm", 1e3),
+    "bed_height_mean": ("time-mean bed height", "mm", 1e3),
+    "dp_std": ("Δp standard deviation", "Pa", 1.0),
+    "dominant_frequency": ("dominant Δp frequency", "Hz", 1.0),
+    "mean_abs_omega": ("mean |ω|", "rad/s", 1.0),
+    "dp_over_weight": ("mean Δp / bed weight", "1", 1.0),
+}
 
 
 def report(path, t0: float | None = None) -> dict:
     """Everything ``ibmdem plot`` shows, as numbers (also written as sweep_report.json)."""
     table = members_table(path)
     obs = member_observables(path, t0)
-    res = {"run": str(path), "parameters": table["parameters"], "members": len(table["seed"]),
-           "seeds": int(np.max(table["seed"]) + 1), "status": table["status"], "observables": {}}
+    res = {
+        "run": str(path),
+        "parameters": table["parameters"],
+        "members": len(table["seed"]),
+        "seeds": int(np.max(table["seed"]) + 1),
+        "status": table["status"],
+        "observables": {},
+    }
     if "window_s" in obs:
         res["window_s"] = obs.pop("window_s").tolist()
     for k, v in obs.items():
         pm = point_means(table, v)
-        res["observables"][k] = {"unit": UNITS.get(k, (k, "", 1.0))[1], "scale": UNITS.get(k, (k, "", 1.0))[2],
-                                 "members": v.tolist(), "points": {a: b.tolist() for a, b in pm.items()},
-                                 "sensitivity": sensitivity(table, v)}
+        res["observables"][k] = {
+            "unit": UNITS.get(k, (k, "", 1.0))[1],
+            "scale": UNITS.get(k, (k, "", 1.0))[2],
+            "members": v.tolist(),
+            "points": {a: b.tolist() for a, b in pm.items()},
+            "sensitivity": sensitivity(table, v),
+        }
     return res
 
 
@@ -164,15 +194,17 @@ def plot(path, out_dir="figures", t0: float | None = None) -> list[str]:
     """Each observable against the swept parameter(s) with seed-spread error bars (mean ± std over
     the seeds of each point), a heat map for 2-D grids, and the report JSON."""
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     out = pathlib.Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     rep = report(path, t0)
     table = members_table(path)
     names, files = table["parameters"], []
     keys = list(rep["observables"])
-    if not names:          # a seed ensemble of one scene: members, mean and standard error
+    if not names:  # a seed ensemble of one scene: members, mean and standard error
         return _plot_ensemble(plt, path, rep, out) + [_write_report(rep, out)]
     n = len(keys)
     fig, axes = plt.subplots(1, n, figsize=(4.2 * n, 3.6), squeeze=False)
@@ -187,8 +219,14 @@ def plot(path, out_dir="figures", t0: float | None = None) -> list[str]:
         for g in groups:
             sel = np.ones(len(xv), bool) if not g else np.all(np.isclose(vals[:, 1:], g), 1)
             tag = "" if not g else ", ".join(f"{nm}={v:.3g}" for nm, v in zip(names[1:], g))
-            ax.errorbar(xv[sel], np.asarray(pts["mean"])[sel] * scale, yerr=np.nan_to_num(np.asarray(pts["std"])[sel]) * scale,
-                        marker="o", capsize=3, label=tag or None)
+            ax.errorbar(
+                xv[sel],
+                np.asarray(pts["mean"])[sel] * scale,
+                yerr=np.nan_to_num(np.asarray(pts["std"])[sel]) * scale,
+                marker="o",
+                capsize=3,
+                label=tag or None,
+            )
         mem = np.asarray(o["members"]) * scale
         mx = table["values"][:, 0] if table["values"].size else np.arange(len(mem))
         ax.plot(mx, mem, ".", color="0.6", ms=3, zorder=0)
@@ -245,8 +283,10 @@ def ensemble_lines(rep: dict) -> list[str]:
         lines.append(f"{label}: {m * scale:.4g}{se_txt}{unit_txt} (mean ± s.e., {n} members)")
     sp = rep.get("ensemble_spectrum")
     if sp and sp.get("peak_hz") is not None:
-        lines.append(f"peak of the ensemble-mean Δp spectrum: {sp['peak_hz']:.3g} Hz (bins {sp['bin_hz']:.2g} Hz, "
-                     f"{sp['members']} members)")
+        lines.append(
+            f"peak of the ensemble-mean Δp spectrum: {sp['peak_hz']:.3g} Hz (bins {sp['bin_hz']:.2g} Hz, "
+            f"{sp['members']} members)"
+        )
     if "window_s" in rep:
         lines.append(f"window {rep['window_s'][0]:.2f}–{rep['window_s'][1]:.2f} s")
     return lines
@@ -273,7 +313,7 @@ def _plot_ensemble(plt, path, rep: dict, out: pathlib.Path) -> list[str]:
         ax.set_xlabel("member (seed)")
         ax.set_ylabel(unit)
         ax.set_title(label, fontsize=9)
-    for ax in list(axes.flat)[len(keys):]:
+    for ax in list(axes.flat)[len(keys) :]:
         ax.axis("off")
     fig.suptitle(f"{len(rep['status'])}-member ensemble: members, mean and ± s.e.", fontsize=10)
     fig.tight_layout()
@@ -315,7 +355,7 @@ def ensemble_spectrum(t, dp, t0: float) -> dict:
     psd, f = [], None
     for b in range(dp.shape[0]):
         sel = bed_report._window(t[b], t0)
-        if not np.all(np.isfinite(dp[b][sel])):          # a failed member
+        if not np.all(np.isfinite(dp[b][sel])):  # a failed member
             continue
         spec, _ = bed_report.window_spectrum(t[b], dp[b], sel)
         if spec is not None and (f is None or len(spec[0]) == len(f)):
@@ -328,8 +368,15 @@ def ensemble_spectrum(t, dp, t0: float) -> dict:
     se = P.std(0, ddof=1) / np.sqrt(len(P)) if len(P) > 1 else np.full_like(mean, np.nan)
     hi = f >= 0.5
     peak = float(f[hi][np.argmax(mean[hi])]) if hi.any() else float("nan")
-    return {"frequency_hz": f, "members_psd": P, "mean_psd": mean, "stderr_psd": se, "peak_hz": peak,
-            "bin_hz": float(f[1] - f[0]), "members": len(P)}
+    return {
+        "frequency_hz": f,
+        "members_psd": P,
+        "mean_psd": mean,
+        "stderr_psd": se,
+        "peak_hz": peak,
+        "bin_hz": float(f[1] - f[0]),
+        "members": len(P),
+    }
 
 
 def _plot_ensemble_bed(plt, path, rep: dict, out: pathlib.Path, t, dp) -> list[str]:
@@ -337,6 +384,7 @@ def _plot_ensemble_bed(plt, path, rep: dict, out: pathlib.Path, t, dp) -> list[s
     member with the ensemble mean (Fig. 11), and the snapshots of member 0 over the window (Figs.
     9-10: one member, the bed is chaotic)."""
     import tomllib
+
     t0 = rep["window_s"][0]
     with h5py.File(path, "r") as f:
         scene = tomllib.loads(f.attrs.get("scene", ""))
@@ -344,18 +392,31 @@ def _plot_ensemble_bed(plt, path, rep: dict, out: pathlib.Path, t, dp) -> list[s
     sp = ensemble_spectrum(t, dp, t0)
     files = []
     if sp:
-        rep["ensemble_spectrum"] = {"peak_hz": sp["peak_hz"], "bin_hz": sp["bin_hz"], "members": sp["members"],
-                                    "frequency_hz": sp["frequency_hz"].tolist(), "mean_psd": sp["mean_psd"].tolist(),
-                                    "stderr_psd": sp["stderr_psd"].tolist()}
+        rep["ensemble_spectrum"] = {
+            "peak_hz": sp["peak_hz"],
+            "bin_hz": sp["bin_hz"],
+            "members": sp["members"],
+            "frequency_hz": sp["frequency_hz"].tolist(),
+            "mean_psd": sp["mean_psd"].tolist(),
+            "stderr_psd": sp["stderr_psd"].tolist(),
+        }
         fig, ax = plt.subplots(figsize=(6.5, 3.8))
         fr = sp["frequency_hz"]
         for p in sp["members_psd"]:
             ax.semilogy(fr, p, lw=0.6, alpha=0.6)
         ax.semilogy(fr, sp["mean_psd"], "k", lw=1.6, label=f"ensemble mean ({sp['members']} members)")
         if sp["members"] > 1:
-            ax.fill_between(fr, np.maximum(sp["mean_psd"] - sp["stderr_psd"], 1e-12), sp["mean_psd"] + sp["stderr_psd"],
-                            color="0.8", zorder=0, label="± s.e.")
-        ax.axvline(sp["peak_hz"], color="r", ls=":", label=f"mean-PSD peak {sp['peak_hz']:.2f} Hz (bins {sp['bin_hz']:.2f} Hz)")
+            ax.fill_between(
+                fr,
+                np.maximum(sp["mean_psd"] - sp["stderr_psd"], 1e-12),
+                sp["mean_psd"] + sp["stderr_psd"],
+                color="0.8",
+                zorder=0,
+                label="± s.e.",
+            )
+        ax.axvline(
+            sp["peak_hz"], color="r", ls=":", label=f"mean-PSD peak {sp['peak_hz']:.2f} Hz (bins {sp['bin_hz']:.2f} Hz)"
+        )
         shown = fr <= 20
         ax.set_ylim(0.3 * float(np.min(sp["mean_psd"][shown])), 3 * float(np.max(sp["members_psd"][:, shown])))
         ax.set_xlim(0, 20), ax.set_xlabel("f (Hz)"), ax.set_ylabel("PSD of Δp (Pa²/Hz)")
@@ -366,7 +427,9 @@ def _plot_ensemble_bed(plt, path, rep: dict, out: pathlib.Path, t, dp) -> list[s
         fig.savefig(files[-1], dpi=120)
         plt.close(fig)
     sel = bed_report._window(t[0], t0)
-    fig, _ = bed_report.snapshot_figure(plt, t[0], x0, q0, v0, sel, scene, "member 0 (seed 0): bed snapshots over the window")
+    fig, _ = bed_report.snapshot_figure(
+        plt, t[0], x0, q0, v0, sel, scene, "member 0 (seed 0): bed snapshots over the window"
+    )
     files.append(str(out / "ensemble_snapshots_member0.png"))
     fig.savefig(files[-1], dpi=120)
     plt.close(fig)

@@ -6,6 +6,7 @@ eager jnp ops — and each holds a few memory mappings (3.3 per small program, m
 allows 65,530 per process). A fresh-clone run on 2026-12-15 died with SIGSEGV inside XLA's compiler
 in its 122nd test, which passes alone; releasing the programs between modules is the mitigation
 (module-scoped fixtures are unaffected: a module's programs live until it ends)."""
+
 import gc
 import os
 

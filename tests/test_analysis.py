@@ -1,4 +1,5 @@
 """Post-run analysis against closed forms and the numbers quoted in shared/VALIDATION.md."""
+
 import numpy as np
 import pytest
 
@@ -7,10 +8,10 @@ from ibmdem_jax import analysis
 
 def test_wen_yu_and_bed_weight_match_validation_numbers():
     umf = analysis.wen_yu_umf(11.447e-3, 900.0, 1.205, 1.81e-5)
-    assert abs(umf - 1.81) < 0.01                                    # VALIDATION.md: ≈ 1.81 m/s
-    v = np.pi * 0.005 ** 2 * 0.010
+    assert abs(umf - 1.81) < 0.01  # VALIDATION.md: ≈ 1.81 m/s
+    v = np.pi * 0.005**2 * 0.010
     w = analysis.bed_weight_per_area(110, v, 900.0, 1.205, 0.150 * 0.020)
-    assert 242 <= w <= 265                                           # ≈ 242–265 Pa for H0 = 50 mm
+    assert 242 <= w <= 265  # ≈ 242–265 Pa for H0 = 50 mm
 
 
 def test_ergun_limits():
@@ -42,9 +43,10 @@ def test_sinusoid_frequency_resolves_a_short_window():
         assert abs(f - f0) < 0.05, (f0, f)
         assert r2 > 0.7
     f_w = analysis.spectrum(t, 3.0 * np.sin(2 * np.pi * 2.3 * t), segment_s=0.75)[2]
-    assert abs(f_w - 2.3) > 0.2                       # the Welch bin cannot place it
+    assert abs(f_w - 2.3) > 0.2  # the Welch bin cannot place it
     _, r2 = analysis.sinusoid_frequency(t, rng.normal(0, 1.0, t.size))
     assert r2 < 0.1
+
 
 def test_profiles_and_nearest():
     pos = np.zeros((2, 3, 3))
@@ -83,17 +85,18 @@ def test_block_standard_error_of_white_noise():
     rng = np.random.default_rng(0)
     t = np.arange(20000) * 1e-3
     x = rng.normal(0.0, 1.0, t.size)
-    se = analysis.block_standard_error(t, x, 1.0)       # 20 blocks of 1000 samples
+    se = analysis.block_standard_error(t, x, 1.0)  # 20 blocks of 1000 samples
     assert 0.6 / np.sqrt(t.size) < se < 1.6 / np.sqrt(t.size)
     assert np.isnan(analysis.block_standard_error(t[:500], x[:500], 1.0))
 
 
 def test_interior_gradient_of_a_linear_profile_with_loose_ends():
     from ibmdem_jax import packed_bed as pb
+
     z = np.linspace(0.001, 0.079, 40)
-    eps = np.where((z > 0.01) & (z < 0.04), 0.4, 0.9)          # loose bottom and top layers
-    p = 100.0 - 2000.0 * z - pb.RHO * 9.81 * z                 # 2000 Pa/m of friction + the gas head
-    p[z > 0.045] = 0.0                                          # an exit region the fit must not see
+    eps = np.where((z > 0.01) & (z < 0.04), 0.4, 0.9)  # loose bottom and top layers
+    p = 100.0 - 2000.0 * z - pb.RHO * 9.81 * z  # 2000 Pa/m of friction + the gas head
+    p[z > 0.045] = 0.0  # an exit region the fit must not see
     grad, ergun, e = pb.interior_gradient(z, p, eps, 0.05, 1.0)
     np.testing.assert_allclose(grad, 2000.0, rtol=1e-9)
     np.testing.assert_allclose(e, 0.4)
@@ -102,8 +105,8 @@ def test_interior_gradient_of_a_linear_profile_with_loose_ends():
 
 def test_fluid_torque_power_sign():
     w = np.zeros((2, 3, 3))
-    w[:, :, 2] = 10.0                                     # every particle spins about z
-    damping = -1e-6 * w                                  # a torque against the spin
+    w[:, :, 2] = 10.0  # every particle spins about z
+    damping = -1e-6 * w  # a torque against the spin
     np.testing.assert_allclose(analysis.fluid_torque_power(damping, w), [-1e-4, -1e-4])
     np.testing.assert_allclose(analysis.fluid_torque_power(-damping, w), [1e-4, 1e-4])
 
@@ -111,15 +114,18 @@ def test_fluid_torque_power_sign():
 def test_beetstra_limits():
     # Stokes limit: Carman–Kozeny 180 μ u φ²/(ε³ d²) (+ the ε²(1 + 1.5√φ) term, 1 % at ε = 0.4)
     u, mu = 1e-5, 1.0
-    ck = 180 * mu * u * 0.6 ** 2 / (0.4 ** 3)
+    ck = 180 * mu * u * 0.6**2 / (0.4**3)
     assert abs(analysis.beetstra_gradient(u, 0.4, 1.0, 1.0, mu) / ck - 1) < 0.015
     # at Re = 666, φ = 0.56 the lattice-Boltzmann correlation sits ≈ 27 % under Ergun (Beetstra et al.)
-    r = analysis.beetstra_gradient(1.0, 0.44, 1.0, 1.0, 1 / 666) / analysis.ergun_gradient(1.0, 0.44, 1.0, 1.0, 1.0, 1 / 666)
+    r = analysis.beetstra_gradient(1.0, 0.44, 1.0, 1.0, 1 / 666) / analysis.ergun_gradient(
+        1.0, 0.44, 1.0, 1.0, 1.0, 1 / 666
+    )
     assert 0.65 < r < 0.8
 
 
 def test_random_sphere_packing_has_no_overlaps():
     from ibmdem_jax.ibm.sphere_packing import UPSTREAM, random_packing
+
     for depth, L, n in ((None, 4.0, 86), (2.0, 8.0, 79)):
         x = random_packing(n, L, 5.0, seed=1, depth=depth)
         r = x[:, None] - x[None]
@@ -135,6 +141,7 @@ def test_report_withholds_a_frequency_from_a_window_of_under_three_periods():
     """A 2.7 Hz slug signal: a 0.7 s window (1.9 periods, 1 s run) gives no frequency and says why; a 2 s window
     (5.4 periods) gives it, from Welch bins of 0.5 Hz, and the summary prints it with its window."""
     from ibmdem_jax.bed_report import _window_numbers, default_t0, summary_lines
+
     rng = np.random.default_rng(0)
     for t_end, expect in ((1.0, False), (2.5, True)):
         t0 = default_t0(t_end)

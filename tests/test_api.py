@@ -3,6 +3,7 @@ runs and recovers its twin; a 20-sphere pour through ``simulate`` gets the host 
 (the hand-written jitted rollout of the scene's own state overflows its 20 pair slots and lets the
 spheres sink into each other); an overflow raises outside jit and inside it, or is returned as a
 flag; ``jax.jvp`` agrees with ``jax.grad``."""
+
 import pathlib
 import re
 
@@ -16,10 +17,12 @@ from ibmdem_jax import Scene, api, errors, gradients, simulate, simulation
 from ibmdem_jax.dem import model
 
 DOC = pathlib.Path(__file__).resolve().parents[1] / "docs" / "api.md"
-POUR = {"domain": {"size": [0.04, 0.04, 0.10], "walls": ["x-", "x+", "y-", "y+", "z-"]},
-        "particles": {"shape": "sphere", "diameter": 0.01, "density": 900.0, "count": 20},
-        "contact": {"k_n": 810.0, "k_t": 260.0, "restitution": 0.59, "friction_pp": 0.64, "friction_pw": 0.34},
-        "time": {"end": 0.3}}
+POUR = {
+    "domain": {"size": [0.04, 0.04, 0.10], "walls": ["x-", "x+", "y-", "y+", "z-"]},
+    "particles": {"shape": "sphere", "diameter": 0.01, "density": 900.0, "count": 20},
+    "contact": {"k_n": 810.0, "k_t": 260.0, "restitution": 0.59, "friction_pp": 0.64, "friction_pw": 0.34},
+    "time": {"end": 0.3},
+}
 
 
 @pytest.fixture(scope="module")
@@ -53,8 +56,9 @@ def test_a_20_sphere_pour_through_simulate_gets_the_host_loop_height(pour):
     n = 1500
     f = simulate(pour, "bed_height", steps=n)
     h = float(f({}))
-    ref, summary = simulation.run(pour.static, pour.params, pour.state, n * float(pour.params.dt) * (1 - 1e-9),
-                                  progress=False)
+    ref, summary = simulation.run(
+        pour.static, pour.params, pour.state, n * float(pour.params.dt) * (1 - 1e-9), progress=False
+    )
     assert int(ref.step) == n and summary["neighbour_reallocations"] >= 1
     assert abs(h - float(summary["bed_height"])) < 3e-4, (h, summary["bed_height"])
     assert f.state0.pair_idx.shape[1] > pour.state.pair_idx.shape[1]

@@ -1,6 +1,7 @@
 """The package's dependencies run one way: the import graph of ``ibmdem_jax`` (every ``import``,
 module-level or inside a function, read from the source) has no cycles; and a DEM-only scene
 imports neither the gas solver, the coupling, the IBM nor the unresolved model."""
+
 import ast
 import pathlib
 import subprocess
@@ -21,7 +22,7 @@ def _graph() -> dict:
         for node in ast.walk(ast.parse(p.read_text())):
             if isinstance(node, ast.ImportFrom):
                 base = name.split(".") if pkg else name.split(".")[:-1]
-                base = base[:len(base) - (node.level - 1)] if node.level else []
+                base = base[: len(base) - (node.level - 1)] if node.level else []
                 mod = ".".join(base + ([node.module] if node.module else []))
                 for a in node.names:
                     cand = f"{mod}.{a.name}" if mod else a.name
@@ -41,7 +42,7 @@ def test_import_graph_has_no_cycles():
         path.append(v)
         for w in sorted(graph[v]):
             if state.get(w) == 1:
-                cycles.append(path[path.index(w):] + [w])
+                cycles.append(path[path.index(w) :] + [w])
             elif w not in state:
                 visit(w)
         path.pop()
@@ -54,11 +55,13 @@ def test_import_graph_has_no_cycles():
 
 
 def test_a_dem_only_scene_loads_no_fluid_ibm_or_meso_module():
-    code = ("import sys; from ibmdem_jax import scenes; "
-            "scenes.build({'domain': {'size': [0.05, 0.05, 0.1]}, 'particles': {'diameter': 0.01, 'density': 900.0, 'count': 4}, "
-            "'time': {'end': 0.01}}); "
-            "print(sorted(m for m in sys.modules if m.startswith(('ibmdem_jax.ibm', 'ibmdem_jax.meso', "
-            "'ibmdem_jax.coupling', 'ibmdem_jax.bed', 'ibmdem_jax.fluid'))))")
+    code = (
+        "import sys; from ibmdem_jax import scenes; "
+        "scenes.build({'domain': {'size': [0.05, 0.05, 0.1]}, 'particles': {'diameter': 0.01, 'density': 900.0, 'count': 4}, "
+        "'time': {'end': 0.01}}); "
+        "print(sorted(m for m in sys.modules if m.startswith(('ibmdem_jax.ibm', 'ibmdem_jax.meso', "
+        "'ibmdem_jax.coupling', 'ibmdem_jax.bed', 'ibmdem_jax.fluid'))))"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]", out
 

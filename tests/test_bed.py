@@ -1,4 +1,5 @@
 """Coupled (IBM-DEM) scenes: schema, builder, the coupled host loop and its run file."""
+
 import dataclasses
 import pathlib
 
@@ -10,12 +11,14 @@ from ibmdem_jax import coupled_run, schema, scenes
 from ibmdem_jax.coupling import CoupledParams, CoupledState, CoupledStatic
 from ibmdem_jax.errors import SceneError
 
-TINY = {"domain": {"size": [0.05, 0.02, 0.08]},
-        "particles": {"diameter": 0.01, "density": 900.0, "count": 10, "seed": 1},
-        "time": {"end": 0.0006},
-        "fluid": {"cells_per_diameter": 5},
-        "boundary": {"inlet_velocity": 2.8},
-        "output": {"interval": 0.0003, "pressure_tap_height": 0.05, "fields_every": 1}}
+TINY = {
+    "domain": {"size": [0.05, 0.02, 0.08]},
+    "particles": {"diameter": 0.01, "density": 900.0, "count": 10, "seed": 1},
+    "time": {"end": 0.0006},
+    "fluid": {"cells_per_diameter": 5},
+    "boundary": {"inlet_velocity": 2.8},
+    "output": {"interval": 0.0003, "pressure_tap_height": 0.05, "fields_every": 1},
+}
 
 
 def _raw(**over):
@@ -35,7 +38,7 @@ def test_coupled_scene_builds(tiny_scene):
     c = tiny_scene.coupled
     assert isinstance(c.static, CoupledStatic) and isinstance(c.params, CoupledParams)
     assert isinstance(c.state, CoupledState)
-    assert c.static.fluid.grid.shape == (25, 10, 45)             # + the 10 mm plenum below z = 0
+    assert c.static.fluid.grid.shape == (25, 10, 45)  # + the 10 mm plenum below z = 0
     assert c.static.fluid.grid.origin == pytest.approx((0.0, 0.0, -0.01))
     assert c.static.fluid.bc == (("wall", "wall"), ("wall", "wall"), ("inlet", "outlet"))
     # outlet sponge "auto": the upper half of the gas above the 50 mm tap in the 80 mm box
@@ -46,9 +49,9 @@ def test_coupled_scene_builds(tiny_scene):
     assert float(c.params.fluid.max_dt) / c.static.substeps <= tiny_scene.dt_info["dt"] * (1 + 1e-6)
     assert float(c.params.fluid.inlet_velocity) == pytest.approx(2.8)
     assert float(c.params.fluid.nu) == pytest.approx(1.81e-5 / 1.205, rel=1e-5)
-    assert np.allclose(np.asarray(c.state.fluid.u), 0.0)        # gas at rest, inlet ramped
+    assert np.allclose(np.asarray(c.state.fluid.u), 0.0)  # gas at rest, inlet ramped
     assert c.static.inlet_ramp == pytest.approx(0.1)
-    assert not c.static.enclosed_fluid                            # ρ_p/ρ_f = 747: seed eq. 7 + buoyancy
+    assert not c.static.enclosed_fluid  # ρ_p/ρ_f = 747: seed eq. 7 + buoyancy
 
 
 def test_outlet_sponge_below_the_pressure_tap_is_refused():
@@ -59,7 +62,7 @@ def test_outlet_sponge_below_the_pressure_tap_is_refused():
 def test_impulsive_start_option():
     c = scenes.build(_raw(boundary__ramp_time=0.0)).coupled
     assert c.static.inlet_ramp == 0.0
-    assert np.allclose(np.asarray(c.state.fluid.u[2]), 2.8)     # uniform initial gas
+    assert np.allclose(np.asarray(c.state.fluid.u[2]), 2.8)  # uniform initial gas
 
 
 def test_dem_only_scene_has_no_fluid():
@@ -71,21 +74,27 @@ def test_dem_only_scene_has_no_fluid():
     assert cfg["fluid"] is None and cfg["boundary"] is None
 
 
-@pytest.mark.parametrize("over,msg", [
-    ({"fluid__cells_per_diameter": 3}, r"fluid.cells_per_diameter: 3 is outside the allowed range int in \[4, 40\]"),
-    ({"fluid__cells_per_diameter": 50}, "fluid.cells_per_diameter"),
-    ({"fluid__cfl": 0.7}, r"fluid.cfl: 0.7 is outside the allowed range float in \(0, 0.5\]"),
-    ({"fluid__cfl": 0.0}, "fluid.cfl"),
-    ({"fluid__density": -1.0}, "fluid.density"),
-    ({"fluid__viscosity": 0.0}, "fluid.viscosity"),
-    ({"fluid__fixed_dt": "fast"}, "fluid.fixed_dt"),
-    ({"fluid__fixed_dt": 1e-2}, "fluid.fixed_dt.*stable limit"),
-    ({"fluid__fluid_torque": 1}, "fluid.fluid_torque"),
-    ({"fluid__ramp": 0.1}, "fluid.ramp"),
-    ({"fluid__colour": "blue"}, "unknown key fluid.colour"),
-    ({"boundary__inlet_velocity": "fast"}, "boundary.inlet_velocity"),
-    ({"domain__size": [0.051, 0.02, 0.08]}, r"domain.size\[0\].*whole number of cells"),
-])
+@pytest.mark.parametrize(
+    "over,msg",
+    [
+        (
+            {"fluid__cells_per_diameter": 3},
+            r"fluid.cells_per_diameter: 3 is outside the allowed range int in \[4, 40\]",
+        ),
+        ({"fluid__cells_per_diameter": 50}, "fluid.cells_per_diameter"),
+        ({"fluid__cfl": 0.7}, r"fluid.cfl: 0.7 is outside the allowed range float in \(0, 0.5\]"),
+        ({"fluid__cfl": 0.0}, "fluid.cfl"),
+        ({"fluid__density": -1.0}, "fluid.density"),
+        ({"fluid__viscosity": 0.0}, "fluid.viscosity"),
+        ({"fluid__fixed_dt": "fast"}, "fluid.fixed_dt"),
+        ({"fluid__fixed_dt": 1e-2}, "fluid.fixed_dt.*stable limit"),
+        ({"fluid__fluid_torque": 1}, "fluid.fluid_torque"),
+        ({"fluid__ramp": 0.1}, "fluid.ramp"),
+        ({"fluid__colour": "blue"}, "unknown key fluid.colour"),
+        ({"boundary__inlet_velocity": "fast"}, "boundary.inlet_velocity"),
+        ({"domain__size": [0.051, 0.02, 0.08]}, r"domain.size\[0\].*whole number of cells"),
+    ],
+)
 def test_bad_fluid_values_name_the_key(over, msg):
     with pytest.raises(SceneError, match=msg):
         scenes.build(_raw(**over))
@@ -128,7 +137,9 @@ def test_short_coupled_run_writes_the_diagnostics(tiny_scene, straight_run):
         # multirate DEM (the default here: substeps = 1): the frame's mean DEM step, at most the cap
         assert c.static.dem_dt_cap == pytest.approx(tiny_scene.dt_info["dt"])
         dem_dt = f["diagnostics/dem_dt"][1:]
-        assert np.all(dem_dt <= c.static.dem_dt_cap * (1 + 1e-5)) and np.all(dem_dt >= f["diagnostics/gas_dt"][1:] * 0.999)
+        assert np.all(dem_dt <= c.static.dem_dt_cap * (1 + 1e-5)) and np.all(
+            dem_dt >= f["diagnostics/gas_dt"][1:] * 0.999
+        )
         assert np.any(f["particles/fluid_force"][-1] != 0)
         assert f.attrs["coupled_substeps"] == c.static.substeps
         # gas snapshots every frame: staggered velocity, pressure, solid fraction on the grid
@@ -140,7 +151,7 @@ def test_short_coupled_run_writes_the_diagnostics(tiny_scene, straight_run):
         assert 0.0 <= sf.min() and sf.max() <= 1.0
         # Σ α ΔV is the particles' volume (10 cylinders of 10 x 10 mm, d/Δ = 5: within 5 %)
         vol = sf.sum() * np.prod(f["fields"].attrs["spacing"])
-        assert vol == pytest.approx(10 * np.pi * 0.005 ** 2 * 0.01, rel=0.05)
+        assert vol == pytest.approx(10 * np.pi * 0.005**2 * 0.01, rel=0.05)
         assert np.array_equal(f["fields/velocity"][-1], f["checkpoint/coupled/fluid_u"][()])
     # the checkpoint holds the gas and coupling state too, with no error bits set
     back = coupled_run.read_checkpoint(path, c.static, c.state)
@@ -161,7 +172,7 @@ def test_resume_reproduces_a_straight_run(tiny_scene, straight_run, tmp_path):
         for name in ("particles/position", "particles/fluid_force", "diagnostics/pressure_drop"):
             assert np.array_equal(a[name][:], b[name][:]), name
         assert np.array_equal(a["checkpoint/coupled/fluid_u"][()], b["checkpoint/coupled/fluid_u"][()])
-        assert np.array_equal(a["fields/step"][:], b["fields/step"][:])        # truncated, then appended
+        assert np.array_equal(a["fields/step"][:], b["fields/step"][:])  # truncated, then appended
         assert np.array_equal(a["fields/velocity"][:], b["fields/velocity"][:])
 
 
@@ -178,32 +189,45 @@ def test_multirate_dem_against_one_dem_step_per_gas_step(tmp_path):
             runs[mr] = summary, f["particles/position"][:], f["particles/velocity"][:], f["diagnostics/dem_dt"][1:]
     (s1, x1, v1, d1), (s0, x0, v0, d0) = runs[True], runs[False]
     assert s1["gas_steps"] == s0["gas_steps"] == 25 and s0["dem_steps"] == 25
-    assert s1["dem_steps"] == 7          # one per 4 gas steps, and a catch-up at the end of each of the 2 frames
+    assert s1["dem_steps"] == 7  # one per 4 gas steps, and a catch-up at the end of each of the 2 frames
     assert np.all(d1 <= 9.95e-5) and np.allclose(d0, 2.4e-5)
-    change = np.abs(v0[-1] - v0[0]).max()                # ≈ g t = 5.9 mm/s
+    change = np.abs(v0[-1] - v0[0]).max()  # ≈ g t = 5.9 mm/s
     assert change > 5e-3
     assert np.abs(v1[-1] - v0[-1]).max() < 5e-3 * change
-    assert np.abs(x1[-1] - x0[-1]).max() < 1e-7          # m (Δ = 2 mm)
+    assert np.abs(x1[-1] - x0[-1]).max() < 1e-7  # m (Δ = 2 mm)
 
 
 def test_window_summary_and_wall_time_of_a_run(straight_run):
     from ibmdem_jax.bed_report import window_summary
+
     path, summary = straight_run
     w = window_summary(path, 0.0)
     assert w["cells_per_diameter"] == 5 and w["t1_s"] == pytest.approx(summary["sim_time_s"], rel=1e-3)
-    assert w["wall_s"] == pytest.approx(summary["wall_s_total"]) and w["wall_s"] > 0   # recorded in the file
+    assert w["wall_s"] == pytest.approx(summary["wall_s_total"]) and w["wall_s"] > 0  # recorded in the file
     assert np.isfinite(w["bed_height_mean_m"]) and np.isfinite(w["fluid_torque_power_w"])
     assert len(w["mean_abs_omega_rad_s"]) == 3
 
+
 def test_plot_of_a_coupled_run(straight_run, tmp_path):
     from ibmdem_jax.plots import plot_run
+
     files = plot_run(straight_run[0], tmp_path)
     names = {pathlib.Path(f).name for f in files}
-    for part in ("packing", "history", "pressure", "trajectories", "omega", "snapshots", "particle_profiles",
-                 "gas_profiles", "gas_midplane"):
+    for part in (
+        "packing",
+        "history",
+        "pressure",
+        "trajectories",
+        "omega",
+        "snapshots",
+        "particle_profiles",
+        "gas_profiles",
+        "gas_midplane",
+    ):
         assert f"bed_{part}.png" in names, part
     assert all(pathlib.Path(f).stat().st_size > 0 for f in files)
     import json
+
     rep = json.loads((tmp_path / "bed_report.json").read_text())
     assert rep["n_particles"] == 10 and rep["u_s"] == pytest.approx(2.8)
     assert len(rep["gas_profiles"]["uz_m_s"]) == 2 and rep["label"].startswith("d_p/Δ = 5")
@@ -215,6 +239,7 @@ def test_openfoam_reference_geometry_is_closed_and_outward(tmp_path):
     triangulation is closed and outward (divergence theorem: its volume is the inscribed 64-gon
     prism's, π r² L sin(2π/64)/(2π/64)), and the STL holds every particle of the packing."""
     import importlib.util
+
     path = pathlib.Path(__file__).resolve().parents[1] / "experiments" / "packed_bed_openfoam.py"
     spec = importlib.util.spec_from_file_location("packed_bed_openfoam", path)
     foam = importlib.util.module_from_spec(spec)
@@ -222,11 +247,13 @@ def test_openfoam_reference_geometry_is_closed_and_outward(tmp_path):
     tri = foam.cylinder_triangles(np.array([0.01, 0.02, 0.03]), [0.3, -0.5, 0.8], 0.01, 0.01, n=64)
     volume = np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])).sum() / 6.0
     n = 64
-    assert volume == pytest.approx(np.pi * 0.005 ** 2 * 0.01 * np.sin(2 * np.pi / n) / (2 * np.pi / n), rel=1e-9)
+    assert volume == pytest.approx(np.pi * 0.005**2 * 0.01 * np.sin(2 * np.pi / n) / (2 * np.pi / n), rel=1e-9)
     edges = np.concatenate([tri[:, [0, 1]], tri[:, [1, 2]], tri[:, [2, 0]]]).round(12)
     fwd = {tuple(map(tuple, e)) for e in edges}
-    assert all((tuple(e[1]), tuple(e[0])) in fwd for e in edges)      # every edge used once each way
-    packing = {"position": np.array([[0.02, 0.01, 0.005], [0.04, 0.01, 0.005]]),
-               "orientation": np.array([[1.0, 0, 0, 0], [np.cos(0.4), np.sin(0.4), 0, 0]])}
+    assert all((tuple(e[1]), tuple(e[0])) in fwd for e in edges)  # every edge used once each way
+    packing = {
+        "position": np.array([[0.02, 0.01, 0.005], [0.04, 0.01, 0.005]]),
+        "orientation": np.array([[1.0, 0, 0, 0], [np.cos(0.4), np.sin(0.4), 0, 0]]),
+    }
     foam.write_stl(tmp_path / "p.stl", foam.packing_triangles(packing))
     assert (tmp_path / "p.stl").read_text().count("facet normal") == 2 * 4 * 64

@@ -6,6 +6,7 @@ here (``ibmdem validate NAME``): bed-ergun-1ms and bed-umf (tier "contradicted":
 body-fitted OpenFOAM reference of the same packing, Ergun / Wen–Yu printed as information),
 bed-spectrum (slow, 40 min) and bed-fluid-torque (not met, 40 min).
 """
+
 import pytest
 
 from ibmdem_jax.validation import assert_passed, bed

@@ -1,4 +1,5 @@
 """Scenes that describe any box: per-face gas boundaries, periodic DEM, fixed bodies."""
+
 import jax
 import numpy as np
 import pytest
@@ -29,7 +30,7 @@ def test_periodic_collision_equals_interior_collision(pair_mode):
     inner = _collide([L / 2 - 0.005 - gap, 0.025, 0.025], [L / 2 + 0.005 + gap, 0.025, 0.025], (0.0,) * 3, pair_mode)
     across = _collide([L - 0.005 - gap, 0.025, 0.025], [0.005 + gap, 0.025, 0.025], (L, 0.0, 0.0), pair_mode)
     v_in, v_ac = np.asarray(inner.velocity), np.asarray(across.velocity)
-    assert v_in[0, 0] == pytest.approx(-0.35, rel=0.03)          # the interior case is a real rebound
+    assert v_in[0, 0] == pytest.approx(-0.35, rel=0.03)  # the interior case is a real rebound
     np.testing.assert_allclose(v_ac, v_in, atol=1e-5)
     x = np.asarray(across.position)
     assert np.all((x[:, 0] >= 0) & (x[:, 0] < L))
@@ -46,7 +47,7 @@ def test_periodic_body_leaving_reenters():
     p = make_params(dt=1e-4, gravity=(0, 0, 0))
     s = init_state(st, p, np.array([[0.045, 0.025, 0.025]]), velocity=np.array([[1.0, 0, 0]]))
     step = jax.jit(make_dem_step(st))
-    for _ in range(100):             # 10 mm: 0.045 -> 0.055 = 0.005 (mod L)
+    for _ in range(100):  # 10 mm: 0.045 -> 0.055 = 0.005 (mod L)
         s = step(s, p)
     assert float(s.position[0, 0]) == pytest.approx(0.005, abs=1e-6)
     assert int(s.error) == 0
@@ -54,6 +55,7 @@ def test_periodic_body_leaving_reenters():
 
 def test_wall_on_periodic_axis_refused():
     from ibmdem_jax.dem.walls import box_walls
+
     with pytest.raises(ValueError, match="periodic axis x"):
         DemStatic(SPHERE, 1, BOX, box_walls(BOX), period=(BOX[0], 0.0, 0.0))
 
@@ -63,7 +65,7 @@ def test_fixed_bodies_keep_their_pose_and_compile_no_contacts():
     overlapping bodies under gravity; the lists are one padding slot (no contact model)."""
     st = DemStatic(SPHERE, 2, BOX, (), pair_mode="all", fixed=True)
     p = make_params(dt=1e-4)
-    x0 = np.array([[0.02, 0.025, 0.025], [0.027, 0.025, 0.025]])       # overlapping by 3 mm
+    x0 = np.array([[0.02, 0.025, 0.025], [0.027, 0.025, 0.025]])  # overlapping by 3 mm
     s = init_state(st, p, x0)
     assert s.pair_idx.shape == (2, 1) and s.wall_idx.shape == (2, 1)
     step = jax.jit(make_dem_step(st))
@@ -72,7 +74,7 @@ def test_fixed_bodies_keep_their_pose_and_compile_no_contacts():
     np.testing.assert_array_equal(np.asarray(s.position), x0.astype(np.float32))
     assert float(s.time) == pytest.approx(1e-3) and int(s.step) == 10
     hlo = jax.jit(make_dem_step(st)).lower(s, p).as_text()
-    assert "scatter" not in hlo                                          # no contact loads compiled
+    assert "scatter" not in hlo  # no contact loads compiled
 
 
 # ---- [boundary.faces] and domain.periodic: validation (no compilation) ------------------------------
@@ -82,10 +84,17 @@ from ibmdem_jax.errors import SceneError  # noqa: E402
 
 
 def _raw(faces=None, periodic=None, walls=None, fluid=True):
-    raw = {"domain": {"size": [0.02, 0.02, 0.04]},
-           "particles": {"shape": "sphere", "diameter": 0.005, "density": 2500.0, "fill": "list",
-                         "positions": [[0.01, 0.01, 0.02]]},
-           "time": {"end": 0.01}}
+    raw = {
+        "domain": {"size": [0.02, 0.02, 0.04]},
+        "particles": {
+            "shape": "sphere",
+            "diameter": 0.005,
+            "density": 2500.0,
+            "fill": "list",
+            "positions": [[0.01, 0.01, 0.02]],
+        },
+        "time": {"end": 0.01},
+    }
     if fluid:
         raw["fluid"] = {"density": 1000.0, "viscosity": 0.01, "cells_per_diameter": 4}
         raw["boundary"] = {} if faces is None else {"faces": faces}
@@ -106,29 +115,32 @@ def test_default_faces_are_the_seed_bed():
 def test_periodic_faces_make_the_axis_periodic_for_the_particles():
     cfg = schema.validate(_raw({"x-": "periodic", "x+": "periodic"}))
     assert cfg["domain"]["periodic"] == ["x"]
-    assert cfg["domain"]["walls"] == ["y-", "y+", "z-"]                  # default walls: x dropped
-    cfg = schema.validate(_raw(periodic=["y"]))                          # and the reverse
+    assert cfg["domain"]["walls"] == ["y-", "y+", "z-"]  # default walls: x dropped
+    cfg = schema.validate(_raw(periodic=["y"]))  # and the reverse
     assert cfg["boundary"]["faces"]["y-"]["kind"] == "periodic"
     cfg = schema.validate(_raw({"z+": {"kind": "wall", "velocity": [0.2, 0.0, 0.0]}, "z-": "wall"}))
     assert cfg["boundary"]["faces"]["z+"]["velocity"] == [0.2, 0.0, 0.0]
 
 
-@pytest.mark.parametrize("faces,periodic,walls,match", [
-    ({"x-": "periodic"}, None, None, r"periodic on one face of the x axis only"),
-    ({"x-": "inlet", "x+": "outlet"}, None, None, r"2 inlets \(x-, z-\)"),
-    ({"z+": "inlet", "z-": "wall"}, None, None, r"boundary.faces.z\+: an inlet must be on a low face"),
-    ({"z-": "outlet"}, None, None, r"boundary.faces.z-: an outlet must be on a high face"),
-    ({"z+": "wall"}, None, None, r"an inlet \(z-\) needs an outlet face"),
-    ({"top": "wall"}, None, None, r"unknown face boundary.faces.top"),
-    ({"z+": "door"}, None, None, r"boundary.faces.z\+: 'door' is not allowed"),
-    ({"z+": {"velocity": [1, 0, 0]}}, None, None, r"boundary.faces.z\+: a face table needs kind"),
-    ({"z+": {"kind": "wall", "velocity": [0, 0, 1.0]}, "z-": "wall"}, None, None, r"normal to the wall must be 0"),
-    ({"z+": {"kind": "wall", "speed": 1.0}, "z-": "wall"}, None, None, r"unknown key boundary.faces.z\+.speed"),
-    ({"z-": {"kind": "inlet", "profile": "jet"}}, None, None, r"boundary.faces.z-.profile: 'jet' is not allowed"),
-    ({"x-": "wall"}, ["x"], None, r"boundary.faces.x-: 'wall' on the axis domain.periodic makes periodic"),
-    (None, ["x"], ["x-", "y-"], r"domain.walls: 'x-' lies on the periodic axis x"),
-    (None, ["w"], None, r"domain.periodic: 'w' is not allowed"),
-])
+@pytest.mark.parametrize(
+    "faces,periodic,walls,match",
+    [
+        ({"x-": "periodic"}, None, None, r"periodic on one face of the x axis only"),
+        ({"x-": "inlet", "x+": "outlet"}, None, None, r"2 inlets \(x-, z-\)"),
+        ({"z+": "inlet", "z-": "wall"}, None, None, r"boundary.faces.z\+: an inlet must be on a low face"),
+        ({"z-": "outlet"}, None, None, r"boundary.faces.z-: an outlet must be on a high face"),
+        ({"z+": "wall"}, None, None, r"an inlet \(z-\) needs an outlet face"),
+        ({"top": "wall"}, None, None, r"unknown face boundary.faces.top"),
+        ({"z+": "door"}, None, None, r"boundary.faces.z\+: 'door' is not allowed"),
+        ({"z+": {"velocity": [1, 0, 0]}}, None, None, r"boundary.faces.z\+: a face table needs kind"),
+        ({"z+": {"kind": "wall", "velocity": [0, 0, 1.0]}, "z-": "wall"}, None, None, r"normal to the wall must be 0"),
+        ({"z+": {"kind": "wall", "speed": 1.0}, "z-": "wall"}, None, None, r"unknown key boundary.faces.z\+.speed"),
+        ({"z-": {"kind": "inlet", "profile": "jet"}}, None, None, r"boundary.faces.z-.profile: 'jet' is not allowed"),
+        ({"x-": "wall"}, ["x"], None, r"boundary.faces.x-: 'wall' on the axis domain.periodic makes periodic"),
+        (None, ["x"], ["x-", "y-"], r"domain.walls: 'x-' lies on the periodic axis x"),
+        (None, ["w"], None, r"domain.periodic: 'w' is not allowed"),
+    ],
+)
 def test_bad_faces_refused_with_the_key(faces, periodic, walls, match):
     with pytest.raises(SceneError, match=match):
         schema.validate(_raw(faces, periodic, walls))
@@ -136,6 +148,7 @@ def test_bad_faces_refused_with_the_key(faces, periodic, walls, match):
 
 def test_fixed_needs_a_gas_and_no_translation():
     from ibmdem_jax import scenes
+
     raw = _raw(fluid=False)
     raw["particles"]["fixed"] = True
     with pytest.raises(SceneError, match=r"particles.fixed = true needs a \[fluid\] section"):
@@ -157,6 +170,7 @@ EXP = pathlib.Path(__file__).resolve().parents[1] / "experiments"
 
 def _run_scene(path, out, overrides=()):
     from ibmdem_jax import coupled_run, scenes
+
     scene = scenes.load(path, list(overrides))
     return coupled_run.run_scene(scene, out, progress=False)
 
@@ -165,7 +179,7 @@ def sangani_acrivos_K(c: float) -> float:
     """Dimensionless drag K = F / (6π μ a U) of a simple cubic array of spheres in Stokes flow at
     solid fraction c (Sangani & Acrivos 1982's series, Hasimoto 1959's leading terms; within 0.1 %
     of Zick & Homsy 1982 below c = 0.1)."""
-    return 1.0 / (1 - 1.7601 * c ** (1 / 3) + c - 1.5593 * c ** 2 + 3.9799 * c ** (8 / 3) - 3.0734 * c ** (10 / 3))
+    return 1.0 / (1 - 1.7601 * c ** (1 / 3) + c - 1.5593 * c**2 + 3.9799 * c ** (8 / 3) - 3.0734 * c ** (10 / 3))
 
 
 def test_periodic_sphere_array_drag_against_zick_homsy(tmp_path):
@@ -177,19 +191,19 @@ def test_periodic_sphere_array_drag_against_zick_homsy(tmp_path):
     out = tmp_path / "array.h5"
     _run_scene(EXP / "periodic_sphere_array.toml", out)
     rho, mu, g, L, a = 1000.0, 1.0, 0.1, 0.02, 0.005
-    V = 4 / 3 * np.pi * a ** 3
+    V = 4 / 3 * np.pi * a**3
     with h5py.File(out) as f:
         U = float(f["fields/velocity"][-1][2].mean())
         U_before = float(f["fields/velocity"][-2][2].mean())
         F = float(f["particles/fluid_force"][-1, 0, 2])
         faces = f.attrs["coupled_faces"]
     assert "x-=periodic" in faces and "z+=periodic" in faces
-    assert abs(U - U_before) < 0.005 * abs(U)                       # steady
-    K = rho * g * L ** 3 / (6 * np.pi * mu * a * abs(U))
-    K_ref = sangani_acrivos_K(V / L ** 3)
+    assert abs(U - U_before) < 0.005 * abs(U)  # steady
+    K = rho * g * L**3 / (6 * np.pi * mu * a * abs(U))
+    K_ref = sangani_acrivos_K(V / L**3)
     assert K_ref == pytest.approx(2.842, abs=0.002)
     assert -0.09 < K / K_ref - 1 < 0.0
-    assert (abs(F) + rho * V * g) / (rho * g * L ** 3) == pytest.approx(1.0, abs=0.005)
+    assert (abs(F) + rho * V * g) / (rho * g * L**3) == pytest.approx(1.0, abs=0.005)
 
 
 def test_settling_sphere_in_closed_box_against_ten_cate(tmp_path):

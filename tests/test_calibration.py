@@ -1,5 +1,6 @@
 """``ibmdem calibrate``: config validation, the transforms, the Gauss-Newton optax step, and a tiny
 end-to-end twin calibration through the CLI."""
+
 import json
 
 import jax.numpy as jnp
@@ -11,8 +12,10 @@ from ibmdem_jax import calibration as C
 from ibmdem_jax import cli
 from ibmdem_jax.errors import SceneError
 
-SCENE = ("[domain]\nsize = [0.06, 0.02, 0.12]\n[particles]\ndiameter = 0.01\ndensity = 900.0\ncount = 12\n"
-         "velocity_jitter = 0.3\nseed = 2\n[time]\nend = 0.05\n")
+SCENE = (
+    "[domain]\nsize = [0.06, 0.02, 0.12]\n[particles]\ndiameter = 0.01\ndensity = 900.0\ncount = 12\n"
+    "velocity_jitter = 0.3\nseed = 2\n[time]\nend = 0.05\n"
+)
 CONFIG = """
 [calibration]
 parameters = ["contact.friction_pw"]
@@ -44,17 +47,29 @@ def _write(tmp_path, text=CONFIG, estimator="windowed"):
     return p
 
 
-@pytest.mark.parametrize("edit,msg", [
-    (("seeds = 2", "seeds = 0"), r"calibration.seeds: 0 is outside the allowed range"),
-    (("parameters = [\"contact.friction_pw\"]", "parameters = [\"fluid.cells_per_diameter\"]"), "cannot be calibrated"),
-    (("window = 100", "windows = 100"), "unknown key calibration.windows"),
-    (("observable = \"bed_height\"", "observable = \"height\""), r"targets\[0\].observable: 'height' is not allowed"),
-    (("scene = \"pour.toml\"", "scene = \"nope.toml\""), r"targets\[0\].scene: file not found"),
-    (("start = {\"contact.friction_pw\" = 0.6}", "start = {\"contact.friction_pw\" = 2.5}"), "outside its bounds"),
-    (("bounds = {\"contact.friction_pw\" = [0.05, 1.5]}", "bounds = {\"contact.friction_pw\" = [1.5, 0.05]}"), "lo < hi"),
-    (("[twin]", "[twins]"), r"unknown section \[twins\]"),
-    (("estimator = \"ESTIMATOR\"", "estimator = \"spsa\""), "calibration.estimator: 'spsa' is not allowed"),
-])
+@pytest.mark.parametrize(
+    "edit,msg",
+    [
+        (("seeds = 2", "seeds = 0"), r"calibration.seeds: 0 is outside the allowed range"),
+        (
+            ("parameters = [\"contact.friction_pw\"]", "parameters = [\"fluid.cells_per_diameter\"]"),
+            "cannot be calibrated",
+        ),
+        (("window = 100", "windows = 100"), "unknown key calibration.windows"),
+        (
+            ("observable = \"bed_height\"", "observable = \"height\""),
+            r"targets\[0\].observable: 'height' is not allowed",
+        ),
+        (("scene = \"pour.toml\"", "scene = \"nope.toml\""), r"targets\[0\].scene: file not found"),
+        (("start = {\"contact.friction_pw\" = 0.6}", "start = {\"contact.friction_pw\" = 2.5}"), "outside its bounds"),
+        (
+            ("bounds = {\"contact.friction_pw\" = [0.05, 1.5]}", "bounds = {\"contact.friction_pw\" = [1.5, 0.05]}"),
+            "lo < hi",
+        ),
+        (("[twin]", "[twins]"), r"unknown section \[twins\]"),
+        (("estimator = \"ESTIMATOR\"", "estimator = \"spsa\""), "calibration.estimator: 'spsa' is not allowed"),
+    ],
+)
 def test_bad_configs_name_the_key(tmp_path, edit, msg):
     p = _write(tmp_path, CONFIG.replace(*edit))
     with pytest.raises(SceneError, match=msg):
@@ -101,14 +116,17 @@ def test_noise_floor_is_the_loss_expected_at_the_truth():
     Checked against sampled losses at the truth: residuals drawn with those errors average to it."""
     from types import SimpleNamespace
     from ibmdem_jax.calibration import noise_floor
-    targets = [{"name": "a", "value": 46.904e-3, "weight": 1.0, "twin_stderr": 0.469e-3},
-               {"name": "b", "value": 38.014e-3, "weight": 2.0}]
+
+    targets = [
+        {"name": "a", "value": 46.904e-3, "weight": 1.0, "twin_stderr": 0.469e-3},
+        {"name": "b", "value": 38.014e-3, "weight": 2.0},
+    ]
     row = {"stderr": {"a": 0.469e-3, "b": 0.221e-3}}
     floor = noise_floor(SimpleNamespace(targets=targets), row)
     rng = np.random.default_rng(0)
     ra = (rng.normal(0, 0.469e-3, 200000) - rng.normal(0, 0.469e-3, 200000)) / 46.904e-3
     rb = np.sqrt(2.0) * rng.normal(0, 0.221e-3, 200000) / 38.014e-3
-    assert floor == pytest.approx(np.mean(ra ** 2 + rb ** 2), rel=0.01)
+    assert floor == pytest.approx(np.mean(ra**2 + rb**2), rel=0.01)
 
 
 def test_tiny_twin_calibration_end_to_end(tmp_path, capsys):
@@ -120,18 +138,21 @@ def test_tiny_twin_calibration_end_to_end(tmp_path, capsys):
     res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert set(res) >= {"recovered", "loss", "simulations", "baseline_simulations", "wall_s", "noise_floor_loss"}
     assert 0.05 < res["recovered"]["contact.friction_pw"] < 1.5 and res["simulations"] > 0
-    assert res["uncertainty"]["contact.friction_pw"] > 0       # the sampling 1σ from the last Jacobian
+    assert res["uncertainty"]["contact.friction_pw"] > 0  # the sampling 1σ from the last Jacobian
     assert out.is_file() and out.with_suffix(".png").is_file()
     import h5py
+
     with h5py.File(out) as f:
         mu = f["parameters/contact.friction_pw"][:]
         assert len(mu) >= 2 and mu[0] == pytest.approx(0.6)
         assert abs(mu[1] - 0.34) < abs(mu[0] - 0.34)
 
 
-BED = ("[domain]\nsize = [0.05, 0.02, 0.08]\n[particles]\ndiameter = 0.01\ndensity = 900.0\ncount = 10\nseed = 1\n"
-       "[time]\nend = 0.0012\n[fluid]\ncells_per_diameter = 5\n[boundary]\ninlet_velocity = 2.8\n"
-       "[output]\ninterval = 0.0003\npressure_tap_height = 0.05\nfields_every = 0\n")
+BED = (
+    "[domain]\nsize = [0.05, 0.02, 0.08]\n[particles]\ndiameter = 0.01\ndensity = 900.0\ncount = 10\nseed = 1\n"
+    "[time]\nend = 0.0012\n[fluid]\ncells_per_diameter = 5\n[boundary]\ninlet_velocity = 2.8\n"
+    "[output]\ninterval = 0.0003\npressure_tap_height = 0.05\nfields_every = 0\n"
+)
 BED_CONFIG = """
 [calibration]
 parameters = ["contact.restitution"]
@@ -154,15 +175,19 @@ seeds = 2
 """
 
 
-@pytest.mark.parametrize("edit,msg", [
-    (("OBS", "surface_height"), "targets[0].observable: 'surface_height' is not defined for a fluidized-bed"),
-    (("average_from = 0.0006", "average_from = 0.002"), "targets[0].average_from: 0.002 s must be below"),
-])
+@pytest.mark.parametrize(
+    "edit,msg",
+    [
+        (("OBS", "surface_height"), "targets[0].observable: 'surface_height' is not defined for a fluidized-bed"),
+        (("average_from = 0.0006", "average_from = 0.002"), "targets[0].average_from: 0.002 s must be below"),
+    ],
+)
 def test_bad_bed_targets_name_the_key(tmp_path, edit, msg):
     (tmp_path / "bed.toml").write_text(BED)
     p = tmp_path / "cal.toml"
-    p.write_text(BED_CONFIG.replace("OBS", "bed_height").replace(*edit) if edit[0] != "OBS"
-                 else BED_CONFIG.replace(*edit))
+    p.write_text(
+        BED_CONFIG.replace("OBS", "bed_height").replace(*edit) if edit[0] != "OBS" else BED_CONFIG.replace(*edit)
+    )
     with pytest.raises(SceneError) as e:
         C.load_config(p)
     assert msg in str(e.value)
@@ -178,6 +203,7 @@ def test_bed_target_equals_the_sweep_ensemble_and_calibrates(tmp_path, capsys):
     """A fluidized-bed target: its replicas' time means equal those of `ibmdem run --seeds` (the same
     replica recipe and window, to float round-off), and one finite-difference iteration runs end to end."""
     from ibmdem_jax import sweep_report
+
     (tmp_path / "bed.toml").write_text(BED)
     cfg_path = tmp_path / "cal.toml"
     cfg_path.write_text(BED_CONFIG.replace("OBS", "bed_height"))
@@ -185,14 +211,28 @@ def test_bed_target_equals_the_sweep_ensemble_and_calibrates(tmp_path, capsys):
     ev = C.make_evaluator(cfg, cfg.targets[0], 2)
     obs = ev.observations({"contact.restitution": 0.59}, ["bed_height", "pressure_drop_std", "mean_abs_omega"])
     run_file = tmp_path / "ens.h5"
-    assert cli.main(["run", str(tmp_path / "bed.toml"), "--seeds", "2", "--set", "contact.restitution=0.59",
-                     "--out", str(run_file), "--quiet"]) == 0
+    assert (
+        cli.main(
+            [
+                "run",
+                str(tmp_path / "bed.toml"),
+                "--seeds",
+                "2",
+                "--set",
+                "contact.restitution=0.59",
+                "--out",
+                str(run_file),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     ref = sweep_report.member_observables(run_file, 0.0006)
     assert np.allclose(obs["bed_height"], ref["bed_height_mean"], rtol=1e-6, atol=0)
     assert np.allclose(obs["pressure_drop_std"], ref["dp_std"], rtol=1e-5, atol=1e-6)
     assert np.allclose(obs["mean_abs_omega"], ref["mean_abs_omega"], rtol=1e-5, atol=1e-7)
     assert np.all(obs["mean_abs_omega"] > 0)
-    assert obs["bed_height"][0] != obs["bed_height"][1]           # replica 1 is jittered
+    assert obs["bed_height"][0] != obs["bed_height"][1]  # replica 1 is jittered
     capsys.readouterr()
     # two finite-difference iterations straight through the CLI
     cfg_path.write_text(BED_CONFIG.replace("OBS", "bed_height").replace("iterations = 1", "iterations = 2"))
@@ -204,6 +244,7 @@ def test_bed_target_equals_the_sweep_ensemble_and_calibrates(tmp_path, capsys):
     assert res["simulations"] == 14
     # a run stopped after iteration 0 (its file as written then) and resumed equals the straight run
     import h5py
+
     cut = tmp_path / "cut.h5"
     cut.write_bytes(out.read_bytes())
     with h5py.File(cut, "r+") as f:
@@ -222,7 +263,7 @@ def test_bed_target_equals_the_sweep_ensemble_and_calibrates(tmp_path, capsys):
     with h5py.File(mid, "r+") as f:
         f.attrs["trajectory"] = json.dumps(json.loads(f.attrs["trajectory"])[:1])
         ev = json.loads(f.attrs["evaluations"])
-        assert [e["iteration"] for e in ev] == [-1, 0, 0, 0, 1, 1, 1, 2]     # -1: the twin targets' wall time
+        assert [e["iteration"] for e in ev] == [-1, 0, 0, 0, 1, 1, 1, 2]  # -1: the twin targets' wall time
         f.attrs["evaluations"] = json.dumps(ev[:6])
     assert cli.main(["calibrate", str(cfg_path), "--out", str(mid), "--resume", "--quiet"]) == 0
     lines = capsys.readouterr().out.strip().splitlines()
@@ -245,6 +286,7 @@ def test_restitution_from_a_pour_with_the_windowed_estimator_warns(tmp_path):
     with pytest.warns(UserWarning, match="wrong sign"):
         C.load_config(_write(tmp_path, text, "windowed"))
     import warnings
+
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         C.load_config(_write(tmp_path, text, "fd"))
@@ -257,12 +299,18 @@ def test_parameter_uncertainty_is_the_spread_of_redrawn_least_squares_solutions(
     u as run() stores it. A non-symmetric, ill-conditioned A (the bed twin's shape) so that a
     transposed or inverted formula fails."""
     from types import SimpleNamespace
+
     names = ["contact.restitution", "contact.friction_pp"]
-    cfg = SimpleNamespace(names=names, bounds={names[0]: (0.1, 0.95), names[1]: (0.05, 1.5)},
-                          targets=[{"name": "w", "value": 10.7, "weight": 1.0, "twin_stderr": 0.21},
-                                   {"name": "h", "value": 47.1e-3, "weight": 2.0, "twin_stderr": 0.53e-3}])
+    cfg = SimpleNamespace(
+        names=names,
+        bounds={names[0]: (0.1, 0.95), names[1]: (0.05, 1.5)},
+        targets=[
+            {"name": "w", "value": 10.7, "weight": 1.0, "twin_stderr": 0.21},
+            {"name": "h", "value": 47.1e-3, "weight": 2.0, "twin_stderr": 0.53e-3},
+        ],
+    )
     p0 = {names[0]: 0.59, names[1]: 0.64}
-    A = np.asarray([[6.75, -11.0], [-10.0e-3, 10.8e-3]])          # d mean / d p (rad/s, m per unit)
+    A = np.asarray([[6.75, -11.0], [-10.0e-3, 10.8e-3]])  # d mean / d p (rad/s, m per unit)
     se = {"w": 0.3, "h": 0.37e-3}
     scale = np.asarray([np.sqrt(t["weight"]) / t["value"] for t in cfg.targets])
     u0 = C.to_u(p0, cfg)
@@ -274,7 +322,7 @@ def test_parameter_uncertainty_is_the_spread_of_redrawn_least_squares_solutions(
     y = np.asarray([10.7, 47.1e-3])[:, None]
     targets = y + np.asarray([0.21, 0.53e-3])[:, None] * rng.normal(size=(2, n))
     evals = y + np.asarray([0.3, 0.37e-3])[:, None] * rng.normal(size=(2, n))
-    dp = np.linalg.solve(A, targets - evals)                     # where r = 0 for each redraw
+    dp = np.linalg.solve(A, targets - evals)  # where r = 0 for each redraw
     np.testing.assert_allclose([unc["sigma"][k] for k in names], dp.std(axis=1), rtol=0.03)
     assert unc["correlation"][0][1] == pytest.approx(np.corrcoef(dp)[0, 1], abs=0.02)
     assert unc["relative"][names[0]] == pytest.approx(unc["sigma"][names[0]] / 0.59)

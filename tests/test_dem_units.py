@@ -1,4 +1,5 @@
 """Unit tests of the DEM building blocks: geometry, mass properties, pair bookkeeping, sweeps."""
+
 import math
 
 import jax
@@ -18,12 +19,12 @@ from ibmdem_jax.validation.dem import BOX, SPHERE, _impact_batch, _runner, _stat
 def test_seed_cylinder_mass_and_inertia():
     s = make_shape("cylinder", 0.010, 0.010, "21-sphere")
     m = 900.0 * s.volume
-    assert m == pytest.approx(7.069e-4, rel=1e-3)            # DESIGN derived number
+    assert m == pytest.approx(7.069e-4, rel=1e-3)  # DESIGN derived number
     assert s.volume == pytest.approx(7.854e-7, rel=1e-3)
     i = s.inertia_per_mass() * m
-    assert i[2] == pytest.approx(m * 0.01 ** 2 / 8, rel=1e-12)
-    assert i[0] == pytest.approx(m * (3 * 0.01 ** 2 / 4 + 0.01 ** 2) / 12, rel=1e-12)
-    assert i[0] / i[2] == pytest.approx(1.1667, rel=1e-4)     # VALIDATION.md symmetric top
+    assert i[2] == pytest.approx(m * 0.01**2 / 8, rel=1e-12)
+    assert i[0] == pytest.approx(m * (3 * 0.01**2 / 4 + 0.01**2) / 12, rel=1e-12)
+    assert i[0] / i[2] == pytest.approx(1.1667, rel=1e-4)  # VALIDATION.md symmetric top
 
 
 def test_21_sphere_clump_touches_cylinder_surface():
@@ -31,11 +32,11 @@ def test_21_sphere_clump_touches_cylinder_surface():
     off, r = np.asarray(s.offsets), np.asarray(s.radii)
     assert s.n_spheres == 21 and np.allclose(r, 0.010 / 6)
     radial = np.hypot(off[:, 0], off[:, 1]) + r
-    assert radial.max() == pytest.approx(0.005, abs=1e-12)    # outer radius
-    assert (off[:, 2] + r).max() == pytest.approx(0.005, abs=1e-12)   # end faces
+    assert radial.max() == pytest.approx(0.005, abs=1e-12)  # outer radius
+    assert (off[:, 2] + r).max() == pytest.approx(0.005, abs=1e-12)  # end faces
     assert (off[:, 2] - r).min() == pytest.approx(-0.005, abs=1e-12)
-    assert np.all(radial <= 0.005 + 1e-12)                    # nothing sticks out
-    assert s.n_parallel == 7                                  # a flat face: 7 spheres at once
+    assert np.all(radial <= 0.005 + 1e-12)  # nothing sticks out
+    assert s.n_parallel == 7  # a flat face: 7 spheres at once
     np.testing.assert_allclose(off.mean(0), 0.0, atol=1e-15)  # centre of mass at the origin
 
 
@@ -68,7 +69,7 @@ def test_collision_time_matches_design_numbers():
     assert collision_time(p, st_pair, 1) == pytest.approx(2.10e-3, rel=0.01)
     assert collision_time(p, st_pair, 1, wall=True) == pytest.approx(2.98e-3, rel=0.01)
     dt, tc = critical_time_step(p, st_pair, 20)
-    assert tc == pytest.approx(2.10e-3 / math.sqrt(7), rel=0.01)                 # flat face: 7 springs
+    assert tc == pytest.approx(2.10e-3 / math.sqrt(7), rel=0.01)  # flat face: 7 springs
     assert dt == pytest.approx(min(collision_time(p, st_pair, 1) / 20, tc / 8))
 
 
@@ -76,14 +77,14 @@ def test_remap_history_keeps_values_of_surviving_pairs():
     n = 50
     old = jnp.array([[1, 3, 7, n, n], [2, 9, 8, n, n]])
     vals = V3(jnp.array([1.0, 2.0, 3.0, 0, 0]), jnp.array([4.0, 5, 6, 0, 0]), jnp.zeros(5))
-    new = jnp.array([[7, 1, 4, n, n, n, n], [8, 2, 5, n, n, n, n]])      # reordered, one new, larger
+    new = jnp.array([[7, 1, 4, n, n, n, n], [8, 2, 5, n, n, n, n]])  # reordered, one new, larger
     out = remap_history(old, vals, new, n)
     np.testing.assert_array_equal(out.x, [3.0, 1.0, 0, 0, 0, 0, 0])
     np.testing.assert_array_equal(out.y, [6.0, 4.0, 0, 0, 0, 0, 0])
 
 
 def test_wall_candidates_compaction():
-    gap = jnp.array([[-1.0, 2.0, -0.5, 3.0], [1.0, -2.0, 0.5, -3.0]])    # (W=2, NS=4)
+    gap = jnp.array([[-1.0, 2.0, -0.5, 3.0], [1.0, -2.0, 0.5, -3.0]])  # (W=2, NS=4)
     idx, over = wall_candidates(gap, 6)
     pairs = {(int(s), int(w)) for s, w in idx.T if s < 4}
     assert pairs == {(0, 0), (2, 0), (1, 1), (3, 1)} and not bool(over)
@@ -100,7 +101,7 @@ def test_prefix_sum_is_exact_cumsum(n):
 
 
 def test_first_true_lists_the_true_entries_in_order():
-    flags = np.random.default_rng(1).random((70_000, 1)) < 0.01          # stage 1's shape: (pairs, 1)
+    flags = np.random.default_rng(1).random((70_000, 1)) < 0.01  # stage 1's shape: (pairs, 1)
     row, _, valid, count = first_true(jnp.asarray(flags), 800)
     want = np.nonzero(flags[:, 0])[0]
     assert int(count) == len(want) and len(want) <= 800
@@ -120,8 +121,15 @@ def test_build_lists_equals_brute_force_at_400_bodies():
     pos = pos + rng.normal(0.0, 0.0006, pos.shape)
     xs = (pos[:, None, :] + off[None]).reshape(-1, 3)
     walls = box_walls((0.245, 0.02, 0.245))
-    b = build_lists(jnp.asarray(pos), V3(*(jnp.asarray(xs[:, c]) for c in range(3))), shape.radii,
-                    shape.bounding_radius, skin, walls, (4 * N, 4 * N * S, N * S))
+    b = build_lists(
+        jnp.asarray(pos),
+        V3(*(jnp.asarray(xs[:, c]) for c in range(3))),
+        shape.radii,
+        shape.bounding_radius,
+        skin,
+        walls,
+        (4 * N, 4 * N * S, N * S),
+    )
     NS = N * S
     got = {tuple(p) for p in np.asarray(b.pair_idx).T if p[0] < NS}
     d = np.linalg.norm(xs[:, None] - xs[None], axis=-1)
@@ -152,11 +160,12 @@ def test_vmap_over_restitution_and_friction_equals_loop(wall_static):
         p = base._replace(restitution=e, friction_pw=mu)
         s0 = init_state(wall_static, base, [[0.1, 0.1, 0.0055]], velocity=[[0.6, 0, -1.0]])
         return run(s0, p)[0].velocity[0]
+
     es = jnp.array([0.2, 0.5, 0.8, 0.9])
     mus = jnp.array([0.1, 0.3, 0.5, 0.7])
     batched = jax.jit(jax.vmap(final_v))(es, mus)
     n_traces = len(traces)
-    jax.jit(jax.vmap(final_v))(es * 0.99, mus)      # same shapes: no new trace of the sweep
+    jax.jit(jax.vmap(final_v))(es * 0.99, mus)  # same shapes: no new trace of the sweep
     looped = np.stack([np.asarray(final_v(e, m)) for e, m in zip(es, mus)])
     np.testing.assert_allclose(np.asarray(batched), looped, rtol=1e-5, atol=1e-7)
     assert n_traces == 1
@@ -165,6 +174,7 @@ def test_vmap_over_restitution_and_friction_equals_loop(wall_static):
 def test_restitution_converges_second_order(wall_static):
     """Error of e against Δt: refining the step 2x cuts the error ~4x."""
     from ibmdem_jax.validation import dem as V
+
     errs = []
     for spc in (16, 32):
         old = V.STEPS_PER_COLLISION

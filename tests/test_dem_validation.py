@@ -1,5 +1,6 @@
 """Every DEM validation case (``ibmdem validate``) must pass: each compares with an analytic or
 published reference (shared/VALIDATION.md) at the tolerance it states."""
+
 import pytest
 
 from ibmdem_jax.validation import load_all, run_case
@@ -16,7 +17,17 @@ def test_dem_case(name):
 
 
 def test_dem_cases_registered():
-    expected = {"dem-normal-impact", "dem-cylinder-face-impact", "dem-oblique-impact", "dem-torque-free-cylinder",
-                "dem-static-friction", "dem-gradients", "dem-energy-box", "dem-resting-bed", "dem-extreme",
-                "dem-integrator-order", "dem-clipped-tension"}
+    expected = {
+        "dem-normal-impact",
+        "dem-cylinder-face-impact",
+        "dem-oblique-impact",
+        "dem-torque-free-cylinder",
+        "dem-static-friction",
+        "dem-gradients",
+        "dem-energy-box",
+        "dem-resting-bed",
+        "dem-extreme",
+        "dem-integrator-order",
+        "dem-clipped-tension",
+    }
     assert expected <= set(DEM_CASES)

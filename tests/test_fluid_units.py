@@ -1,5 +1,6 @@
 """Unit tests of the gas solver's pieces: transforms, Poisson solvers, boundary kinds, time-step
 control and error reporting, the force hook, dtype handling and vmap."""
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -7,9 +8,21 @@ import pytest
 import scipy.fft
 
 from ibmdem_jax.errors import Flag, SimulationError
-from ibmdem_jax.fluid import (FluidStatic, check_state, dct2, divergence_face_to_centre, idct2,
-                              init_state, laplacian_centre, make_fluid_stages, make_fluid_step,
-                              make_params, make_poisson_solver, sample_velocity, simulate)
+from ibmdem_jax.fluid import (
+    FluidStatic,
+    check_state,
+    dct2,
+    divergence_face_to_centre,
+    idct2,
+    init_state,
+    laplacian_centre,
+    make_fluid_stages,
+    make_fluid_step,
+    make_params,
+    make_poisson_solver,
+    sample_velocity,
+    simulate,
+)
 from ibmdem_jax.grid import Grid
 from ibmdem_jax.validation import gas
 
@@ -26,9 +39,16 @@ def test_dct2_matches_scipy_and_inverts(n):
         np.testing.assert_allclose(idct2(y, 1), x, atol=1e-13)
 
 
-@pytest.mark.parametrize("bc", [
-    (PER, PER, PER), (WALLS, PER, ("slip", "slip")), (WALLS, WALLS, ("inlet", "outlet")),
-    (PER, ("slip", "slip"), ("inlet", "outlet")), (("inlet", "outlet"), WALLS, PER)])
+@pytest.mark.parametrize(
+    "bc",
+    [
+        (PER, PER, PER),
+        (WALLS, PER, ("slip", "slip")),
+        (WALLS, WALLS, ("inlet", "outlet")),
+        (PER, ("slip", "slip"), ("inlet", "outlet")),
+        (("inlet", "outlet"), WALLS, PER),
+    ],
+)
 def test_fast_poisson_is_exact_and_matches_cg(bc):
     grid = Grid((8, 6, 10), (0.1, 0.2, 0.15))
     rhs = np.random.default_rng(0).standard_normal(grid.shape)
@@ -46,6 +66,7 @@ def test_fast_poisson_is_exact_and_matches_cg(bc):
 def test_dense_and_fft_dct_paths_agree(monkeypatch):
     """Short Neumann axes use a dense cosine matrix, long ones the FFT-based DCT: same solution."""
     from ibmdem_jax.fluid import pressure
+
     grid = Grid((20, 6, 12), (0.1, 0.2, 0.15))
     bc = (("wall", "wall"), ("wall", "wall"), ("inlet", "outlet"))
     rhs = np.random.default_rng(1).standard_normal(grid.shape)
@@ -60,8 +81,12 @@ def test_dense_and_fft_dct_paths_agree(monkeypatch):
 
 def test_bad_boundary_layouts_are_refused():
     g = Grid((8, 8), (1.0, 1.0))
-    for bc in [(("periodic", "wall"), WALLS), (("outlet", "inlet"), WALLS), (("inlet", "wall"), WALLS),
-               (("lid", "wall"), WALLS)]:
+    for bc in [
+        (("periodic", "wall"), WALLS),
+        (("outlet", "inlet"), WALLS),
+        (("inlet", "wall"), WALLS),
+        (("lid", "wall"), WALLS),
+    ]:
         with pytest.raises(ValueError):
             FluidStatic(g, bc)
 
@@ -69,10 +94,12 @@ def test_bad_boundary_layouts_are_refused():
 @pytest.mark.parametrize("profile,expected_peak", [("uniform", 1.0), ("parabolic", 2.25), ("jet", 3.0)])
 def test_inlet_profiles_conserve_mass(profile, expected_peak):
     """The outflow equals the inflow of each profile (mean = inlet velocity except the jet)."""
-    st = FluidStatic(Grid((8, 10, 12), (0.1, 0.1, 0.1)), (WALLS, WALLS, ("inlet", "outlet")),
-                     inlet_profile=profile, jet_width=0.4)
+    st = FluidStatic(
+        Grid((8, 10, 12), (0.1, 0.1, 0.1)), (WALLS, WALLS, ("inlet", "outlet")), inlet_profile=profile, jet_width=0.4
+    )
     p = make_params(st, nu=1e-3, inlet_velocity=1.0, jet_velocity=3.0)
     from ibmdem_jax.fluid.boundaries import inlet_profile
+
     prof = np.asarray(inlet_profile(st, p, jnp.float32))
     assert prof.max() == pytest.approx(expected_peak, rel=0.05)  # peak sampled at cell centres
     if profile != "jet":
@@ -181,14 +208,16 @@ def test_slip_walls_keep_uniform_flow_uniform():
 
 def test_outlet_sponge_keeps_plane_means_and_damps_deviations():
     from ibmdem_jax.fluid.boundaries import apply_outlet_sponge
-    st = FluidStatic(Grid((6, 5, 20), (0.1, 0.1, 0.1)), (WALLS, WALLS, ("inlet", "outlet")),
-                     outlet_sponge=0.5, sponge_rate=40.0)
+
+    st = FluidStatic(
+        Grid((6, 5, 20), (0.1, 0.1, 0.1)), (WALLS, WALLS, ("inlet", "outlet")), outlet_sponge=0.5, sponge_rate=40.0
+    )
     u = jnp.asarray(np.random.default_rng(0).normal(size=(3, 6, 5, 20)), jnp.float32)
     dt = 0.01
     out = np.asarray(apply_outlet_sponge(u, dt, st))
     u = np.asarray(u)
-    np.testing.assert_allclose(out.mean(axis=(1, 2)), u.mean(axis=(1, 2)), atol=1e-6)   # plane means kept
-    np.testing.assert_array_equal(out[..., :15], u[..., :15])                            # below the layer
+    np.testing.assert_allclose(out.mean(axis=(1, 2)), u.mean(axis=(1, 2)), atol=1e-6)  # plane means kept
+    np.testing.assert_array_equal(out[..., :15], u[..., :15])  # below the layer
     dev = lambda a, k: a[:, :, :, k] - a[:, :, :, k].mean(axis=(1, 2), keepdims=True)
     # the top face of u_z is at s = 1: deviations shrink by exp(-sigma_max dt) there
     np.testing.assert_allclose(dev(out, 19)[2], np.exp(-0.4) * dev(u, 19)[2], rtol=1e-5, atol=1e-6)
@@ -205,15 +234,21 @@ def test_outlet_sponge_stops_backflow_of_a_jet():
     jet speed); with the sponge over the top quarter the outlet face keeps flowing out everywhere."""
     worst = {}
     for sponge in (0.0, 0.5):
-        st = FluidStatic(Grid((32, 64), (1 / 32, 1 / 32)), (WALLS, ("inlet", "outlet")), inlet_profile="jet",
-                         jet_width=0.25, outlet_sponge=sponge, sponge_rate=50.0 if sponge else 0.0)
+        st = FluidStatic(
+            Grid((32, 64), (1 / 32, 1 / 32)),
+            (WALLS, ("inlet", "outlet")),
+            inlet_profile="jet",
+            jet_width=0.25,
+            outlet_sponge=sponge,
+            sponge_rate=50.0 if sponge else 0.0,
+        )
         p = make_params(st, nu=5e-4, inlet_velocity=0.1, jet_velocity=2.0)
         step, s, w_min = make_fluid_step(st), init_state(st), np.inf
         for _ in range(15):
             s = simulate(step, s, p, 400)
             w_min = min(w_min, float(np.asarray(s.u[1][:, -1]).min()))
         worst[sponge] = w_min
-    assert worst[0.0] < -0.5       # backflow without the sponge (the test would be empty otherwise)
+    assert worst[0.0] < -0.5  # backflow without the sponge (the test would be empty otherwise)
     assert worst[0.5] > 0.0
 
 
@@ -251,7 +286,7 @@ def test_gradients_wrt_lid_velocity_and_external_force():
             wv = jnp.zeros((2, 2, 2)).at[1, 1, 0].set(lid)
             p = make_params(st, nu=0.01, dt=0.004)._replace(wall_velocity=wv)
             s = jax.lax.fori_loop(0, 8, lambda i, s: step(s, p, amp * pattern), init_state(st))
-            return jnp.sum(s.u ** 2)
+            return jnp.sum(s.u**2)
 
         g_lid, g_amp = jax.grad(ke, argnums=(0, 1))(1.0, 0.5)
         eps = 1e-6

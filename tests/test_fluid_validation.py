@@ -1,4 +1,5 @@
 """The gas validation cases of ``ibmdem validate``, run as tests (every metric must pass)."""
+
 import pytest
 
 from ibmdem_jax.validation import assert_passed, gas

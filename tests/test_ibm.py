@@ -1,4 +1,5 @@
 """Immersed boundary: unit checks and the ``ibmdem validate ibm-*`` cases (every metric must pass)."""
+
 import dataclasses
 
 import jax
@@ -13,9 +14,8 @@ from ibmdem_jax.validation import assert_passed, ibm
 
 
 def test_cylinder_signed_distance_exact_at_known_points():
-    g = Geometry("cylinder", 1.0, 2.0)          # R = 0.5, half length 1
-    pts = np.array([[0, 0, 0], [0.5, 0, 0], [0, 0, 1.0], [1.5, 0, 0], [0, 0, 3.0], [1.5, 0, 2.0],
-                    [0.2, 0, 0.1]])
+    g = Geometry("cylinder", 1.0, 2.0)  # R = 0.5, half length 1
+    pts = np.array([[0, 0, 0], [0.5, 0, 0], [0, 0, 1.0], [1.5, 0, 0], [0, 0, 3.0], [1.5, 0, 2.0], [0.2, 0, 0.1]])
     ref = np.array([-0.5, 0.0, 0.0, 1.0, 2.0, np.hypot(1.0, 1.0), -0.3])
     d = g.signed_distance(*jnp.asarray(pts.T, jnp.float32))
     np.testing.assert_allclose(np.asarray(d), ref, atol=1e-6)
@@ -41,7 +41,7 @@ def test_no_fluid_torque_switch_drops_torque_statically():
     q = np.array([np.cos(0.3), np.sin(0.3), 0.0, 0.0])
     s0 = initial_states(ch, static, params, [(0.1, 0.2, 0.3)], orientation=q)
     _, _, _, torque, _, _ = run_history(static, params, s0, 0.5)
-    assert np.abs(torque).max() > 1e-3          # an inclined cylinder feels a torque
+    assert np.abs(torque).max() > 1e-3  # an inclined cylinder feels a torque
     off = dataclasses.replace(static, ibm=dataclasses.replace(static.ibm, fluid_torque=False))
     _, _, _, torque0, _, _ = run_history(off, params, s0, 0.5)
     assert np.abs(torque0).max() == 0.0
@@ -99,12 +99,14 @@ def test_settling_liquid():
 
 def test_time_consistent_forcing_reduces_to_kajishima_at_the_reference_step():
     from ibmdem_jax.ibm.forcing import share_factor
+
     grid = Grid((8, 8, 8), (0.1,) * 3)
     classic = IbmStatic(grid, (False,) * 3, Geometry("sphere", 0.5), 2)
     relax = dataclasses.replace(classic, relax_dt=1e-3)
     A = jnp.asarray([0.0, 0.2, 0.5, 0.9, 1.0, 1.4])
-    np.testing.assert_allclose(np.asarray(share_factor(relax, A, 1e-3) * A),
-                               np.asarray(share_factor(classic, A, 1e-3) * A), atol=1e-5)
+    np.testing.assert_allclose(
+        np.asarray(share_factor(relax, A, 1e-3) * A), np.asarray(share_factor(classic, A, 1e-3) * A), atol=1e-5
+    )
     # a 4x smaller step relaxes each partial cell by 1 - (1 - α)^(1/4) < α; solid cells stay solid
     beta = np.asarray(share_factor(relax, A, 2.5e-4) * A)
     np.testing.assert_allclose(beta[1:4], 1 - (1 - np.asarray(A[1:4])) ** 0.25, rtol=1e-5)

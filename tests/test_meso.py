@@ -1,5 +1,6 @@
 """The unresolved (point-source) model: scene choice, kernel, drag exchange, packed bed, settling,
 and the fluidized bed (``ibmdem validate meso-*`` cases, run here)."""
+
 import numpy as np
 import pytest
 
@@ -26,7 +27,8 @@ def test_gidaspow_is_ergun_below_0p8_and_closures_meet_the_stokes_limit():
     round-off); at ε → 1 and Re → 0 every closure tends to Stokes drag 3π μ d (Di Felice's C_D =
     (0.63 + 4.8/√Re)² is 23/Re there: within 5 %)."""
     from ibmdem_jax import analysis
-    V = np.pi / 6 * 0.01 ** 3
+
+    V = np.pi / 6 * 0.01**3
     for eps in (0.4, 0.476, 0.7):
         for u in (0.1, 1.0, 2.0):
             g = float(drag.pressure_gradient("gidaspow", u, eps, 0.01, 1.0, 1.205, 1.81e-5, V))
@@ -79,10 +81,11 @@ def test_rotational_drag_formula_and_the_gas_rotation():
     vorticity of a solid-body rotation is 2Ω exactly on the grid."""
     import jax.numpy as jnp
     from ibmdem_jax.meso import rotation
+
     mu, rho, d = 1e-3, 1000.0, 0.002
     w = jnp.array([[0.0, 0.0, 1.0]])
     t = rotation.torque(w, jnp.zeros((1, 3)), mu, rho, d)
-    assert float(t[0, 2]) == pytest.approx(-np.pi * mu * d ** 3, rel=1e-6)
+    assert float(t[0, 2]) == pytest.approx(-np.pi * mu * d**3, rel=1e-6)
     assert float(rotation.correction(jnp.asarray(32.0 * (1 + 1e-6)))) == pytest.approx(1.0, abs=2e-3)
     assert float(rotation.correction(jnp.asarray(500.0))) > 1.5
     assert float(jnp.abs(rotation.torque(w, 2 * w, mu, rho, d)).max()) == 0.0

@@ -5,6 +5,7 @@ contact loads and its adjoint on states built to reach every branch of the conta
 1e-12), 50 steps of a pour from its lattice (float64 1e-10, float32 within the round-off that the
 pour's contacts amplify), a vmapped batch whose members rebuild their lists at different steps,
 reverse-mode gradients through a rollout, and a coupled IBM-DEM bed."""
+
 import dataclasses
 import pathlib
 
@@ -18,7 +19,6 @@ from ibmdem_jax import gradients as G
 from ibmdem_jax.dem import model, native_kernels
 from ibmdem_jax.dem.model import DemStatic, init_state, make_params
 from ibmdem_jax.dem.shapes import Shape
-from ibmdem_jax.dem.vec3 import V3
 from ibmdem_jax.dem.walls import box_walls
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -85,23 +85,35 @@ def check_loads(static, params, s, seed=0):
         loads = native_kernels.loads if st.kernels == "native" else model._loads
 
         def f(pos, q, v, w, psh, wsh, vm, wm, prm):
-            return loads(st, prm, pos, q, v, w, s.pair_idx, psh, s.pair_segment, s.wall_idx, wsh, s.wall_segment,
-                         s.error, vm, wm)
+            return loads(
+                st, prm, pos, q, v, w, s.pair_idx, psh, s.pair_segment, s.wall_idx, wsh, s.wall_segment, s.error, vm, wm
+            )
+
         return f
+
     ref, nat = (fn(st) for st in paths(static))
     args = loads_args(s, vm, wm) + (params,)
     out_r, out_n = jax.jit(ref)(*args), jax.jit(nat)(*args)
     for a, b in zip(jax.tree_util.tree_leaves(out_r), jax.tree_util.tree_leaves(out_n)):
         assert rel(a, b) < 1e-12
-    cts = jax.tree_util.tree_map(lambda a: jnp.asarray(rng.standard_normal(a.shape), a.dtype)
-                                 if a.dtype.kind == "f" else None, out_r)
+    cts = jax.tree_util.tree_map(
+        lambda a: jnp.asarray(rng.standard_normal(a.shape), a.dtype) if a.dtype.kind == "f" else None, out_r
+    )
 
     def vjp(f):
         def g(*a):
             out, pull = jax.vjp(f, *a)
-            return pull(jax.tree_util.tree_map(lambda o, c: c if c is not None else jnp.zeros(o.shape, jax.dtypes.float0),
-                                               out, cts, is_leaf=lambda x: x is None))
+            return pull(
+                jax.tree_util.tree_map(
+                    lambda o, c: c if c is not None else jnp.zeros(o.shape, jax.dtypes.float0),
+                    out,
+                    cts,
+                    is_leaf=lambda x: x is None,
+                )
+            )
+
         return jax.jit(g)
+
     g_r, g_n = vjp(ref)(*args), vjp(nat)(*args)
     for a, b in zip(jax.tree_util.tree_leaves(g_r), jax.tree_util.tree_leaves(g_n)):
         if np.asarray(a).dtype.kind == "f" and np.any(np.asarray(a) != 0):
@@ -114,28 +126,37 @@ def test_contact_loads_and_adjoint_equal_the_reference(x64):
     per-sphere damping (the other static branches)."""
     sc = scenes.load(POUR, ["particles.count=40"])
     st = dataclasses.replace(sc.static, kernels="reference")
-    s = simulation.advance(paths(sc.static)[1], sc.params, sc.state, 2500)   # a pile forming
+    s = simulation.advance(paths(sc.static)[1], sc.params, sc.state, 2500)  # a pile forming
     rng = np.random.default_rng(1)
-    s = s._replace(velocity=s.velocity + 0.3 * rng.standard_normal(s.velocity.shape),
-                   angular_velocity=s.angular_velocity + 30 * rng.standard_normal(s.velocity.shape),
-                   pair_shear=s.pair_shear.map(lambda c: c + 3e-4 * rng.standard_normal(c.shape)),
-                   wall_shear=s.wall_shear.map(lambda c: c + 3e-4 * rng.standard_normal(c.shape)))
+    s = s._replace(
+        velocity=s.velocity + 0.3 * rng.standard_normal(s.velocity.shape),
+        angular_velocity=s.angular_velocity + 30 * rng.standard_normal(s.velocity.shape),
+        pair_shear=s.pair_shear.map(lambda c: c + 3e-4 * rng.standard_normal(c.shape)),
+        wall_shear=s.wall_shear.map(lambda c: c + 3e-4 * rng.standard_normal(c.shape)),
+    )
     active, near = branch_counts(st, sc.params, s, None)
     assert active >= 50 and near >= 20
     check_loads(st, sc.params, s)
 
     shape = Shape("cylinder", "dumbbell", 0.01, 0.02, ((0.0, 0.0, -0.005), (0.0, 0.0, 0.004)), (0.005, 0.004), 1)
     size = (0.04, 0.04, 0.06)
-    dumb = DemStatic(shape, 12, size, box_walls(size, faces=("z-",)), period=(0.04, 0.04, 0.0), clip_tension=True,
-                     shared_damping=False)
+    dumb = DemStatic(
+        shape,
+        12,
+        size,
+        box_walls(size, faces=("z-",)),
+        period=(0.04, 0.04, 0.0),
+        clip_tension=True,
+        shared_damping=False,
+    )
     p = make_params(dt=2e-5)
     g = np.stack(np.meshgrid(np.arange(3), np.arange(2), np.arange(2), indexing="ij"), -1).reshape(-1, 3)
     pos = 0.004 + g * np.array([0.0125, 0.016, 0.011]) + 0.001 * rng.standard_normal((12, 3))
-    pos[:, 0] = np.mod(pos[:, 0] - 0.008, 0.04)   # pairs across the periodic face; a compressed, overlapping lattice
+    pos[:, 0] = np.mod(pos[:, 0] - 0.008, 0.04)  # pairs across the periodic face; a compressed, overlapping lattice
     q = rng.standard_normal((12, 4))
     s2 = init_state(dumb, p, pos, q / np.linalg.norm(q, axis=1, keepdims=True), rng.uniform(-0.3, 0.3, (12, 3)))
     s2 = s2._replace(pair_shear=s2.pair_shear.map(lambda c: c + 3e-4 * rng.standard_normal(c.shape)))
-    assert branch_counts(dumb, p, s2, None)[0] >= 5   # (the count ignores the periodic images)
+    assert branch_counts(dumb, p, s2, None)[0] >= 5  # (the count ignores the periodic images)
     check_loads(dumb, p, s2, seed=2)
 
 
@@ -175,8 +196,13 @@ def test_batch_with_members_rebuilding_apart_equals_the_reference(x64):
     vel = np.asarray(sc.state.velocity)[None] + rng.uniform(-0.2, 0.2, (B,) + sc.state.velocity.shape)
     out = []
     for st in paths(sc.static):
-        sb = model.init_batch(st, pb, jnp.broadcast_to(sc.state.position, (B, 40, 3)),
-                              jnp.broadcast_to(sc.state.orientation, (B, 40, 4)), vel)
+        sb = model.init_batch(
+            st,
+            pb,
+            jnp.broadcast_to(sc.state.position, (B, 40, 3)),
+            jnp.broadcast_to(sc.state.orientation, (B, 40, 4)),
+            vel,
+        )
         out.append(simulation._chunk(st, True)(sb, pb, np.full(B, 80, np.int32), np.ones(B, bool), jnp.int32(80)))
     assert np.all(np.asarray(out[0].step) == 80)
     assert_states_equal(out[0], out[1], 1e-10)
@@ -192,16 +218,22 @@ def test_rollout_gradient_equals_the_reference(x64):
     grads = []
     for st in paths(sc.static):
         step = model.make_dem_step(st)
-        f = lambda t, step=step: G.rollout(step, s0, G.with_params(sc.params, t), 30, checkpoints="all")[0].position[:, 2].mean()
+        f = lambda t, step=step: (
+            G.rollout(step, s0, G.with_params(sc.params, t), 30, checkpoints="all")[0].position[:, 2].mean()
+        )
         grads.append(jax.jit(jax.grad(f))(th))
     for k in names:
         assert float(grads[0][k]) != 0.0
         assert abs(float(grads[1][k]) - float(grads[0][k])) <= 1e-9 * abs(float(grads[0][k])), k
 
 
-@pytest.mark.parametrize("shape,faces,relax", [
-    ("cylinder", (("wall", "wall"), ("wall", "wall"), ("inlet", "outlet")), 0.0),
-    ("sphere", (("periodic", "periodic"), ("slip", "slip"), ("periodic", "periodic")), 3e-5)])
+@pytest.mark.parametrize(
+    "shape,faces,relax",
+    [
+        ("cylinder", (("wall", "wall"), ("wall", "wall"), ("inlet", "outlet")), 0.0),
+        ("sphere", (("periodic", "periodic"), ("slip", "slip"), ("periodic", "periodic")), 3e-5),
+    ],
+)
 def test_ibm_stage_equals_the_reference(x64, shape, faces, relax):
     """The IBM stage (u* + Δt f, F, T) for overlapping particles that reach the walls and the periodic
     faces, with and without the time-consistent forcing: native against reference to 1e-12, and the
@@ -210,13 +242,15 @@ def test_ibm_stage_equals_the_reference(x64, shape, faces, relax):
     from ibmdem_jax.grid import Grid
     from ibmdem_jax.ibm import Geometry, IbmStatic
     from ibmdem_jax.ibm import native_forcing as nf
+
     D, h = 0.01, 0.002
     grid = Grid((20, 10, 24), (h, h, h))
     fluid = FluidStatic(grid, faces)
     ibm = IbmStatic.for_fluid(fluid, Geometry(shape, D, D), 5, relax_dt=relax)
     rng = np.random.default_rng(4)
-    pos = jnp.asarray([[0.004, 0.005, 0.01], [0.012, 0.01, 0.012], [0.021, 0.012, 0.02], [0.037, 0.008, 0.045],
-                       [0.03, 0.015, 0.003]])          # near walls, across periodic faces, overlapping ramps
+    pos = jnp.asarray(
+        [[0.004, 0.005, 0.01], [0.012, 0.01, 0.012], [0.021, 0.012, 0.02], [0.037, 0.008, 0.045], [0.03, 0.015, 0.003]]
+    )  # near walls, across periodic faces, overlapping ramps
     q = rng.standard_normal((5, 4))
     q = jnp.asarray(q / np.linalg.norm(q, axis=1, keepdims=True))
     v, w = jnp.asarray(rng.normal(0, 0.3, (5, 3))), jnp.asarray(rng.normal(0, 30, (5, 3)))
@@ -240,12 +274,15 @@ def test_coupled_bed_equals_the_reference(x64):
     """Ten cylinders poured into a small fluidized bed (d_p/Δ = 5, multirate DEM): 40 coupled steps
     with both kernels on each path — the same gas field, particles and lists to 1e-10."""
     from test_bed import _raw
+
     out = []
     for k in ("reference", "native"):
         sc = scenes.build(_raw(contact__kernels=k, fluid__kernels=k))
         c = sc.coupled
         from ibmdem_jax.coupling import make_coupled_step
-        step = jax.jit(lambda s, p, step=make_coupled_step(c.static): jax.lax.fori_loop(0, 40, lambda i, s: step(s, p), s))
+
+        one = make_coupled_step(c.static)
+        step = jax.jit(lambda s, p, one=one: jax.lax.fori_loop(0, 40, lambda i, s: one(s, p), s))
         out.append(step(c.state, c.params))
     assert out[0].fluid.step == 40 and float(jnp.max(jnp.abs(out[0].fluid_force))) > 0
     for la, lb in zip(jax.tree_util.tree_leaves(out[0]), jax.tree_util.tree_leaves(out[1])):

@@ -1,4 +1,5 @@
 """Scene validation, the host loop (reallocation, errors), checkpoints and the command line."""
+
 import pathlib
 import subprocess
 import sys
@@ -11,9 +12,12 @@ import pytest
 from ibmdem_jax import cli, io, scenes, simulation
 from ibmdem_jax.errors import SceneError
 
-SMALL = {"domain": {"size": [0.06, 0.02, 0.12]},
-         "particles": {"diameter": 0.01, "density": 900.0, "count": 12, "velocity_jitter": 0.3, "seed": 2},
-         "time": {"end": 0.08}, "output": {"interval": 0.01}}
+SMALL = {
+    "domain": {"size": [0.06, 0.02, 0.12]},
+    "particles": {"diameter": 0.01, "density": 900.0, "count": 12, "velocity_jitter": 0.3, "seed": 2},
+    "time": {"end": 0.08},
+    "output": {"interval": 0.01},
+}
 
 
 def _raw(**over):
@@ -24,15 +28,18 @@ def _raw(**over):
     return raw
 
 
-@pytest.mark.parametrize("over,msg", [
-    ({"particles__colour": "red"}, "unknown key particles.colour"),
-    ({"contact__restitution": 1.5}, r"contact.restitution: 1.5 is outside the allowed range float in \(0, 1\]"),
-    ({"contact__friction_pp": -0.1}, "contact.friction_pp"),
-    ({"particles__template": "7-sphere"}, "particles.template"),
-    ({"time__dt": 0.01}, "above the DEM stability/accuracy limit"),
-    ({"particles__count": 100000}, "particles.count"),
-    ({"domain__size": [0.06, 0.02]}, "domain.size"),
-])
+@pytest.mark.parametrize(
+    "over,msg",
+    [
+        ({"particles__colour": "red"}, "unknown key particles.colour"),
+        ({"contact__restitution": 1.5}, r"contact.restitution: 1.5 is outside the allowed range float in \(0, 1\]"),
+        ({"contact__friction_pp": -0.1}, "contact.friction_pp"),
+        ({"particles__template": "7-sphere"}, "particles.template"),
+        ({"time__dt": 0.01}, "above the DEM stability/accuracy limit"),
+        ({"particles__count": 100000}, "particles.count"),
+        ({"domain__size": [0.06, 0.02]}, "domain.size"),
+    ],
+)
 def test_bad_scene_values_name_the_key(over, msg):
     with pytest.raises(SceneError, match=msg):
         scenes.build(_raw(**over))
@@ -86,9 +93,10 @@ def test_checkpoint_resume_is_bit_for_bit(small_scene, tmp_path):
 def test_neighbour_overflow_reallocates_without_losing_history(small_scene):
     sc = small_scene
     from ibmdem_jax.dem.model import reallocate
+
     mid, _ = simulation.run(sc.static, sc.params, sc.state, 0.06, output_interval=0.01, progress=False)
-    assert np.any(np.asarray(mid.pair_shear.x) != 0)            # contacts with history in flight
-    tight = reallocate(sc.static, mid, multiplier=1.0, floors=False)    # just the current pairs, no headroom
+    assert np.any(np.asarray(mid.pair_shear.x) != 0)  # contacts with history in flight
+    tight = reallocate(sc.static, mid, multiplier=1.0, floors=False)  # just the current pairs, no headroom
     assert tight.pair_idx.shape[1] < mid.pair_idx.shape[1]
     a, summ = simulation.run(sc.static, sc.params, tight, 0.1, output_interval=0.01, progress=False)
     b, _ = simulation.run(sc.static, sc.params, mid, 0.1, output_interval=0.01, progress=False)
@@ -98,13 +106,15 @@ def test_neighbour_overflow_reallocates_without_losing_history(small_scene):
 
 def test_cli_run_plot_validate(tmp_path):
     scene = tmp_path / "s.toml"
-    scene.write_text('[domain]\nsize = [0.06, 0.02, 0.12]\n[particles]\ndiameter = 0.01\ndensity = 900.0\n'
-                     'count = 6\nvelocity_jitter = 0.2\n[time]\nend = 0.03\n[output]\ninterval = 0.01\n')
+    scene.write_text(
+        '[domain]\nsize = [0.06, 0.02, 0.12]\n[particles]\ndiameter = 0.01\ndensity = 900.0\n'
+        'count = 6\nvelocity_jitter = 0.2\n[time]\nend = 0.03\n[output]\ninterval = 0.01\n'
+    )
     out = tmp_path / "r.h5"
     assert cli.main(["run", str(scene), "--out", str(out), "--quiet", "--set", "time.end=0.02"]) == 0
     with h5py.File(out) as f:
         assert f["particles/position"].shape[1:] == (6, 3)
-        assert f["time"][-1] == pytest.approx(0.02, abs=1.5e-4)     # whole steps of dt ≈ 99 µs
+        assert f["time"][-1] == pytest.approx(0.02, abs=1.5e-4)  # whole steps of dt ≈ 99 µs
         assert "bed_height" in f["diagnostics"] and "time.end=0.02" in f.attrs["scene"]
         assert f["particles/position"].attrs["units"] == "m"
     files = __import__("ibmdem_jax.plots", fromlist=["plot_run"]).plot_run(out, tmp_path / "fig")
@@ -119,11 +129,18 @@ def test_cli_run_plot_validate(tmp_path):
 
 
 def test_bodies_leaving_the_domain_are_reported():
-    raw = {"domain": {"size": [0.05, 0.05, 0.05], "gravity": [0.0, 0.0, 0.0]},
-           "particles": {"shape": "sphere", "diameter": 0.01, "density": 900.0, "fill": "list",
-                         "positions": [[0.025, 0.025, 0.04], [0.01, 0.01, 0.01]],
-                         "velocities": [[0.0, 0.0, 2.0], [0.0, 0.0, 0.0]]},
-           "time": {"end": 0.02}}
+    raw = {
+        "domain": {"size": [0.05, 0.05, 0.05], "gravity": [0.0, 0.0, 0.0]},
+        "particles": {
+            "shape": "sphere",
+            "diameter": 0.01,
+            "density": 900.0,
+            "fill": "list",
+            "positions": [[0.025, 0.025, 0.04], [0.01, 0.01, 0.01]],
+            "velocities": [[0.0, 0.0, 2.0], [0.0, 0.0, 0.0]],
+        },
+        "time": {"end": 0.02},
+    }
     sc = scenes.build(raw)
     with pytest.warns(UserWarning, match=r"bodies \[0\] left the domain"):
         _, summ = simulation.run(sc.static, sc.params, sc.state, 0.02, output_interval=0.005, progress=False)

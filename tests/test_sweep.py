@@ -1,5 +1,6 @@
 """Sweeps: [sweep] validation, members against single runs, frozen failing members, resume, sharding,
 the member axis of the run file and its plot."""
+
 import copy
 import json
 import os
@@ -14,9 +15,12 @@ import pytest
 from ibmdem_jax import cli, io, scenes, simulation, sweep
 from ibmdem_jax.errors import SceneError
 
-SMALL = {"domain": {"size": [0.06, 0.02, 0.12]},
-         "particles": {"diameter": 0.01, "density": 900.0, "count": 12, "velocity_jitter": 0.3, "seed": 2},
-         "time": {"end": 0.06}, "output": {"interval": 0.02, "checkpoint_interval": 0.0}}
+SMALL = {
+    "domain": {"size": [0.06, 0.02, 0.12]},
+    "particles": {"diameter": 0.01, "density": 900.0, "count": 12, "velocity_jitter": 0.3, "seed": 2},
+    "time": {"end": 0.06},
+    "output": {"interval": 0.02, "checkpoint_interval": 0.0},
+}
 MU = [0.2, 0.5, 0.9]
 
 
@@ -34,29 +38,47 @@ def _spec(raw):
     return sweep.parse(raw["sweep"], scenes.schema.validate(raw))
 
 
-@pytest.mark.parametrize("table,msg", [
-    ({"contact": {"colour": [1, 2]}}, "unknown key sweep.contact.colour"),
-    ({"fluid": {"cells_per_diameter": [4, 5]}}, r"sweep.fluid.cells_per_diameter cannot be swept: it sets the grid's shape"),
-    ({"particles": {"count": [10, 20]}}, "sweep.particles.count cannot be swept"),
-    ({"contact": {"restitution": [0.5, 1.5]}}, r"sweep.contact.restitution: 1.5 is outside the allowed range float in \(0, 1\]"),
-    ({"contact": {"friction_pp": {"start": 0.1, "stop": 0.9}}}, r"sweep.contact.friction_pp.num: expected an int >= 1"),
-    ({"contact": {"friction_pp": {"start": 0.1, "stop": 0.9, "num": 3, "step": 2}}}, r"unknown range key\(s\) \['step'\]"),
-    ({"mode": "lhs", "contact": {"friction_pp": {"start": 0.1, "stop": 0.9}}}, "sweep.points is required"),
-    ({"mode": "zip", "contact": {"friction_pp": [0.1, 0.2], "restitution": [0.5]}}, "lists of one length"),
-    ({"boundary": {"inlet_velocity": [1.0, 2.0]}}, "the scene is DEM-only"),
-    ({"seeds": 0}, r"sweep.seeds: 0 is outside the allowed range int in \[1, 100000\]"),
-    ({"seed_mode": "colour"}, "sweep.seed_mode: 'colour' is not allowed"),
-    ({"contact": {"friction_pp": "0.2:0.9"}}, "sweep.contact.friction_pp: expected a list of values or a range"),
-])
+@pytest.mark.parametrize(
+    "table,msg",
+    [
+        ({"contact": {"colour": [1, 2]}}, "unknown key sweep.contact.colour"),
+        (
+            {"fluid": {"cells_per_diameter": [4, 5]}},
+            r"sweep.fluid.cells_per_diameter cannot be swept: it sets the grid's shape",
+        ),
+        ({"particles": {"count": [10, 20]}}, "sweep.particles.count cannot be swept"),
+        (
+            {"contact": {"restitution": [0.5, 1.5]}},
+            r"sweep.contact.restitution: 1.5 is outside the allowed range float in \(0, 1\]",
+        ),
+        (
+            {"contact": {"friction_pp": {"start": 0.1, "stop": 0.9}}},
+            r"sweep.contact.friction_pp.num: expected an int >= 1",
+        ),
+        (
+            {"contact": {"friction_pp": {"start": 0.1, "stop": 0.9, "num": 3, "step": 2}}},
+            r"unknown range key\(s\) \['step'\]",
+        ),
+        ({"mode": "lhs", "contact": {"friction_pp": {"start": 0.1, "stop": 0.9}}}, "sweep.points is required"),
+        ({"mode": "zip", "contact": {"friction_pp": [0.1, 0.2], "restitution": [0.5]}}, "lists of one length"),
+        ({"boundary": {"inlet_velocity": [1.0, 2.0]}}, "the scene is DEM-only"),
+        ({"seeds": 0}, r"sweep.seeds: 0 is outside the allowed range int in \[1, 100000\]"),
+        ({"seed_mode": "colour"}, "sweep.seed_mode: 'colour' is not allowed"),
+        ({"contact": {"friction_pp": "0.2:0.9"}}, "sweep.contact.friction_pp: expected a list of values or a range"),
+    ],
+)
 def test_bad_sweep_entries_name_the_key(table, msg):
     with pytest.raises(SceneError, match=msg):
         _spec(_raw(table))
 
 
-@pytest.mark.parametrize("fluid,msg", [
-    ({"fixed_dt": 1e-5}, r"sweep.fluid.cfl: the scene's gas step is fixed \(fluid.fixed_dt = 1e-05\)"),
-    ({}, r"sweep.fluid.cfl: 0.6 is outside the allowed range float in \(0, 0.5\]"),
-])
+@pytest.mark.parametrize(
+    "fluid,msg",
+    [
+        ({"fixed_dt": 1e-5}, r"sweep.fluid.cfl: the scene's gas step is fixed \(fluid.fixed_dt = 1e-05\)"),
+        ({}, r"sweep.fluid.cfl: 0.6 is outside the allowed range float in \(0, 0.5\]"),
+    ],
+)
 def test_bad_cfl_sweeps_name_the_key(fluid, msg):
     raw = _raw({"fluid": {"cfl": [0.3, 0.6]}})
     raw["fluid"] = {"cells_per_diameter": 5, **fluid}
@@ -65,14 +87,15 @@ def test_bad_cfl_sweeps_name_the_key(fluid, msg):
 
 
 def test_member_tables_grid_zip_lhs_and_flags():
-    s = _spec(_raw({"contact": {"friction_pp": [0.2, 0.4], "restitution": {"start": 0.3, "stop": 0.9, "num": 3}},
-                    "seeds": 2}))
+    s = _spec(
+        _raw({"contact": {"friction_pp": [0.2, 0.4], "restitution": {"start": 0.3, "stop": 0.9, "num": 3}}, "seeds": 2})
+    )
     assert s.size == 12 and s.shape == (2, 3) and list(s.seeds[:4]) == [0, 1, 0, 1]
     assert np.allclose(s.values[::2, 1], [0.3, 0.6, 0.9, 0.3, 0.6, 0.9])
     s = _spec(_raw({"mode": "zip", "contact": {"friction_pp": [0.2, 0.4], "restitution": [0.5, 0.6]}}))
     assert s.size == 2 and np.allclose(s.values, [[0.2, 0.5], [0.4, 0.6]])
     s = _spec(_raw({"mode": "lhs", "points": 8, "contact": {"friction_pp": {"start": 0.1, "stop": 0.9}}}))
-    v = np.sort(s.values[:, 0])       # one point in each eighth of the range (Latin hypercube)
+    v = np.sort(s.values[:, 0])  # one point in each eighth of the range (Latin hypercube)
     assert np.all((v >= 0.1 + 0.1 * np.arange(8)) & (v <= 0.2 + 0.1 * np.arange(8)))
     raw = sweep.from_flags(_raw(), ["contact.friction_pp=0.2:0.9:8"], 4)
     s = _spec(raw)
@@ -87,7 +110,8 @@ def mu_sweep(tmp_path_factory):
     scene.write_text(
         "[domain]\nsize = [0.06, 0.02, 0.12]\n[particles]\ndiameter = 0.01\ndensity = 900.0\ncount = 12\n"
         "velocity_jitter = 0.3\nseed = 2\n[time]\nend = 0.06\n[output]\ninterval = 0.02\ncheckpoint_interval = 0.02\n"
-        f"[sweep]\ncontact.friction_pp = {MU}\n")
+        f"[sweep]\ncontact.friction_pp = {MU}\n"
+    )
     out = d / "sweep.h5"
     assert cli.main(["run", str(scene), "--out", str(out), "--quiet"]) == 0
     return scene, out
@@ -114,11 +138,12 @@ def test_sweep_members_equal_single_runs(mu_sweep, tmp_path):
             single = f["particles/position"][:]
         np.testing.assert_allclose(pos[b, 1], single[1], rtol=0, atol=1e-6)
         np.testing.assert_allclose(pos[b, 2], single[2], rtol=0, atol=1e-4)
-    assert np.abs(pos[0, -1] - pos[2, -1]).max() > 1e-3       # the members did differ
+    assert np.abs(pos[0, -1] - pos[2, -1]).max() > 1e-3  # the members did differ
 
 
 def test_sweep_plot_draws_height_against_the_parameter(mu_sweep, tmp_path):
     from ibmdem_jax.plots import plot_run
+
     files = plot_run(mu_sweep[1], tmp_path)
     assert any(f.endswith("sweep_observables.png") for f in files)
     rep = json.loads((tmp_path / "sweep_report.json").read_text())
@@ -139,7 +164,7 @@ def test_seed_ensemble_reports_mean_and_standard_error(mu_sweep, tmp_path, capsy
     assert (tmp_path / "figs" / "ensemble_observables.png").exists()
     rep = json.loads((tmp_path / "figs" / "sweep_report.json").read_text())
     h = np.asarray(rep["observables"]["bed_height"]["members"])
-    assert rep["parameters"] == [] and len(h) == 3 and np.ptp(h) > 0          # the seeds differ
+    assert rep["parameters"] == [] and len(h) == 3 and np.ptp(h) > 0  # the seeds differ
     pts = rep["observables"]["bed_height"]["points"]
     assert np.isclose(pts["mean"][0], h.mean()) and np.isclose(pts["stderr"][0], h.std(ddof=1) / np.sqrt(3))
     assert f"{h.mean() * 1e3:.4g} ± {h.std(ddof=1) / np.sqrt(3) * 1e3:.3g} mm (mean ± s.e., 3 members)" in text
@@ -161,9 +186,11 @@ def test_a_failing_member_is_frozen_and_reported(tmp_path, capsys):
     that member stops with a hard error (overlap too deep) when its bodies land and is frozen; the
     others finish; exit code 4."""
     scene = tmp_path / "s.toml"
-    scene.write_text("[domain]\nsize = [0.06, 0.02, 0.12]\n[particles]\ndiameter = 0.01\ndensity = 900.0\n"
-                     "count = 12\nvelocity_jitter = 0.3\nseed = 2\n[time]\nend = 0.06\n[output]\ninterval = 0.02\n"
-                     "[sweep]\ncontact.k_n = [810.0, 1.0, 700.0]\n")
+    scene.write_text(
+        "[domain]\nsize = [0.06, 0.02, 0.12]\n[particles]\ndiameter = 0.01\ndensity = 900.0\n"
+        "count = 12\nvelocity_jitter = 0.3\nseed = 2\n[time]\nend = 0.06\n[output]\ninterval = 0.02\n"
+        "[sweep]\ncontact.k_n = [810.0, 1.0, 700.0]\n"
+    )
     out = tmp_path / "f.h5"
     with pytest.warns(UserWarning, match=r"member 1 \(contact.k_n=1, seed 0\) failed"):
         rc = cli.main(["run", str(scene), "--out", str(out), "--quiet", "--json"])
@@ -199,11 +226,12 @@ def test_sharded_sweep_equals_unsharded(mu_sweep, tmp_path):
     scene, out = mu_sweep
     sharded = tmp_path / "sharded.h5"
     env = dict(os.environ, PYTHONPATH=str(pathlib.Path(__file__).resolve().parents[1]))
-    r = subprocess.run([sys.executable, "-c", SHARDED, str(scene), str(sharded)], capture_output=True, text=True,
-                       env=env, timeout=900)
+    r = subprocess.run(
+        [sys.executable, "-c", SHARDED, str(scene), str(sharded)], capture_output=True, text=True, env=env, timeout=900
+    )
     assert r.returncode == 0, r.stderr[-2000:]
     with h5py.File(out) as a, h5py.File(sharded) as b:
-        assert b["particles/position"].shape == a["particles/position"].shape     # 3 members, not 4
+        assert b["particles/position"].shape == a["particles/position"].shape  # 3 members, not 4
         assert b.attrs["summary_devices"] == 4 and b.attrs["summary_padded_to"] == 4
         pa, pb = a["particles/position"][:], b["particles/position"][:]
         assert np.array_equal(pa[:, 0], pb[:, 0])
@@ -212,9 +240,11 @@ def test_sharded_sweep_equals_unsharded(mu_sweep, tmp_path):
         assert np.array_equal(a["step"][:], b["step"][:])
 
 
-TINY_BED = ("[domain]\nsize = [0.05, 0.02, 0.08]\n[particles]\ndiameter = 0.01\ndensity = 900.0\ncount = 10\nseed = 1\n"
-            "[time]\nend = 0.0006\n[fluid]\ncells_per_diameter = 5\n[boundary]\ninlet_velocity = 2.8\n"
-            "[output]\ninterval = 0.0003\npressure_tap_height = 0.05\n")
+TINY_BED = (
+    "[domain]\nsize = [0.05, 0.02, 0.08]\n[particles]\ndiameter = 0.01\ndensity = 900.0\ncount = 10\nseed = 1\n"
+    "[time]\nend = 0.0006\n[fluid]\ncells_per_diameter = 5\n[boundary]\ninlet_velocity = 2.8\n"
+    "[output]\ninterval = 0.0003\npressure_tap_height = 0.05\n"
+)
 
 
 def test_coupled_sweep_members_equal_single_runs(tmp_path):
@@ -243,7 +273,7 @@ def test_coupled_sweep_members_equal_single_runs(tmp_path):
         np.testing.assert_allclose(dp[1], f["diagnostics/pressure_drop"][:], rtol=1e-6, atol=1e-6)
         np.testing.assert_allclose(force[1, -1], f["particles/fluid_force"][-1], rtol=1e-5, atol=1e-9)
         assert np.array_equal(step[1], f["step"][:])
-    assert abs(dp[1, -1] - dp[0, -1]) > 1e-3 * abs(dp[0, -1])      # the viscosity mattered
+    assert abs(dp[1, -1] - dp[0, -1]) > 1e-3 * abs(dp[0, -1])  # the viscosity mattered
 
 
 def test_coupled_cfl_sweep_member_equals_its_single_run(tmp_path):
@@ -258,14 +288,15 @@ def test_coupled_cfl_sweep_member_equals_its_single_run(tmp_path):
     assert cli.main(["run", str(scene), "--out", str(out), "--quiet"]) == 0
     with h5py.File(out) as f:
         dp, force, gas_dt = f["diagnostics/pressure_drop"][:], f["particles/fluid_force"][:], f["diagnostics/gas_dt"][:]
-    assert np.nanmean(gas_dt[1]) < 0.85 * np.nanmean(gas_dt[0])     # the CFL number acts
+    assert np.nanmean(gas_dt[1]) < 0.85 * np.nanmean(gas_dt[0])  # the CFL number acts
     single = tmp_path / "single.h5"
     scene.write_text(bed.replace("cells_per_diameter = 5", "cells_per_diameter = 5\ncfl = 0.3"))
     assert cli.main(["run", str(scene), "--out", str(single), "--quiet"]) == 0
     with h5py.File(single) as f:
         np.testing.assert_allclose(dp[1], f["diagnostics/pressure_drop"][:], rtol=1e-6, atol=1e-6 * np.abs(dp).max())
-        np.testing.assert_allclose(force[1, -1], f["particles/fluid_force"][-1], rtol=1e-5,
-                                   atol=1e-5 * np.abs(force[1, -1]).max())
+        np.testing.assert_allclose(
+            force[1, -1], f["particles/fluid_force"][-1], rtol=1e-5, atol=1e-5 * np.abs(force[1, -1]).max()
+        )
         np.testing.assert_allclose(gas_dt[1], f["diagnostics/gas_dt"][:], rtol=1e-6)
 
 
@@ -273,6 +304,7 @@ def test_cfl_sweep_needing_different_dem_substeps_is_refused():
     """At u_s = 0.5 m/s the expected gas step (4.6e-4 s at CFL 0.4) is several DEM steps long, so
     CFL 0.1 and 0.4 would need different DEM sub-step counts (a static of the coupled step)."""
     import tomllib
+
     raw = tomllib.loads(TINY_BED.replace("inlet_velocity = 2.8", "inlet_velocity = 0.5"))
     raw["sweep"] = {"fluid": {"cfl": [0.1, 0.4]}}
     spec = sweep.parse(raw["sweep"], scenes.schema.validate(raw))
@@ -287,6 +319,7 @@ def test_ensemble_spectrum_averages_the_members_welch_spectra():
     peak the 2.5 Hz bin."""
     from ibmdem_jax import analysis
     from ibmdem_jax.sweep_report import ensemble_spectrum
+
     rng = np.random.default_rng(3)
     t = np.tile(np.arange(0.0, 4.0, 0.002), (4, 1))
     dp = 300 + 40 * np.sin(2 * np.pi * 2.5 * t + rng.uniform(0, 2 * np.pi, (4, 1))) + rng.normal(0, 60, t.shape)

@@ -1,5 +1,6 @@
 """The validation registry's tiers: what `ibmdem validate` runs with no arguments is the default tier,
 every other case says why it is not in it, and every default case is exercised by a test here."""
+
 import pathlib
 import re
 
@@ -26,11 +27,15 @@ def test_every_default_case_is_run_by_the_test_suite():
     text = "\n".join(p.read_text() for p in TESTS.rglob("test_*.py") if p.name != pathlib.Path(__file__).name)
     names = set(re.findall(r"[\"']([a-z]+(?:-[a-z0-9]+)+)[\"']", text))
     groups = set(re.findall(r"c\.group == [\"'](\w+)[\"']", text))
-    def called(c):      # ``meso._ergun(``: the case module's name and the function
+
+    def called(c):  # ``meso._ergun(``: the case module's name and the function
         return f"{c.fn.__module__.rsplit('.', 1)[-1]}.{c.fn.__name__}(" in text
 
-    missing = [n for n, c in load_all().items() if c.tier == "default"
-               and not called(c) and n not in names and c.group not in groups]
+    missing = [
+        n
+        for n, c in load_all().items()
+        if c.tier == "default" and not called(c) and n not in names and c.group not in groups
+    ]
     assert not missing, missing
 
 
@@ -45,6 +50,7 @@ def test_info_metrics_never_fail_and_tiers_need_reasons():
 
 def test_validate_by_name_prints_each_metric_and_the_wall_time(capsys):
     from ibmdem_jax import cli
+
     assert cli.main(["validate", "dem-normal-impact"]) == 0
     out = capsys.readouterr().out
     assert out.startswith("PASS dem-normal-impact") and "1 case(s) in" in out and "all passed" in out

@@ -66,8 +66,10 @@ def find_liggghts() -> str | None:
 
 def skip_message() -> str:
     """One line for the caller to print when the peer cannot run."""
-    return ("LIGGGHTS peer skipped: no 'liggghts' (or lmp_*) executable on PATH "
-            "(Debian: apt-get install -y liggghts; or set $LIGGGHTS)")
+    return (
+        "LIGGGHTS peer skipped: no 'liggghts' (or lmp_*) executable on PATH "
+        "(Debian: apt-get install -y liggghts; or set $LIGGGHTS)"
+    )
 
 
 # --------------------------------------------------------------------------- model set-up
@@ -117,8 +119,8 @@ def damping_coefficients(k: float, e: float, mass: float) -> tuple[float, float]
 def _cylinder(diameter: float, density: float) -> tuple[float, float, float]:
     """(mass, I_axial, I_transverse) of the solid L = D cylinder."""
     length = diameter
-    m = density * math.pi * diameter ** 2 / 4 * length
-    return m, m * diameter ** 2 / 8, m * (3 * diameter ** 2 / 4 + length ** 2) / 12
+    m = density * math.pi * diameter**2 / 4 * length
+    return m, m * diameter**2 / 8, m * (3 * diameter**2 / 4 + length**2) / 12
 
 
 _DECK = """\
@@ -216,11 +218,18 @@ _VERSION = re.compile(r"LIGGGHTS \(Version ([^,)]+)")
 
 
 def _write_inputs(workdir: Path, p: dict) -> Path:
-    np.savetxt(workdir / "clump21.multisphere", clump_spheres(p["D"]), fmt="%.12e",
-               header="x y z r (m): 21-sphere clump of a D = L cylinder (seed Fig. 3c)")
+    np.savetxt(
+        workdir / "clump21.multisphere",
+        clump_spheres(p["D"]),
+        fmt="%.12e",
+        header="x y z r (m): 21-sphere clump of a D = L cylinder (seed Fig. 3c)",
+    )
     deck = workdir / "in.pour"
-    deck.write_text(_DECK.format(deck=deck.name, clump="clump21.multisphere",
-                                 final="final_atoms.dump", initial="initial_atoms.dump", **p))
+    deck.write_text(
+        _DECK.format(
+            deck=deck.name, clump="clump21.multisphere", final="final_atoms.dump", initial="initial_atoms.dump", **p
+        )
+    )
     return deck
 
 
@@ -246,14 +255,31 @@ def _bed_height_mm(dump: Path) -> tuple[float, int, float]:
     return 2000.0 * float(zc.mean()), int(ids.size), float(data[:, 5].max())
 
 
-def run_pour(workdir, n_bodies: int = 155, dt: float = 5e-6, width: float = 0.150,
-             depth: float = 0.020, height: float = 0.300, t_max: float = 1.5,
-             rest_vrms: float = 0.01, k_n: float = 810.0, k_t: float = 260.0, e: float = 0.59,
-             mu_pp: float = 0.64, mu_pw: float = 0.34, density: float = 900.0,
-             diameter: float = 0.010, seed: int = 32452843, timeout_s: float = 3600.0,
-             check_every: int = 400, insert_z: tuple[float, float] = (0.005, 0.25),
-             arm_factor: float = 10.0, rest_min_time: float = 0.0, skin: float = 0.001,
-             executable: str | None = None) -> dict:
+def run_pour(
+    workdir,
+    n_bodies: int = 155,
+    dt: float = 5e-6,
+    width: float = 0.150,
+    depth: float = 0.020,
+    height: float = 0.300,
+    t_max: float = 1.5,
+    rest_vrms: float = 0.01,
+    k_n: float = 810.0,
+    k_t: float = 260.0,
+    e: float = 0.59,
+    mu_pp: float = 0.64,
+    mu_pw: float = 0.34,
+    density: float = 900.0,
+    diameter: float = 0.010,
+    seed: int = 32452843,
+    timeout_s: float = 3600.0,
+    check_every: int = 400,
+    insert_z: tuple[float, float] = (0.005, 0.25),
+    arm_factor: float = 10.0,
+    rest_min_time: float = 0.0,
+    skin: float = 0.001,
+    executable: str | None = None,
+) -> dict:
     """Pour ``n_bodies`` clumps with LIGGGHTS until at rest (or ``t_max``) and return the figures.
 
     The rest criterion v_rms = sqrt(2 KE_trans/(N m)) < ``rest_vrms`` is checked every
@@ -272,22 +298,53 @@ def run_pour(workdir, n_bodies: int = 155, dt: float = 5e-6, width: float = 0.15
     mass, i_ax, i_tr = _cylinder(diameter, density)
     spheres = clump_spheres(diameter)
     v_union = float(np.sum(4.0 / 3.0 * math.pi * spheres[:, 3] ** 3))  # exact: spheres only touch
-    v_cyl = math.pi * diameter ** 2 / 4 * diameter
+    v_cyl = math.pi * diameter**2 / 4 * diameter
     eta_pp, eta_pw = damping_coefficients(k_n, e, mass)
     etat_pp, etat_pw = damping_coefficients(k_t, e, mass)
     a = -math.log(e) / math.pi
     nsteps_max = int(math.ceil(t_max / dt))
     nchunks = max(1, int(math.ceil((nsteps_max - 1) / check_every)))
     margin = 0.001
-    p = dict(n=n_bodies, D=diameter, D_mm=diameter * 1e3, dt=dt, W=width, Dp=depth,
-             bx0=-margin, bx1=width + margin, by0=-margin, by1=depth + margin, bz0=-margin,
-             bz1=height + margin, skin=skin, kn=k_n, kt=k_t, eta_pp=eta_pp, eta_pw=eta_pw,
-             etat_pp=etat_pp, etat_pw=etat_pw, gamma=a / math.sqrt(1 + a * a),
-             mu_pp=mu_pp, mu_pw=mu_pw, e=e, mass=mass, Iax=i_ax, Itr=i_tr, density=density,
-             rho_match=mass / v_union, seed_t=15485863, seed_d=15485867, seed_i=int(seed),
-             iz0=insert_z[0], iz1=min(insert_z[1], height), every=int(check_every),
-             nchunks=nchunks, arm_v=arm_factor * rest_vrms, rest_v=rest_vrms,
-             tmin=rest_min_time)
+    p = dict(
+        n=n_bodies,
+        D=diameter,
+        D_mm=diameter * 1e3,
+        dt=dt,
+        W=width,
+        Dp=depth,
+        bx0=-margin,
+        bx1=width + margin,
+        by0=-margin,
+        by1=depth + margin,
+        bz0=-margin,
+        bz1=height + margin,
+        skin=skin,
+        kn=k_n,
+        kt=k_t,
+        eta_pp=eta_pp,
+        eta_pw=eta_pw,
+        etat_pp=etat_pp,
+        etat_pw=etat_pw,
+        gamma=a / math.sqrt(1 + a * a),
+        mu_pp=mu_pp,
+        mu_pw=mu_pw,
+        e=e,
+        mass=mass,
+        Iax=i_ax,
+        Itr=i_tr,
+        density=density,
+        rho_match=mass / v_union,
+        seed_t=15485863,
+        seed_d=15485867,
+        seed_i=int(seed),
+        iz0=insert_z[0],
+        iz1=min(insert_z[1], height),
+        every=int(check_every),
+        nchunks=nchunks,
+        arm_v=arm_factor * rest_vrms,
+        rest_v=rest_vrms,
+        tmin=rest_min_time,
+    )
     deck = _write_inputs(workdir, p)
 
     cmd = [exe, "-in", deck.name, "-log", "log.liggghts"]
@@ -298,9 +355,12 @@ def run_pour(workdir, n_bodies: int = 155, dt: float = 5e-6, width: float = 0.15
     t_setup = t_inserted = None
     thermo, loops, tail = [], [], []
     version, status = None, "?"
-    with open(workdir / "screen.txt", "w") as screen, subprocess.Popen(
-            cmd, cwd=workdir, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-            bufsize=1) as proc:
+    with (
+        open(workdir / "screen.txt", "w") as screen,
+        subprocess.Popen(
+            cmd, cwd=workdir, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, bufsize=1
+        ) as proc,
+    ):
         killed = threading.Event()
 
         def _kill():  # also fires if LIGGGHTS hangs without printing
@@ -341,8 +401,10 @@ def run_pour(workdir, n_bodies: int = 155, dt: float = 5e-6, width: float = 0.15
 
     atoms_inserted = next((a for s, a, _, _ in thermo if s >= 1), 0)
     if atoms_inserted != n_bodies * SPHERES_PER_CLUMP:
-        raise RuntimeError(f"LIGGGHTS inserted {atoms_inserted // SPHERES_PER_CLUMP} of "
-                           f"{n_bodies} bodies (region too small?); see {workdir}")
+        raise RuntimeError(
+            f"LIGGGHTS inserted {atoms_inserted // SPHERES_PER_CLUMP} of "
+            f"{n_bodies} bodies (region too small?); see {workdir}"
+        )
     chunk_loops = loops[1:]  # loops[0] is the 1-step insertion run
     per_step_us = [1e6 * t / n for t, n in chunk_loops if n > 0]
     n_steps = sum(n for _, n in loops)
@@ -415,8 +477,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--dt", type=float, default=5e-6, help="time step (s)")
     ap.add_argument("--tmax", type=float, default=1.5, help="max simulated time (s)")
     ap.add_argument("--rest-vrms", type=float, default=0.01, help="rest threshold (m/s)")
-    ap.add_argument("--rest-min-time", type=float, default=0.0,
-                    help="no rest before this simulated time (s)")
+    ap.add_argument("--rest-min-time", type=float, default=0.0, help="no rest before this simulated time (s)")
     ap.add_argument("--check-every", type=int, default=400, help="steps between rest checks")
     ap.add_argument("--seed", type=int, default=32452843, help="insertion seed (prime > 1e4)")
     ap.add_argument("--workdir", default=None, help="where the deck and logs go (default: tmp)")
@@ -426,9 +487,17 @@ def main(argv: list[str] | None = None) -> int:
         print(skip_message())
         return 0
     workdir = a.workdir or tempfile.mkdtemp(prefix="liggghts_pour_")
-    res = run_pour(workdir, n_bodies=a.n, dt=a.dt, t_max=a.tmax, rest_vrms=a.rest_vrms,
-                   rest_min_time=a.rest_min_time, check_every=a.check_every, seed=a.seed,
-                   timeout_s=a.timeout)
+    res = run_pour(
+        workdir,
+        n_bodies=a.n,
+        dt=a.dt,
+        t_max=a.tmax,
+        rest_vrms=a.rest_vrms,
+        rest_min_time=a.rest_min_time,
+        check_every=a.check_every,
+        seed=a.seed,
+        timeout_s=a.timeout,
+    )
     print(json.dumps(res, indent=2))
     return 0
 

@@ -23,6 +23,7 @@ build error. The blocks:
 It also adds ``javascripts/mathjax.js`` (the MathJax configuration of ``pymdownx.arithmatex``) as a
 generated file. Nothing generated is written into ``docs/``.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -48,9 +49,13 @@ MATHJAX = """window.MathJax = {
 """
 
 # where each validation group's measured tables and figures live (pages of this site)
-GROUP_PAGES = {"dem": ("dem.md", "The DEM"), "gas": ("gas.md", "The gas solver"),
-               "ibm": ("ibm.md", "The immersed boundary"), "bed": ("bed.md", "The fluidized bed study"),
-               "meso": ("meso.md", "The unresolved model")}
+GROUP_PAGES = {
+    "dem": ("dem.md", "The DEM"),
+    "gas": ("gas.md", "The gas solver"),
+    "ibm": ("ibm.md", "The immersed boundary"),
+    "bed": ("bed.md", "The fluidized bed study"),
+    "meso": ("meso.md", "The unresolved model"),
+}
 # used only while the registry has no TIERS table of its own
 FALLBACK_TIERS = {"default": "run by `ibmdem validate` with no arguments"}
 
@@ -62,9 +67,9 @@ def cell(text) -> str:
     """Plain text made safe for one markdown table cell (rst ``code`` becomes `code`)."""
     s = " ".join(str(text).split())
     s = re.sub(r"``([^`]+)``", r"`\1`", s)
-    s = re.sub(r":(?:mod|func|class|data|meth|attr|obj):`~?([^`]+)`", r"`\1`", s)   # Sphinx roles
+    s = re.sub(r":(?:mod|func|class|data|meth|attr|obj):`~?([^`]+)`", r"`\1`", s)  # Sphinx roles
     out = []
-    for part in re.split(r"(`[^`]*`)", s):      # escape outside code spans only
+    for part in re.split(r"(`[^`]*`)", s):  # escape outside code spans only
         if part.startswith("`") and part.endswith("`") and len(part) > 1:
             out.append(part.replace("|", "\\|"))
             continue
@@ -111,42 +116,52 @@ def _key_rows(keys: dict, required) -> list[list[str]]:
 
 def scene_reference() -> str:
     from ibmdem_jax import schema, sweep
+
     out = []
     header = ["key", "type and allowed values", "default", "meaning"]
     for sec, keys in schema.SCHEMA.items():
         out.append(f"## `[{sec}]`\n")
         if sec in schema.OPTIONAL_SECTIONS:
-            out.append("Optional: a scene with `[fluid]` is a coupled (IBM-DEM) scene; without it the "
-                       "scene is DEM-only and this section is refused.\n" if sec == "boundary" else
-                       "Optional: a scene with `[fluid]` is a coupled (IBM-DEM) scene; without it the "
-                       "scene is DEM-only (no grid, no gas solver compiled).\n")
+            out.append(
+                "Optional: a scene with `[fluid]` is a coupled (IBM-DEM) scene; without it the "
+                "scene is DEM-only and this section is refused.\n"
+                if sec == "boundary"
+                else "Optional: a scene with `[fluid]` is a coupled (IBM-DEM) scene; without it the "
+                "scene is DEM-only (no grid, no gas solver compiled).\n"
+            )
         out.append(table(header, _key_rows(keys, schema.REQUIRED)) + "\n")
         if sec == "boundary":
             out.append("### `[boundary.faces]`\n")
-            out.append("Each face (" + ", ".join(f"`{f}`" for f in schema.FACES) + ") is one of "
-                       + ", ".join(f"`{toml_value(k)}`" for k in schema.FACE_KINDS)
-                       + ", given as a string or as a table `{kind = ..., option = ...}` with the "
-                       "options below. Unnamed faces keep the default:\n")
-            out.append(table(["face", "default kind"],
-                             [[f"`{f}`", f"`{toml_value(k)}`"] for f, k in schema.DEFAULT_FACES.items()])
-                       + "\n")
+            out.append(
+                "Each face ("
+                + ", ".join(f"`{f}`" for f in schema.FACES)
+                + ") is one of "
+                + ", ".join(f"`{toml_value(k)}`" for k in schema.FACE_KINDS)
+                + ", given as a string or as a table `{kind = ..., option = ...}` with the "
+                "options below. Unnamed faces keep the default:\n"
+            )
+            out.append(
+                table(
+                    ["face", "default kind"],
+                    [[f"`{f}`", f"`{toml_value(k)}`"] for f, k in schema.DEFAULT_FACES.items()],
+                )
+                + "\n"
+            )
             rows = []
             for kind in schema.FACE_KINDS:
                 for name, spec in schema.FACE_OPTIONS[kind].items():
                     r = _key_rows({name: spec}, schema.REQUIRED)[0]
                     rows.append([f"`{toml_value(kind)}`"] + r)
-            out.append(table(["kind", "option", "type and allowed values", "default", "meaning"], rows)
-                       + "\n")
+            out.append(table(["kind", "option", "type and allowed values", "default", "meaning"], rows) + "\n")
     out.append("## `[sweep]`\n")
-    out.append("Optional: runs the scene as one batch of members ([Sweeps](../sweeps.md)). "
-               "Options:\n")
+    out.append("Optional: runs the scene as one batch of members ([Sweeps](../sweeps.md)). Options:\n")
     out.append(table(header, _key_rows(sweep.SECTION_KEYS, schema.REQUIRED)) + "\n")
     out.append("Sweepable parameters, each `[v1, v2, ...]` or `{start, stop, num[, log]}`:\n")
-    out.append(table(["parameter", "meaning"],
-                     [[f"`{k}`", cell(v)] for k, v in sweep.SWEEPABLE.items()]) + "\n")
+    out.append(table(["parameter", "meaning"], [[f"`{k}`", cell(v)] for k, v in sweep.SWEEPABLE.items()]) + "\n")
     out.append("Refused as sweep parameters (they fix array shapes or compiled code):\n")
-    out.append(table(["key", "why it cannot be swept"],
-                     [[f"`{k}`", cell(v)] for k, v in sweep.REFUSED_WHY.items()]) + "\n")
+    out.append(
+        table(["key", "why it cannot be swept"], [[f"`{k}`", cell(v)] for k, v in sweep.REFUSED_WHY.items()]) + "\n"
+    )
     return "\n".join(out)
 
 
@@ -193,8 +208,12 @@ def cli_reference() -> str:
     root = _cli_parser()
     sub = next(a for a in root._actions if isinstance(a, argparse._SubParsersAction))
     helps = {a.dest: a.help or "" for a in sub._choices_actions}
-    out = [table(["command", "what it does"],
-                 [[f"[`ibmdem {n}`](#ibmdem-{n})", cell(helps.get(n, ""))] for n in sub.choices]) + "\n"]
+    out = [
+        table(
+            ["command", "what it does"], [[f"[`ibmdem {n}`](#ibmdem-{n})", cell(helps.get(n, ""))] for n in sub.choices]
+        )
+        + "\n"
+    ]
     with _columns(100):
         out.append("## `ibmdem` {#ibmdem}\n")
         out.append("```text\n" + root.format_help().rstrip() + "\n```\n")
@@ -207,6 +226,7 @@ def cli_reference() -> str:
 # ---------------------------------------------------------------------------------- validation cases
 def validation_cases() -> str:
     from ibmdem_jax.validation import registry
+
     cases = registry.load_all()
     tiers = dict(getattr(registry, "TIERS", None) or FALLBACK_TIERS)
     for c in cases.values():
@@ -229,10 +249,10 @@ def validation_cases() -> str:
         for c in members:
             tier = getattr(c, "tier", "default")
             reason = getattr(c, "reason", "") or ""
-            rows.append([f"`ibmdem validate {c.name}`", f"`{tier}`", cell(c.description),
-                         cell(reason) if reason else "—"])
-        out.append(table(["command", "tier", "what it checks", "reason (tiers other than default)"], rows)
-                   + "\n")
+            rows.append(
+                [f"`ibmdem validate {c.name}`", f"`{tier}`", cell(c.description), cell(reason) if reason else "—"]
+            )
+        out.append(table(["command", "tier", "what it checks", "reason (tiers other than default)"], rows) + "\n")
     return "\n".join(out)
 
 
@@ -248,17 +268,32 @@ def validation_results() -> str:
     dates = sorted({c["date"] for c in cases})
     commits = sorted({c["commit"] for c in cases if c.get("commit")})
     total = sum(c["runtime_s"] for c in cases)
-    out = [f"{len(cases)} cases recorded {dates[0]}–{dates[-1]} (commits {', '.join(commits) or '?'}; "
-           f"{cases[0].get('machine', '?')}), {total / 60:.0f} min of case run time in all; "
-           f"{sum(1 for c in cases if c['passed'])} passed.\n"]
+    out = [
+        f"{len(cases)} cases recorded {dates[0]}–{dates[-1]} (commits {', '.join(commits) or '?'}; "
+        f"{cases[0].get('machine', '?')}), {total / 60:.0f} min of case run time in all; "
+        f"{sum(1 for c in cases if c['passed'])} passed.\n"
+    ]
     rows = []
     for c in cases:
         for k, m in c["metrics"].items():
             tol = f"{m['tolerance']:.3g}" + (" rel" if m["tolerance_kind"] == "relative" else "")
-            verdict = ("info (" + ("within" if m.get("within_tolerance") else "outside") + " tol)"
-                       if m.get("info") else ("pass" if m["passed"] else "**FAIL**"))
-            rows.append([f"`{c['case']}`", f"`{c['tier']}`", cell(k), f"{m['value']:.6g}", f"{m['reference']:.6g}",
-                         tol, verdict, f"{c['runtime_s']:.0f} s"])
+            verdict = (
+                "info (" + ("within" if m.get("within_tolerance") else "outside") + " tol)"
+                if m.get("info")
+                else ("pass" if m["passed"] else "**FAIL**")
+            )
+            rows.append(
+                [
+                    f"`{c['case']}`",
+                    f"`{c['tier']}`",
+                    cell(k),
+                    f"{m['value']:.6g}",
+                    f"{m['reference']:.6g}",
+                    tol,
+                    verdict,
+                    f"{c['runtime_s']:.0f} s",
+                ]
+            )
     out.append(table(["case", "tier", "metric", "measured", "reference", "tolerance", "verdict", "case time"], rows))
     return "\n".join(out) + "\n"
 
@@ -274,13 +309,15 @@ def _first_paragraph(path: pathlib.Path) -> str:
 
 def bench_index() -> str:
     from ibmdem_jax import cli
+
     rows = []
     for name, script in cli.BENCH_CASES.items():
         path = ROOT / "benchmarks" / script
         if not path.is_file():
             raise PluginError(f"BENCH_CASES names benchmarks/{script}, which does not exist")
-        rows.append([f"`{name}`", f"`benchmarks/{script}`", cell(_first_paragraph(path)),
-                     f"`ibmdem bench {name} --json`"])
+        rows.append(
+            [f"`{name}`", f"`benchmarks/{script}`", cell(_first_paragraph(path)), f"`ibmdem bench {name} --json`"]
+        )
     return table(["case", "script", "what it measures", "command"], rows) + "\n"
 
 
@@ -305,7 +342,7 @@ def _resolve(current: str, is_pkg: bool, node: ast.ImportFrom, known: set[str]) 
     if not mod.startswith("ibmdem_jax"):
         return []
     out = []
-    for alias in node.names:        # `from . import io` names a module; `from .x import f` names x
+    for alias in node.names:  # `from . import io` names a module; `from .x import f` names x
         sub = f"{mod}.{alias.name}"
         out.append(sub if sub in known else mod)
     return [m for m in out if m in known]
@@ -335,12 +372,16 @@ def module_graph() -> str:
         short = lambda m: m.removeprefix("ibmdem_jax.") if m != "ibmdem_jax" else m
         fmt = lambda ms: ", ".join(f"`{short(m)}`" for m in sorted(ms)) or "—"
         rows.append([f"`{short(name)}`", cell(doc), fmt(top), fmt(lazy)])
-    return table(["module", "what it is (first paragraph of its docstring)", "imports at load",
-                  "imports when called"], rows) + "\n"
+    return (
+        table(
+            ["module", "what it is (first paragraph of its docstring)", "imports at load", "imports when called"], rows
+        )
+        + "\n"
+    )
 
 
 # ----------------------------------------------------------------------------- API: other modules
-API_SKIP = re.compile(r"(^|\.)_|^validation\.(?!registry$)")   # private modules; the case modules
+API_SKIP = re.compile(r"(^|\.)_|^validation\.(?!registry$)")  # private modules; the case modules
 
 
 def api_other_modules(markdown: str) -> str:
@@ -377,10 +418,15 @@ def bench_peers() -> str:
     return "\n".join(out) + "\n"
 
 
-GENERATORS = {"scene-reference": scene_reference, "cli-reference": cli_reference,
-              "validation-cases": validation_cases, "bench-index": bench_index,
-              "bench-peers": bench_peers, "module-graph": module_graph,
-              "validation-results": validation_results}
+GENERATORS = {
+    "scene-reference": scene_reference,
+    "cli-reference": cli_reference,
+    "validation-cases": validation_cases,
+    "bench-index": bench_index,
+    "bench-peers": bench_peers,
+    "module-graph": module_graph,
+    "validation-results": validation_results,
+}
 # generators that read the page they are on
 PAGE_GENERATORS = {"api-other-modules": api_other_modules}
 
@@ -403,11 +449,14 @@ def on_page_markdown(markdown, page, config, files, **kwargs):
     def replace(m):
         name = m.group(1)
         if name not in GENERATORS and name not in PAGE_GENERATORS:
-            raise PluginError(f"{page.file.src_uri}: unknown generated block {name!r}; "
-                              f"known: {', '.join([*GENERATORS, *PAGE_GENERATORS])}")
+            raise PluginError(
+                f"{page.file.src_uri}: unknown generated block {name!r}; "
+                f"known: {', '.join([*GENERATORS, *PAGE_GENERATORS])}"
+            )
         if name in PAGE_GENERATORS:
             return PAGE_GENERATORS[name](markdown)
         if name not in _cache:
             _cache[name] = GENERATORS[name]()
         return _cache[name]
+
     return MARKER.sub(replace, markdown)

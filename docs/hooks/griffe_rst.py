@@ -10,6 +10,7 @@ touched):
 
 Registered in mkdocs.yml under the Python handler's ``extensions``.
 """
+
 from __future__ import annotations
 
 import re

@@ -19,6 +19,7 @@ Without tension clipping, the normal force may turn slightly attractive just bef
 the restitution measured at δ = 0 is exactly e (VALIDATION.md); with ``clip_tension`` the force is
 max(·, 0) and e rises as in the table there. Friction never acts under tension.
 """
+
 from __future__ import annotations
 
 from typing import NamedTuple
@@ -32,7 +33,7 @@ from .vec3 import V3
 class ContactCoefficients(NamedTuple):
     k_n: Float[Array, ""]
     k_t: Float[Array, ""]
-    gamma: Float[Array, ""]   # damping ratio from the restitution coefficient
+    gamma: Float[Array, ""]  # damping ratio from the restitution coefficient
     mu: Float[Array, ""]
 
 
@@ -51,8 +52,19 @@ def _rotate_into_plane(xi: V3, n: V3) -> V3:
     return proj * jnp.where(new > 0, old / jnp.where(new > 0, new, 1.0), 0.0)
 
 
-def spring_dashpot(overlap, normal: V3, v_rel: V3, v_disp: V3, shear: V3, m_eff, n_share, valid,
-                   coef: ContactCoefficients, dt, clip_tension: bool = False):
+def spring_dashpot(
+    overlap,
+    normal: V3,
+    v_rel: V3,
+    v_disp: V3,
+    shear: V3,
+    m_eff,
+    n_share,
+    valid,
+    coef: ContactCoefficients,
+    dt,
+    clip_tension: bool = False,
+):
     """Force on sphere *i* of each pair and the updated tangential spring ξ (both :class:`V3`).
 
     ``v_rel`` is the relative contact velocity at the force's time level (used by the dashpots and
@@ -74,9 +86,10 @@ def spring_dashpot(overlap, normal: V3, v_rel: V3, v_disp: V3, shear: V3, m_eff,
     eta_t = 2.0 * coef.gamma * jnp.sqrt(m_eff * coef.k_t / share)
     active = valid & (overlap > 0)
     window = jnp.abs(v_n) * dt
-    moving = window > 1e-12       # where-guarded division: finite gradients at v_n = 0 or dt = 0
-    phi = jnp.where(moving, jnp.clip(overlap / jnp.where(moving, window, 1.0) + 0.5, 0.0, 1.0),
-                    (overlap > 0).astype(overlap.dtype))
+    moving = window > 1e-12  # where-guarded division: finite gradients at v_n = 0 or dt = 0
+    phi = jnp.where(
+        moving, jnp.clip(overlap / jnp.where(moving, window, 1.0) + 0.5, 0.0, 1.0), (overlap > 0).astype(overlap.dtype)
+    )
     near = valid & (phi > 0)
     fn_mag = coef.k_n * jnp.maximum(overlap, 0.0) + phi * eta_n * v_n
     fn_pos = jnp.maximum(fn_mag, 0.0)

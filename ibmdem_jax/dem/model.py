@@ -5,6 +5,7 @@ loads of the previous step, drift (translation, DLM free rotation), neighbour up
 remap, contact loads at the new pose with the half-step velocities, half kick. Loads are
 gravity + contacts (+ optional external loads, the hook for the fluid coupling).
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -23,9 +24,22 @@ from . import quaternion as quat
 from . import rigid_body
 from .contact import ContactCoefficients, damping_ratio, spring_dashpot
 from .vec3 import V3
-from .neighbours import (REBUILD_FRACTION, PairList, all_pairs, all_sphere_walls, batch_any, body_pair_segments,
-                         body_wall_segments, build_lists, capacities_for, pair_keys, remap_sorted, wall_keys)
+from .neighbours import (
+    REBUILD_FRACTION,
+    PairList,
+    all_pairs,
+    all_sphere_walls,
+    batch_any,
+    body_pair_segments,
+    body_wall_segments,
+    build_lists,
+    capacities_for,
+    pair_keys,
+    remap_sorted,
+    wall_keys,
+)
 from .shapes import Shape
+
 
 def FLOAT():
     """The default float dtype: float32, or float64 inside ``jax.enable_x64(True)``."""
@@ -39,20 +53,21 @@ KERNELS = ("auto", "native", "reference")
 @dataclasses.dataclass(frozen=True)
 class DemStatic:
     """Everything that fixes array shapes or code paths (hashable; a change recompiles)."""
+
     shape: Shape
     n_bodies: int
-    domain: tuple                 # (L_x, L_y, L_z), m; box [0, L]
-    walls: tuple                  # of Wall
+    domain: tuple  # (L_x, L_y, L_z), m; box [0, L]
+    walls: tuple  # of Wall
     pair_mode: str = "neighbour_list"
-    skin: float = 0.0             # Verlet-list skin, m (0 → half the smallest sphere radius)
+    skin: float = 0.0  # Verlet-list skin, m (0 → half the smallest sphere radius)
     capacity_multiplier: float = 1.5
     clip_tension: bool = False
     shared_damping: bool = True
-    max_overlap_fraction: float = 1.0   # overlap / smaller sphere radius that flags an error
-    period: tuple = (0.0, 0.0, 0.0)     # per axis: the period L_a of a periodic axis, 0 if not periodic
-    fixed: bool = False                 # prescribed kinematics: bodies keep pose and (v, ω); no contacts
-    kernels: str = "auto"               # contact loads: "native" (C++ custom call on CPU), "reference" (pure
-                                        # JAX), "auto" (native when built); a GPU always runs the reference
+    max_overlap_fraction: float = 1.0  # overlap / smaller sphere radius that flags an error
+    period: tuple = (0.0, 0.0, 0.0)  # per axis: the period L_a of a periodic axis, 0 if not periodic
+    fixed: bool = False  # prescribed kinematics: bodies keep pose and (v, ω); no contacts
+    kernels: str = "auto"  # contact loads: "native" (C++ custom call on CPU), "reference" (pure
+    # JAX), "auto" (native when built); a GPU always runs the reference
 
     def __post_init__(self):
         if self.pair_mode not in PAIR_MODES:
@@ -67,9 +82,11 @@ class DemStatic:
             a = next(k for k in range(3) if w.normal[k])
             if period[a] > 0:
                 raise ValueError(f"wall {w.name} lies on the periodic axis {'xyz'[a]}")
-        if (self.n_bodies * self.shape.n_spheres) ** 2 >= 2 ** 32 - 1:
-            raise ValueError(f"{self.n_bodies} bodies of {self.shape.n_spheres} spheres: more than 65,535 contact "
-                             "spheres are not supported (pair keys are uint32)")
+        if (self.n_bodies * self.shape.n_spheres) ** 2 >= 2**32 - 1:
+            raise ValueError(
+                f"{self.n_bodies} bodies of {self.shape.n_spheres} spheres: more than 65,535 contact "
+                "spheres are not supported (pair keys are uint32)"
+            )
 
     @property
     def n_spheres(self) -> int:
@@ -85,6 +102,7 @@ class DemStatic:
         if self.kernels == "reference":
             return False
         from .. import native
+
         if self.kernels == "native" and not native.available():
             raise RuntimeError("kernels = 'native' but the native kernels are not built (`pip install -e .`)")
         return native.available()
@@ -96,6 +114,7 @@ class DemStatic:
 
 class DemParams(NamedTuple):
     """Array leaves a user may sweep (vmap) or differentiate (grad)."""
+
     dt: Float[Array, ""]
     density: Float[Array, ""]
     k_n: Float[Array, ""]
@@ -106,28 +125,35 @@ class DemParams(NamedTuple):
     gravity: Float[Array, "3"]
 
 
-def make_params(dt, density=900.0, k_n=810.0, k_t=260.0, restitution=0.59, friction_pp=0.64,
-                friction_pw=0.34, gravity=(0.0, 0.0, -9.81)) -> DemParams:
+def make_params(
+    dt,
+    density=900.0,
+    k_n=810.0,
+    k_t=260.0,
+    restitution=0.59,
+    friction_pp=0.64,
+    friction_pw=0.34,
+    gravity=(0.0, 0.0, -9.81),
+) -> DemParams:
     f = lambda v: jnp.asarray(v, FLOAT())
-    return DemParams(f(dt), f(density), f(k_n), f(k_t), f(restitution), f(friction_pp),
-                     f(friction_pw), f(gravity))
+    return DemParams(f(dt), f(density), f(k_n), f(k_t), f(restitution), f(friction_pp), f(friction_pw), f(gravity))
 
 
 class DemState(NamedTuple):
     position: Float[Array, "n 3"]
     orientation: Float[Array, "n 4"]
     velocity: Float[Array, "n 3"]
-    angular_velocity: Float[Array, "n 3"]    # lab frame
-    force: Float[Array, "n 3"]               # total load at the current pose (for the next kick)
+    angular_velocity: Float[Array, "n 3"]  # lab frame
+    force: Float[Array, "n 3"]  # total load at the current pose (for the next kick)
     torque: Float[Array, "n 3"]
     contact_force: Float[Array, "n 3"]
-    pair_idx: Int[Array, "2 p"]              # sphere pairs (padding = n_spheres)
-    pair_shear: V3                           # tangential spring per pair slot, components (p,)
-    pair_segment: Int[Array, "p"]            # body-pair id per slot
-    wall_idx: Int[Array, "2 c"]              # (sphere, wall) candidates (padding sphere = n_spheres)
-    wall_shear: V3                           # tangential spring per candidate slot, components (c,)
-    wall_segment: Int[Array, "c"]            # body–wall id per slot
-    pairs: Any                               # neighbours.PairList (Verlet bookkeeping) or None (all pairs)
+    pair_idx: Int[Array, "2 p"]  # sphere pairs (padding = n_spheres)
+    pair_shear: V3  # tangential spring per pair slot, components (p,)
+    pair_segment: Int[Array, "p"]  # body-pair id per slot
+    wall_idx: Int[Array, "2 c"]  # (sphere, wall) candidates (padding sphere = n_spheres)
+    wall_shear: V3  # tangential spring per candidate slot, components (c,)
+    wall_segment: Int[Array, "c"]  # body–wall id per slot
+    pairs: Any  # neighbours.PairList (Verlet bookkeeping) or None (all pairs)
     time: Float[Array, ""]
     step: Int[Array, ""]
     error: Int[Array, ""]
@@ -181,9 +207,24 @@ def _sphere_frame(static: DemStatic, position, orientation):
     return centre + arms, arms
 
 
-def _loads(static: DemStatic, params: DemParams, position, orientation, velocity, omega,
-           pair_idx, pair_shear, pair_segment, wall_idx, wall_shear, wall_segment, error,
-           velocity_mid=None, omega_mid=None, frame=None):
+def _loads(
+    static: DemStatic,
+    params: DemParams,
+    position,
+    orientation,
+    velocity,
+    omega,
+    pair_idx,
+    pair_shear,
+    pair_segment,
+    wall_idx,
+    wall_shear,
+    wall_segment,
+    error,
+    velocity_mid=None,
+    omega_mid=None,
+    frame=None,
+):
     """Contact forces/torques per body (N, 3) and the updated histories.
 
     ``velocity``/``omega`` are the body velocities at the force's time level (dashpots);
@@ -218,13 +259,13 @@ def _loads(static: DemStatic, params: DemParams, position, orientation, velocity
         d = d.wrap(static.period)
     dist = d.norm()
     normal = d / jnp.where(dist > 0, dist, 1.0)
-    if uniform:   # a constant: no per-element modulo in the fused kernels
+    if uniform:  # a constant: no per-element modulo in the fused kernels
         ri = rj = static.shape.radii[0]
     else:
         ri, rj = radii[ic], radii[jc]
     overlap = ri + rj - dist
     active = valid & (overlap > 0)
-    if static.periodic:   # levers from the sphere arms: no body-centre separation across a period
+    if static.periodic:  # levers from the sphere arms: no body-centre separation across a period
         lever_i = arms.take(ic) + normal * (ri - 0.5 * overlap)
         lever_j = arms.take(jc) - normal * (rj - 0.5 * overlap)
     else:
@@ -234,14 +275,26 @@ def _loads(static: DemStatic, params: DemParams, position, orientation, velocity
 
     def contact_velocity(v, w):
         return (v.take(bi) + w.take(bi).cross(lever_i)) - (v.take(bj) + w.take(bj).cross(lever_j))
+
     if static.shared_damping:
         counts = jnp.zeros(pair_segment.shape, FLOAT()).at[pair_segment].add(active.astype(FLOAT()))
         n_share = counts[pair_segment]
     else:
         n_share = jnp.ones_like(overlap)
     coef = ContactCoefficients(params.k_n, params.k_t, gamma, params.friction_pp)
-    f_pair, pair_shear = spring_dashpot(overlap, normal, contact_velocity(v, w), contact_velocity(vm, wm),
-                                        pair_shear, 0.5 * m, n_share, valid, coef, dt, static.clip_tension)
+    f_pair, pair_shear = spring_dashpot(
+        overlap,
+        normal,
+        contact_velocity(v, w),
+        contact_velocity(vm, wm),
+        pair_shear,
+        0.5 * m,
+        n_share,
+        valid,
+        coef,
+        dt,
+        static.clip_tension,
+    )
     seg_i, seg_j = jnp.where(valid, bi, N), jnp.where(valid, bj, N)
     t_i, t_j = lever_i.cross(f_pair), lever_j.cross(f_pair)
     # the per-pair loads computed once into buffers: otherwise XLA fuses the whole contact law into
@@ -268,7 +321,7 @@ def _loads(static: DemStatic, params: DemParams, position, orientation, velocity
         x_s = xs.take(swc)
         ov = r_w - (x_s - P_w).dot(N_w)
         act = valid_w & (ov > 0)
-        n_c = -N_w                                              # sphere → wall
+        n_c = -N_w  # sphere → wall
         lever = arms.take(swc) + n_c * (r_w - 0.5 * ov)
         if static.shared_damping:
             cnt = jnp.zeros(wall_segment.shape, FLOAT()).at[wall_segment].add(act.astype(FLOAT()))
@@ -276,9 +329,19 @@ def _loads(static: DemStatic, params: DemParams, position, orientation, velocity
         else:
             n_share_w = jnp.ones_like(ov)
         coef_w = ContactCoefficients(params.k_n, params.k_t, gamma, params.friction_pw)
-        f_w, wall_shear = spring_dashpot(ov, n_c, v.take(bw) + w.take(bw).cross(lever),
-                                         vm.take(bw) + wm.take(bw).cross(lever), wall_shear, m,
-                                         n_share_w, valid_w, coef_w, dt, static.clip_tension)
+        f_w, wall_shear = spring_dashpot(
+            ov,
+            n_c,
+            v.take(bw) + w.take(bw).cross(lever),
+            vm.take(bw) + wm.take(bw).cross(lever),
+            wall_shear,
+            m,
+            n_share_w,
+            valid_w,
+            coef_w,
+            dt,
+            static.clip_tension,
+        )
         seg_w = jnp.where(valid_w, bw, N)
         f_w, t_w, wall_shear = materialize((f_w, lever.cross(f_w), wall_shear), token)
         f_parts.append((seg_w, f_w))
@@ -286,6 +349,7 @@ def _loads(static: DemStatic, params: DemParams, position, orientation, velocity
         deepest = jnp.maximum(deepest, jnp.max(jnp.where(act, ov / r_w, 0.0), initial=0.0))
 
     error = errors.raise_flag(error, deepest > static.max_overlap_fraction, errors.Flag.OVERLAP_TOO_DEEP)
+
     def accumulate(parts):
         out = []
         for c in range(3):
@@ -294,6 +358,7 @@ def _loads(static: DemStatic, params: DemParams, position, orientation, velocity
                 acc = acc.at[index].add(vec[c])
             out.append(acc[:N])
         return jnp.stack(out, axis=1)
+
     return accumulate(f_parts), accumulate(t_parts), pair_shear, wall_shear, error
 
 
@@ -304,25 +369,38 @@ def contact_loads(static: DemStatic, params: DemParams, *args, frame=None, **kw)
     if not static.native:
         return ref()
     from . import native_kernels
+
     return jax.lax.platform_dependent(cpu=lambda: native_kernels.loads(static, params, *args, **kw), default=ref)
 
 
 def pairs_update(static: DemStatic, state: DemState, position, orientation, frame=None):
     """:func:`_pairs_update` for the pose (``position``, ``orientation``; ``frame`` its
     :func:`_sphere_frame` if the caller has it) on the path ``static.kernels`` selects."""
+
     def ref():
         xs = (frame if frame is not None else _sphere_frame(static, position, orientation))[0]
         return _pairs_update(static, state, position, xs)
+
     if not static.native or static.pair_mode == "all":
         return ref()
     from . import native_kernels
-    return jax.lax.platform_dependent(cpu=lambda: native_kernels.pairs_update(static, state, position, orientation),
-                                      default=ref)
+
+    return jax.lax.platform_dependent(
+        cpu=lambda: native_kernels.pairs_update(static, state, position, orientation), default=ref
+    )
 
 
 def _build(static: DemStatic, position, xs, capacities):
-    return build_lists(position, xs, static.shape.radii, static.shape.bounding_radius, static.skin_length,
-                       static.walls, capacities, static.period)
+    return build_lists(
+        position,
+        xs,
+        static.shape.radii,
+        static.shape.bounding_radius,
+        static.skin_length,
+        static.walls,
+        capacities,
+        static.period,
+    )
 
 
 def _capacities(state: DemState):
@@ -334,8 +412,16 @@ def _pairs_update(static: DemStatic, state: DemState, position, xs):
     last build (under ``vmap``: when any member's did, all rebuild; ``neighbours.batch_any``), moving
     the tangential springs to the new slots; flag an overflow when a list needed more slots than it
     has (the host then reallocates and replays)."""
-    keep = (state.pairs, state.pair_idx, state.pair_shear, state.pair_segment,
-            state.wall_idx, state.wall_shear, state.wall_segment, state.error)
+    keep = (
+        state.pairs,
+        state.pair_idx,
+        state.pair_shear,
+        state.pair_segment,
+        state.wall_idx,
+        state.wall_shear,
+        state.wall_segment,
+        state.error,
+    )
     if static.pair_mode == "all":
         return keep
     ref = state.pairs.reference
@@ -347,8 +433,9 @@ def _pairs_update(static: DemStatic, state: DemState, position, xs):
     def rebuild(_):
         b = _build(static, position, xs, _capacities(state))
         shear = remap_sorted(pair_keys(state.pair_idx, N, S), state.pair_shear, pair_keys(b.pair_idx, N, S))
-        wshear = remap_sorted(wall_keys(state.wall_idx, N * S, S, max(W, 1)), state.wall_shear,
-                              wall_keys(b.wall_idx, N * S, S, max(W, 1)))
+        wshear = remap_sorted(
+            wall_keys(state.wall_idx, N * S, S, max(W, 1)), state.wall_shear, wall_keys(b.wall_idx, N * S, S, max(W, 1))
+        )
         over = jnp.any(b.needed > jnp.asarray(_capacities(state), jnp.int32))
         pairs = PairList(xs.stack(axis=0), b.body_pairs, b.needed)
         error = errors.raise_flag(state.error, over, errors.Flag.NEIGHBOUR_OVERFLOW)
@@ -363,9 +450,11 @@ def make_dem_step(static: DemStatic):
     ``ext_force``/``ext_torque`` (N, 3) are held constant over the step (the fluid coupling hook).
     """
     if static.fixed:
+
         def hold(state: DemState, params: DemParams, ext_force=None, ext_torque=None) -> DemState:
             """Prescribed kinematics: the bodies keep pose and velocity; only the clock advances."""
             return state._replace(time=state.time + params.dt, step=state.step + 1)
+
         return hold
 
     def step(state: DemState, params: DemParams, ext_force=None, ext_torque=None) -> DemState:
@@ -377,7 +466,7 @@ def make_dem_step(static: DemStatic):
             L = rigid_body.angular_momentum_lab(state.orientation, state.angular_velocity, inertia_b)
             L = L + 0.5 * dt * state.torque
             x = state.position + dt * v
-            if static.periodic:      # body centres wrapped into [0, L) on periodic axes
+            if static.periodic:  # body centres wrapped into [0, L) on periodic axes
                 per = jnp.asarray(static.period, x.dtype)
                 x = jnp.where(per > 0, x - per * jnp.floor(x / jnp.where(per > 0, per, 1.0)), x)
             R = quat.to_matrix(state.orientation)
@@ -394,8 +483,24 @@ def make_dem_step(static: DemStatic):
             v_pred = v + 0.5 * dt * state.force / m
             L_pred = quat.mat_vec(R, L_body) + 0.5 * dt * state.torque
             omega_pred = rigid_body.omega_from_momentum(q, L_pred, inertia_b)
-            fc, tc, shear, wshear, error = contact_loads(static, params, x, q, v_pred, omega_pred, idx, shear, seg,
-                                                         widx, wshear, wseg, error, v, omega, frame=frame)
+            fc, tc, shear, wshear, error = contact_loads(
+                static,
+                params,
+                x,
+                q,
+                v_pred,
+                omega_pred,
+                idx,
+                shear,
+                seg,
+                widx,
+                wshear,
+                wseg,
+                error,
+                v,
+                omega,
+                frame=frame,
+            )
         force = fc + m * params.gravity
         torque = tc
         if ext_force is not None:
@@ -413,8 +518,25 @@ def make_dem_step(static: DemStatic):
         bounded = jnp.asarray([p == 0 for p in static.period])
         outside = jnp.any(bounded & ((x < lo) | (x > hi)))
         error = errors.raise_flag(error, outside, errors.Flag.LEFT_DOMAIN)
-        return DemState(x, q, v, omega, force, torque, fc, idx, shear, seg, widx, wshear, wseg, pairs,
-                        state.time + dt, state.step + 1, error)
+        return DemState(
+            x,
+            q,
+            v,
+            omega,
+            force,
+            torque,
+            fc,
+            idx,
+            shear,
+            seg,
+            widx,
+            wshear,
+            wseg,
+            pairs,
+            state.time + dt,
+            state.step + 1,
+            error,
+        )
 
     return step
 
@@ -429,6 +551,7 @@ def _build_fn(static: DemStatic, capacities: tuple, batched: bool):
     def one(position, orientation):
         xs = _sphere_frame(static, position, orientation)[0]
         return _build(static, position, xs, capacities), xs.stack(axis=0)
+
     return jax.jit(jax.vmap(one) if batched else one)
 
 
@@ -454,8 +577,9 @@ def _lists(static: DemStatic, position, orientation, minimum=(0, 0, 0), multipli
     return b, PairList(xs, b.body_pairs, b.needed)
 
 
-def init_state(static: DemStatic, params: DemParams, position, orientation=None, velocity=None,
-               angular_velocity=None) -> DemState:
+def init_state(
+    static: DemStatic, params: DemParams, position, orientation=None, velocity=None, angular_velocity=None
+) -> DemState:
     """State at t = 0 with the loads of the initial pose evaluated (host side, not jitted).
 
     The Verlet lists get room for what the pose needs × ``capacity_multiplier`` and at least one
@@ -463,12 +587,15 @@ def init_state(static: DemStatic, params: DemParams, position, orientation=None,
     about half a pair per sphere), see ``neighbours.capacities_for``.
     """
     N, S = static.n_bodies, static.shape.n_spheres
-    f = lambda a, shape: (jnp.zeros(shape, FLOAT()) if a is None else jnp.asarray(a, FLOAT()).reshape(shape))
+    f = lambda a, shape: jnp.zeros(shape, FLOAT()) if a is None else jnp.asarray(a, FLOAT()).reshape(shape)
     position = f(position, (N, 3))
-    orientation = (jnp.tile(jnp.array([1.0, 0, 0, 0], FLOAT()), (N, 1)) if orientation is None
-                   else quat.normalize(jnp.asarray(orientation, FLOAT()).reshape(N, 4)))
+    orientation = (
+        jnp.tile(jnp.array([1.0, 0, 0, 0], FLOAT()), (N, 1))
+        if orientation is None
+        else quat.normalize(jnp.asarray(orientation, FLOAT()).reshape(N, 4))
+    )
     velocity, omega = f(velocity, (N, 3)), f(angular_velocity, (N, 3))
-    if static.fixed:          # no contacts: one padding slot each
+    if static.fixed:  # no contacts: one padding slot each
         idx = jnp.full((2, 1), N * S, jnp.int32)
         widx = jnp.full((2, 1), N * S, jnp.int32).at[1].set(0)
         seg = wseg = jnp.zeros((1,), jnp.int32)
@@ -481,33 +608,67 @@ def init_state(static: DemStatic, params: DemParams, position, orientation=None,
     else:
         b, pairs = _lists(static, position, orientation)
         idx, seg, widx, wseg = b.pair_idx, b.pair_segment, b.wall_idx, b.wall_segment
-    state = DemState(position, orientation, velocity, omega, jnp.zeros((N, 3)), jnp.zeros((N, 3)),
-                     jnp.zeros((N, 3)), idx, _zeros_v3(idx.shape[1]), seg, widx,
-                     _zeros_v3(widx.shape[1]), wseg, pairs, jnp.asarray(0.0, FLOAT()), jnp.int32(0), jnp.int32(0))
+    state = DemState(
+        position,
+        orientation,
+        velocity,
+        omega,
+        jnp.zeros((N, 3)),
+        jnp.zeros((N, 3)),
+        jnp.zeros((N, 3)),
+        idx,
+        _zeros_v3(idx.shape[1]),
+        seg,
+        widx,
+        _zeros_v3(widx.shape[1]),
+        wseg,
+        pairs,
+        jnp.asarray(0.0, FLOAT()),
+        jnp.int32(0),
+        jnp.int32(0),
+    )
     return _refresh_one(static)(params, state)
 
 
-def init_batch(static: DemStatic, params: DemParams, position, orientation, velocity=None,
-               angular_velocity=None) -> DemState:
+def init_batch(
+    static: DemStatic, params: DemParams, position, orientation, velocity=None, angular_velocity=None
+) -> DemState:
     """A batch of initial states (every argument with a leading member axis B; params too): one
     Verlet-list capacity for all members (what the most demanding one needs), loads evaluated."""
     B = position.shape[0]
-    N, S = static.n_bodies, static.shape.n_spheres
+    N = static.n_bodies
     f = lambda a, w: jnp.zeros((B, N, w), FLOAT()) if a is None else jnp.asarray(a, FLOAT()).reshape(B, N, w)
     position, velocity, omega = f(position, 3), f(velocity, 3), f(angular_velocity, 3)
     orientation = quat.normalize(f(orientation, 4))
     if static.pair_mode == "all":
         one = init_state(static, jax.tree_util.tree_map(lambda a: a[0], params), position[0], orientation[0])
         tile = lambda a: jnp.broadcast_to(jnp.asarray(a), (B,) + jnp.shape(a))
-        state = jax.tree_util.tree_map(tile, one)._replace(position=position, orientation=orientation,
-                                                            velocity=velocity, angular_velocity=omega)
+        state = jax.tree_util.tree_map(tile, one)._replace(
+            position=position, orientation=orientation, velocity=velocity, angular_velocity=omega
+        )
     else:
         b, pairs = _lists(static, position, orientation)
         z3 = jnp.zeros((B, N, 3), FLOAT())
         zv = lambda n: V3(*(jnp.zeros((B, n), FLOAT()),) * 3)
-        state = DemState(position, orientation, velocity, omega, z3, z3, z3, b.pair_idx, zv(b.pair_idx.shape[-1]),
-                         b.pair_segment, b.wall_idx, zv(b.wall_idx.shape[-1]), b.wall_segment, pairs,
-                         jnp.zeros((B,), FLOAT()), jnp.zeros((B,), jnp.int32), jnp.zeros((B,), jnp.int32))
+        state = DemState(
+            position,
+            orientation,
+            velocity,
+            omega,
+            z3,
+            z3,
+            z3,
+            b.pair_idx,
+            zv(b.pair_idx.shape[-1]),
+            b.pair_segment,
+            b.wall_idx,
+            zv(b.wall_idx.shape[-1]),
+            b.wall_segment,
+            pairs,
+            jnp.zeros((B,), FLOAT()),
+            jnp.zeros((B,), jnp.int32),
+            jnp.zeros((B,), jnp.int32),
+        )
     return _refresh_batch(static)(params, state)
 
 
@@ -538,15 +699,27 @@ def refresh_loads(static: DemStatic, params: DemParams, state: DemState) -> DemS
     semantics: histories unchanged)."""
     m, _ = _mass_props(static, params)
     p0 = params._replace(dt=FLOAT()(0.0))
-    fc, tc, _, _, err = contact_loads(static, p0, state.position, state.orientation, state.velocity,
-                               state.angular_velocity, state.pair_idx, state.pair_shear,
-                               state.pair_segment, state.wall_idx, state.wall_shear, state.wall_segment,
-                               state.error)
+    fc, tc, _, _, err = contact_loads(
+        static,
+        p0,
+        state.position,
+        state.orientation,
+        state.velocity,
+        state.angular_velocity,
+        state.pair_idx,
+        state.pair_shear,
+        state.pair_segment,
+        state.wall_idx,
+        state.wall_shear,
+        state.wall_segment,
+        state.error,
+    )
     return state._replace(force=fc + m * params.gravity, torque=tc, contact_force=fc, error=err)
 
 
-def reallocate(static: DemStatic, state: DemState, needed=None, multiplier: float | None = None,
-               floors: bool = True) -> DemState:
+def reallocate(
+    static: DemStatic, state: DemState, needed=None, multiplier: float | None = None, floors: bool = True
+) -> DemState:
     """Host side: Verlet lists for the current pose with room for ``needed`` (3,) slots (body pairs,
     sphere pairs, wall slots; default: what the pose needs) × ``multiplier`` (default the static's;
     1.0 = no headroom beyond ``capacities_for``'s floor), histories carried over. A state with a
@@ -568,16 +741,24 @@ def reallocate(static: DemStatic, state: DemState, needed=None, multiplier: floa
     else:
         shear = remap(state.pair_idx, state.pair_shear, b.pair_idx, pk)
         wshear = remap(state.wall_idx, state.wall_shear, b.wall_idx, wk)
-    return state._replace(pairs=pairs, pair_idx=b.pair_idx, pair_shear=shear, pair_segment=b.pair_segment,
-                          wall_idx=b.wall_idx, wall_shear=wshear, wall_segment=b.wall_segment,
-                          error=state.error & ~jnp.int32(int(errors.Flag.NEIGHBOUR_OVERFLOW)))
+    return state._replace(
+        pairs=pairs,
+        pair_idx=b.pair_idx,
+        pair_shear=shear,
+        pair_segment=b.pair_segment,
+        wall_idx=b.wall_idx,
+        wall_shear=wshear,
+        wall_segment=b.wall_segment,
+        error=state.error & ~jnp.int32(int(errors.Flag.NEIGHBOUR_OVERFLOW)),
+    )
 
 
 def energies(static: DemStatic, params: DemParams, state: DemState) -> dict:
     """Kinetic (translational, rotational), gravitational potential and elastic spring energy."""
     m, inertia = _mass_props(static, params)
-    tr, rot = rigid_body.kinetic_energy(m, jnp.broadcast_to(inertia, state.position.shape),
-                                        state.orientation, state.velocity, state.angular_velocity)
+    tr, rot = rigid_body.kinetic_energy(
+        m, jnp.broadcast_to(inertia, state.position.shape), state.orientation, state.velocity, state.angular_velocity
+    )
     pot = -jnp.sum(m * state.position @ params.gravity)
     S, N = static.shape.n_spheres, static.n_bodies
     NS = N * S
@@ -593,5 +774,9 @@ def energies(static: DemStatic, params: DemParams, state: DemState) -> dict:
         wov = radii - sum((xs[k] - w.point[k]) * w.normal[k] for k in range(3) if w.normal[k])
         elastic = elastic + 0.5 * params.k_n * jnp.sum(jnp.maximum(wov, 0.0) ** 2)
     elastic = elastic + 0.5 * params.k_t * jnp.sum(state.wall_shear.dot(state.wall_shear))
-    return {"kinetic_translational": jnp.sum(tr), "kinetic_rotational": jnp.sum(rot),
-            "potential_gravity": pot, "elastic": elastic}
+    return {
+        "kinetic_translational": jnp.sum(tr),
+        "kinetic_rotational": jnp.sum(rot),
+        "potential_gravity": pot,
+        "elastic": elastic,
+    }

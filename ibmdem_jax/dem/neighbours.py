@@ -37,6 +37,7 @@ slots likewise by (body·W + wall)·S + sphere. Pairs present in two lists keep 
 so the scatter-adds of the contact loads sum in the same order whenever the list was rebuilt: a
 member of a batch (which may rebuild earlier than it would alone) gets the same loads.
 """
+
 from __future__ import annotations
 
 from typing import NamedTuple
@@ -55,12 +56,14 @@ REBUILD_FRACTION = 0.45
 
 class PairList(NamedTuple):
     """Verlet-list bookkeeping carried in the DEM state (``neighbour_list`` mode)."""
-    reference: Float[Array, "3 ns"]      # sphere centres at the last build (components first)
-    body_pairs: Int[Array, "2 b"]        # body pairs within reach at the last build (padding = n_bodies)
-    needed: Int[Array, "3"]              # slots the last build needed: body pairs, sphere pairs, wall slots
+
+    reference: Float[Array, "3 ns"]  # sphere centres at the last build (components first)
+    body_pairs: Int[Array, "2 b"]  # body pairs within reach at the last build (padding = n_bodies)
+    needed: Int[Array, "3"]  # slots the last build needed: body pairs, sphere pairs, wall slots
 
 
 # --- batch-shared decisions ------------------------------------------------------------------------
+
 
 @custom_vmap
 def batch_any(flag):
@@ -77,6 +80,7 @@ def _batch_any_rule(axis_size, in_batched, flag):
 
 
 # --- compaction --------------------------------------------------------------------------------------
+
 
 def prefix_sum(x, block: int = 64):
     """Inclusive cumulative sum of non-negative integer counts along the last axis, as two
@@ -104,7 +108,7 @@ def _select_bit(mask, m):
     """Position of the (m+1)-th set bit of each uint32 ``mask`` (binary search on popcounts)."""
     lo = jnp.zeros_like(m)
     width = 32
-    while width > 1:                      # invariant: the bit lies in [lo, lo + width)
+    while width > 1:  # invariant: the bit lies in [lo, lo + width)
         width //= 2
         below = jax.lax.population_count(mask & ((jnp.uint32(1) << (lo + width).astype(jnp.uint32)) - jnp.uint32(1)))
         lo = jnp.where(below.astype(jnp.int32) <= m, lo + width, lo)
@@ -125,8 +129,11 @@ def first_true(flags, capacity: int):
     if C == 1:
         cnt = flags[:, 0].astype(jnp.int32)
     elif C <= 32:
-        mask = jnp.sum(jnp.where(flags, jnp.left_shift(jnp.uint32(1), jnp.arange(C, dtype=jnp.uint32)), jnp.uint32(0)),
-                       axis=1, dtype=jnp.uint32)
+        mask = jnp.sum(
+            jnp.where(flags, jnp.left_shift(jnp.uint32(1), jnp.arange(C, dtype=jnp.uint32)), jnp.uint32(0)),
+            axis=1,
+            dtype=jnp.uint32,
+        )
         cnt = jax.lax.population_count(mask).astype(jnp.int32)
     else:
         cnt = jnp.sum(flags, axis=1, dtype=jnp.int32)
@@ -157,6 +164,7 @@ def dense_rank(group, valid):
 
 
 # --- keys and history -------------------------------------------------------------------------------
+
 
 def pair_keys(idx, n_bodies: int, spheres_per_body: int):
     """Sort key ((b_i·N + b_j)·S + a)·S + b of sphere pairs ``idx`` (2, P); padding → sentinel."""
@@ -202,6 +210,7 @@ def remap_history(old_idx, old_values, new_idx, n_spheres: int):
 
 # --- the build ----------------------------------------------------------------------------------------
 
+
 def body_pairs_all(n_bodies: int) -> tuple[np.ndarray, np.ndarray]:
     """Every body pair i < j (lexicographic), the candidates of stage 1."""
     i, j = np.triu_indices(n_bodies, k=1)
@@ -222,8 +231,7 @@ def _image(d, L: float):
     return d - L * jnp.round(d / L) if L > 0 else d
 
 
-def build_lists(position, xs, radii, bounding_radius: float, skin: float, walls, capacities,
-                period=(0.0, 0.0, 0.0)):
+def build_lists(position, xs, radii, bounding_radius: float, skin: float, walls, capacities, period=(0.0, 0.0, 0.0)):
     """Stage 1 + 2 (module doc) and the sphere–wall candidates, for one run.
 
     position (N, 3) body centres; xs: :class:`V3` of the (N·S,) sphere centres (sphere k in body
@@ -266,8 +274,13 @@ def build_lists(position, xs, radii, bounding_radius: float, skin: float, walls,
     # sphere–wall candidates, rows (body, wall), columns the body's spheres
     W = len(walls)
     if W:
-        gap = jnp.stack([sum((comps[k] - w.point[k]) * w.normal[k] for k in range(3) if w.normal[k])
-                         for w in walls], axis=1) - jnp.asarray(r, comps[0].dtype) - skin   # (N, W, S)
+        gap = (
+            jnp.stack(
+                [sum((comps[k] - w.point[k]) * w.normal[k] for k in range(3) if w.normal[k]) for w in walls], axis=1
+            )
+            - jnp.asarray(r, comps[0].dtype)
+            - skin
+        )  # (N, W, S)
         rw, s, vw, n_w = first_true((gap < 0).reshape(N * W, S), cap_w)
         wall_idx = jnp.stack([jnp.where(vw, (rw // W) * S + s, NS), jnp.where(vw, rw % W, 0)])
         wall_seg = dense_rank(rw, vw)
@@ -294,6 +307,7 @@ def capacities_for(needed, n_bodies: int, n_spheres: int, multiplier: float, min
 
 
 # --- fixed lists for the all-pairs mode ----------------------------------------------------------------
+
 
 def body_pair_segments(idx, n_spheres: int, spheres_per_body: int, n_bodies: int):
     """Segment id per pair slot of a list in any order: slots of the same two bodies share an id."""

@@ -8,6 +8,7 @@ axes, applied as x(h/2) y(h/2) z(h) y(h/2) x(h/2). Each sub-rotation conserves |
 scheme keeps |L| to round-off, the energy bounded, and the precession of a symmetric top exact to
 O(h²). Euler's equations in the body frame, dL_b/dt = L_b × ω_b, are what the splitting integrates.
 """
+
 from __future__ import annotations
 
 import jax.numpy as jnp
@@ -30,8 +31,7 @@ def _rotate_body_axis(q, L_body, inertia, axis: int, h):
     return q, L_body
 
 
-def free_rotation(q: Float[Array, "n 4"], L_body: Float[Array, "n 3"],
-                  inertia: Float[Array, "n 3"], h):
+def free_rotation(q: Float[Array, "n 4"], L_body: Float[Array, "n 3"], inertia: Float[Array, "n 3"], h):
     """Advance a torque-free rigid body by h (DLM splitting); returns (q, L_body), q renormalized."""
     half = 0.5 * h
     q, L_body = _rotate_body_axis(q, L_body, inertia, 0, half)
@@ -60,6 +60,6 @@ def kinetic_energy(mass, inertia, q, velocity, omega_lab):
     """Translational and rotational kinetic energy per body."""
     R = quat.to_matrix(q)
     w_body = quat.matT_vec(R, omega_lab)
-    trans = 0.5 * mass * jnp.sum(velocity ** 2, -1)
-    rot = 0.5 * jnp.sum(inertia * w_body ** 2, -1)
+    trans = 0.5 * mass * jnp.sum(velocity**2, -1)
+    rot = 0.5 * jnp.sum(inertia * w_body**2, -1)
     return trans, rot

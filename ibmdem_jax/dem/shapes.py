@@ -13,6 +13,7 @@ of spheres. Templates (body frame, cylinder axis along z, centre of mass at the 
 Mass and inertia are always those of the *true* body (a solid cylinder or sphere of the given
 density), not of the sphere union: I_axial = m D²/8, I_transverse = m (3 D²/4 + L²)/12.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -31,11 +32,12 @@ class Shape:
     ``n_parallel`` is the largest number of spheres that can touch one plane at once (it sets the
     stiffest contact, hence the automatic time step).
     """
-    kind: str            # "sphere" | "cylinder"
+
+    kind: str  # "sphere" | "cylinder"
     template: str
     diameter: float
     length: float
-    offsets: tuple       # ((x, y, z), ...) body frame
+    offsets: tuple  # ((x, y, z), ...) body frame
     radii: tuple
     n_parallel: int
 
@@ -46,8 +48,8 @@ class Shape:
     @property
     def volume(self) -> float:
         if self.kind == "sphere":
-            return math.pi * self.diameter ** 3 / 6.0
-        return math.pi * self.diameter ** 2 / 4.0 * self.length
+            return math.pi * self.diameter**3 / 6.0
+        return math.pi * self.diameter**2 / 4.0 * self.length
 
     def inertia_per_mass(self) -> np.ndarray:
         """Principal moments of inertia divided by mass, body frame (x, y transverse; z axial)."""
@@ -89,8 +91,7 @@ def _count_parallel(offsets: np.ndarray, radii: np.ndarray) -> int:
     return best
 
 
-def make_shape(kind: str, diameter: float, length: float | None = None,
-               template: str | None = None) -> Shape:
+def make_shape(kind: str, diameter: float, length: float | None = None, template: str | None = None) -> Shape:
     """Build a :class:`Shape`. ``kind`` is ``sphere`` or ``cylinder``; see module doc for templates."""
     if kind == "sphere":
         template = template or "1-sphere"
@@ -108,25 +109,34 @@ def make_shape(kind: str, diameter: float, length: float | None = None,
             raise ValueError("particles.template: '1-sphere' is for shape = 'sphere'")
         if template in ("2-sphere", "3-sphere"):
             if length < diameter:
-                raise ValueError(f"particles.template {template!r} needs length >= diameter "
-                                 f"(got length {length} < diameter {diameter}); use '21-sphere'")
+                raise ValueError(
+                    f"particles.template {template!r} needs length >= diameter "
+                    f"(got length {length} < diameter {diameter}); use '21-sphere'"
+                )
             h = (length - diameter) / 2.0
             zs = [-h, h] if template == "2-sphere" else [-h, 0.0, h]
             off = np.array([[0.0, 0.0, z] for z in zs])
             rad = np.full(len(zs), r)
         elif template == "21-sphere":
             if not math.isclose(length, diameter, rel_tol=1e-9):
-                raise ValueError(f"particles.template '21-sphere' is the seed's clump for length == "
-                                 f"diameter (got length {length}, diameter {diameter})")
+                raise ValueError(
+                    f"particles.template '21-sphere' is the seed's clump for length == "
+                    f"diameter (got length {length}, diameter {diameter})"
+                )
             s = diameter / 3.0
-            cols = [(0.0, 0.0)] + [(s * math.cos(k * math.pi / 3), s * math.sin(k * math.pi / 3))
-                                   for k in range(6)]
+            cols = [(0.0, 0.0)] + [(s * math.cos(k * math.pi / 3), s * math.sin(k * math.pi / 3)) for k in range(6)]
             off = np.array([[x, y, z] for (x, y) in cols for z in (-s, 0.0, s)])
             rad = np.full(len(off), s / 2.0)
         else:
             raise ValueError(f"particles.template must be one of {TEMPLATES}, got {template!r}")
     else:
         raise ValueError(f"particles.shape must be 'sphere' or 'cylinder', got {kind!r}")
-    return Shape(kind=kind, template=template, diameter=float(diameter), length=float(length),
-                 offsets=tuple(map(tuple, off.tolist())), radii=tuple(rad.tolist()),
-                 n_parallel=_count_parallel(off, rad))
+    return Shape(
+        kind=kind,
+        template=template,
+        diameter=float(diameter),
+        length=float(length),
+        offsets=tuple(map(tuple, off.tolist())),
+        radii=tuple(rad.tolist()),
+        n_parallel=_count_parallel(off, rad),
+    )

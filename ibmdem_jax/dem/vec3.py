@@ -4,6 +4,7 @@ On CPU, XLA vectorizes elementwise fusions over long 1-D arrays well but turns s
 arrays that are sliced and re-stacked (cross products) into branchy per-element code. Keeping the
 three components as separate arrays makes every contact kernel a clean elementwise fusion.
 """
+
 from __future__ import annotations
 
 from typing import NamedTuple

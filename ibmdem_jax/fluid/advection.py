@@ -16,6 +16,7 @@ Stencils, along axis a for the control volume of a u_d face (``|`` = CV faces, `
 On a non-periodic boundary face of the CV (a != d) the advected value is the boundary value itself
 (the mean of ghost and interior), not a QUICK extrapolation.
 """
+
 from __future__ import annotations
 
 import jax.numpy as jnp
@@ -29,7 +30,7 @@ def quick_face(P, a: int, n: int, velocity):
     """QUICK value on the n + 1 CV faces between padded entries p and p + 1 (p = 1 .. n + 1)."""
     s = lambda i: lax.slice_in_dim(P, i, i + n + 1, axis=a)
     q_m2, q_m1, q_p1, q_p2 = s(0), s(1), s(2), s(3)
-    up = 0.75 * q_m1 + 0.375 * q_p1 - 0.125 * q_m2    # flow towards +a
+    up = 0.75 * q_m1 + 0.375 * q_p1 - 0.125 * q_m2  # flow towards +a
     down = 0.75 * q_p1 + 0.375 * q_m1 - 0.125 * q_p2  # flow towards -a
     return jnp.where(velocity >= 0, up, down)
 
@@ -60,12 +61,14 @@ def advection_face(u, d: int, padded, static: FluidStatic, params: FluidParams):
             velocity = advecting_velocity_edge(u, d, a, static, params)
             qf = quick_face(P, a, n, velocity)
             if not static.periodic(a):
-                mean = lambda i: 0.5 * (lax.slice_in_dim(P, i, i + 1, axis=a)
-                                        + lax.slice_in_dim(P, i + 1, i + 2, axis=a))
+                mean = lambda i: (
+                    0.5 * (lax.slice_in_dim(P, i, i + 1, axis=a) + lax.slice_in_dim(P, i + 1, i + 2, axis=a))
+                )
                 qf = lax.dynamic_update_slice_in_dim(qf, mean(1).astype(qf.dtype), 0, axis=a)
                 qf = lax.dynamic_update_slice_in_dim(qf, mean(n + 1).astype(qf.dtype), n, axis=a)
         flux = velocity * qf
-        out = out - (lax.slice_in_dim(flux, 1, n + 1, axis=a)
-                     - lax.slice_in_dim(flux, 0, n, axis=a)) / static.grid.spacing[a]
+        out = (
+            out
+            - (lax.slice_in_dim(flux, 1, n + 1, axis=a) - lax.slice_in_dim(flux, 0, n, axis=a)) / static.grid.spacing[a]
+        )
     return out
-

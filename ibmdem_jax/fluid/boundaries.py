@@ -14,6 +14,7 @@ Pressure is Neumann on walls and inlets (the normal velocity there is fixed, so 
 must not change it), Dirichlet p = 0 on the outlet. Ghosts are two layers deep (QUICK needs two
 upstream values); for a normal component (a == d) the first low ghost *is* the boundary face.
 """
+
 from __future__ import annotations
 
 import jax.numpy as jnp
@@ -130,6 +131,7 @@ def pad_velocity(q, d: int, a: int, static: FluidStatic, params: FluidParams, g:
         else:
             hi_pad = [-r(n - 2), -r(n - 3)][:g]
     else:
+
         def dirichlet_or_mirror(kind, side, inner):
             if kind in (WALL, INLET):
                 w = params.wall_velocity[a, side, d].astype(q.dtype)
@@ -137,7 +139,8 @@ def pad_velocity(q, d: int, a: int, static: FluidStatic, params: FluidParams, g:
             if kind == SLIP:
                 return list(inner)
             return [inner[0]] * len(inner)  # outlet: zero gradient
-        lo_pad = dirichlet_or_mirror(lo, 0, [r(1), r(0)][2 - g:])
+
+        lo_pad = dirichlet_or_mirror(lo, 0, [r(1), r(0)][2 - g :])
         hi_pad = dirichlet_or_mirror(hi, 1, [r(n - 1), r(n - 2)][:g])
     return assemble(lo_pad, q, hi_pad, a)
 
@@ -163,7 +166,7 @@ def sponge_profile(static: FluidStatic, d: int) -> np.ndarray | None:
         return None
     g = static.grid
     n, h = g.shape[a], g.spacing[a]
-    x = (np.arange(n) + (1.0 if d == a else 0.5)) * h          # distance from the low face
+    x = (np.arange(n) + (1.0 if d == a else 0.5)) * h  # distance from the low face
     s = np.clip((x - (n * h - static.outlet_sponge)) / static.outlet_sponge, 0.0, 1.0)
     shape = [1] * g.ndim
     shape[a] = n
@@ -182,7 +185,7 @@ def apply_outlet_sponge(u, dt, static: FluidStatic):
         prof = sponge_profile(static, d)
         if prof is None:
             return u
-        k = int(np.count_nonzero(prof))            # the sponge's layers (the last k along a)
+        k = int(np.count_nonzero(prof))  # the sponge's layers (the last k along a)
         ud = u[d]
         top = lax.slice_in_dim(ud, n - k, n, axis=a)
         mean = jnp.mean(top, axis=axes, keepdims=True)

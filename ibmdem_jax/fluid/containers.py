@@ -5,6 +5,7 @@ Boundary *kinds* are static (they select stencils and the pressure solver); boun
 (inlet velocity, jet velocity, wall/lid velocities) are params, so they can be swept with ``vmap``
 and differentiated with ``grad``.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -74,8 +75,10 @@ class FluidStatic:
             if (lo == PERIODIC) != (hi == PERIODIC):
                 raise ValueError(f"bc axis {a}: periodic must be on both sides, got {(lo, hi)}")
             if hi == INLET or lo == OUTLET:
-                raise ValueError(f"bc axis {a}: an inlet must be on the low side and an outlet on the "
-                                 f"high side (flow towards +axis), got {(lo, hi)}")
+                raise ValueError(
+                    f"bc axis {a}: an inlet must be on the low side and an outlet on the "
+                    f"high side (flow towards +axis), got {(lo, hi)}"
+                )
         inlets = [a for a, (lo, _) in enumerate(bc) if lo == INLET]
         outlets = [a for a, (_, hi) in enumerate(bc) if hi == OUTLET]
         if len(inlets) > 1 or len(outlets) > 1:
@@ -89,15 +92,18 @@ class FluidStatic:
         if not 0.0 < self.jet_width <= 1.0:
             raise ValueError(f"jet_width {self.jet_width} must be in (0, 1]")
         if self.outlet_sponge < 0 or self.sponge_rate < 0:
-            raise ValueError(f"outlet_sponge {self.outlet_sponge} m and sponge_rate {self.sponge_rate} 1/s must be >= 0")
+            raise ValueError(
+                f"outlet_sponge {self.outlet_sponge} m and sponge_rate {self.sponge_rate} 1/s must be >= 0"
+            )
         if self.outlet_sponge > 0:
             a = self.outlet_axis
             if a is None:
                 raise ValueError("outlet_sponge needs an outlet face")
             length = self.grid.shape[a] * self.grid.spacing[a]
             if self.outlet_sponge > 0.5 * length:
-                raise ValueError(f"outlet_sponge {self.outlet_sponge} m exceeds half the outlet axis "
-                                 f"({0.5 * length:.4g} m)")
+                raise ValueError(
+                    f"outlet_sponge {self.outlet_sponge} m exceeds half the outlet axis ({0.5 * length:.4g} m)"
+                )
 
     @property
     def ndim(self) -> int:
@@ -139,9 +145,21 @@ class FluidParams(NamedTuple):
     max_dt: Float[Array, ""]
 
 
-def make_params(static: FluidStatic, *, nu, rho=1.0, gravity=None, inlet_velocity=0.0,
-                jet_velocity=0.0, wall_velocity=None, cfl=0.4, viscous_number=0.2, dt=0.0,
-                max_dt=np.inf, dtype=None) -> FluidParams:
+def make_params(
+    static: FluidStatic,
+    *,
+    nu,
+    rho=1.0,
+    gravity=None,
+    inlet_velocity=0.0,
+    jet_velocity=0.0,
+    wall_velocity=None,
+    cfl=0.4,
+    viscous_number=0.2,
+    dt=0.0,
+    max_dt=np.inf,
+    dtype=None,
+) -> FluidParams:
     """Build ``FluidParams`` (float32 unless ``dtype`` or x64 says otherwise)."""
     nd = static.ndim
     dtype = dtype or jnp.zeros(()).dtype
@@ -150,9 +168,18 @@ def make_params(static: FluidStatic, *, nu, rho=1.0, gravity=None, inlet_velocit
     if gravity.shape != (nd,) or wall_velocity.shape != (nd, 2, nd):
         raise ValueError(f"gravity must be ({nd},) and wall_velocity ({nd}, 2, {nd})")
     f = lambda x: jnp.asarray(x, dtype)
-    return FluidParams(nu=f(nu), rho=f(rho), gravity=f(gravity), inlet_velocity=f(inlet_velocity),
-                       jet_velocity=f(jet_velocity), wall_velocity=f(wall_velocity), cfl=f(cfl),
-                       viscous_number=f(viscous_number), dt=f(dt), max_dt=f(max_dt))
+    return FluidParams(
+        nu=f(nu),
+        rho=f(rho),
+        gravity=f(gravity),
+        inlet_velocity=f(inlet_velocity),
+        jet_velocity=f(jet_velocity),
+        wall_velocity=f(wall_velocity),
+        cfl=f(cfl),
+        viscous_number=f(viscous_number),
+        dt=f(dt),
+        max_dt=f(max_dt),
+    )
 
 
 class FluidState(NamedTuple):

@@ -5,6 +5,7 @@ Physics contract: returns ``nu * lap(u_d)`` at the u_d faces with the boundary c
 Stencil along every axis a: ``(q[i-1] - 2 q[i] + q[i+1]) / h_a^2`` on the ghost-padded field; at a
 no-slip wall the tangential ghost ``2 U_w - q`` makes the face value U_w (second order globally).
 """
+
 from __future__ import annotations
 
 from jax import lax

@@ -18,6 +18,7 @@ Fast path (CaNS-style, O(N log N), exact to round-off): the operator is separabl
 Fallback: conjugate gradients (``jax.scipy.sparse.linalg.cg``) on ``-lap_h``, warm-started from
 the previous pressure; use it for boundary layouts the fast path does not cover.
 """
+
 from __future__ import annotations
 
 import jax
@@ -30,6 +31,7 @@ from .containers import OUTLET, PERIODIC, FluidStatic
 
 
 # ---------------------------------------------------------------- DCT-II on a real FFT (Makhoul)
+
 
 def _even_odd(x, axis):
     n = x.shape[axis]
@@ -85,6 +87,7 @@ def idct2(y, axis: int):
 
 # ---------------------------------------------------------------- operator
 
+
 def laplacian_centre(phi, static: FluidStatic):
     """MAC Laplacian div_h(grad_h phi) at centres with the pressure boundary conditions."""
     out = 0.0
@@ -123,6 +126,7 @@ def apply_along(M: np.ndarray, x, axis: int):
 
 # ---------------------------------------------------------------- fast solver
 
+
 def fast_layout(static: FluidStatic):
     """(periodic axes, DCT axes, tridiagonal axis or None); raises if the fast path cannot apply."""
     periodic, dct, tri = [], [], None
@@ -140,8 +144,8 @@ def _eigen(static: FluidStatic, axis: int, kind: str, n_modes: int) -> np.ndarra
     n, h = static.grid.shape[axis], static.grid.spacing[axis]
     k = np.arange(n_modes)
     if kind == "fft":
-        return -4.0 * np.sin(np.pi * k / n) ** 2 / h ** 2
-    return -4.0 * np.sin(np.pi * k / (2 * n)) ** 2 / h ** 2
+        return -4.0 * np.sin(np.pi * k / n) ** 2 / h**2
+    return -4.0 * np.sin(np.pi * k / (2 * n)) ** 2 / h**2
 
 
 def _thomas(rhs, lam, h: float, axis: int):
@@ -155,7 +159,7 @@ def _thomas(rhs, lam, h: float, axis: int):
     r = jnp.moveaxis(rhs, axis, 0) * (h * h)
     lam = jnp.moveaxis(lam, axis, 0)[0] * (h * h)
     end = np.zeros(n)
-    end[0] += 1.0   # Neumann: -2 + 1
+    end[0] += 1.0  # Neumann: -2 + 1
     end[-1] -= 1.0  # Dirichlet face: -2 - 1
     diag_shift = jnp.asarray(end, lam.dtype)
 
@@ -164,8 +168,8 @@ def _thomas(rhs, lam, h: float, axis: int):
         shift, rj = xs
         denom = lam - 2.0 + shift - c_prev
         inv = 1.0 / denom
-        c = inv                         # super-diagonal is 1
-        d = (rj - d_prev) * inv         # sub-diagonal is 1
+        c = inv  # super-diagonal is 1
+        d = (rj - d_prev) * inv  # sub-diagonal is 1
         return (c, d), (c, d)
 
     zero_c = jnp.zeros_like(lam)
@@ -225,8 +229,7 @@ def make_fast_solver(static: FluidStatic):
             lam = jnp.asarray(np.where(singular, 1.0, lam_np), dtype)
             x = jnp.where(jnp.asarray(singular), 0.0, x / lam)
         else:
-            lam = jnp.broadcast_to(jnp.asarray(lam_np, dtype),
-                                   [1 if a == tri else s for a, s in enumerate(x.shape)])
+            lam = jnp.broadcast_to(jnp.asarray(lam_np, dtype), [1 if a == tri else s for a, s in enumerate(x.shape)])
             x = _thomas(x, lam, static.grid.spacing[tri], tri)
         if periodic:
             x = jnp.fft.irfftn(x, s=[shape[a] for a in periodic], axes=periodic)
@@ -239,6 +242,7 @@ def make_fast_solver(static: FluidStatic):
 
 # ---------------------------------------------------------------- Krylov fallback
 
+
 def make_cg_solver(static: FluidStatic):
     """Conjugate gradients on -lap_h (SPD, or SPD on the zero-mean subspace without an outlet)."""
     singular = static.outlet_axis is None
@@ -249,8 +253,9 @@ def make_cg_solver(static: FluidStatic):
         if singular:
             b = b - jnp.mean(b)
         x0 = jnp.zeros_like(rhs) if x0 is None else x0
-        x, _ = jax.scipy.sparse.linalg.cg(lambda v: -laplacian_centre(v, static), b, x0=x0,
-                                          tol=tol, atol=0.0, maxiter=maxiter)
+        x, _ = jax.scipy.sparse.linalg.cg(
+            lambda v: -laplacian_centre(v, static), b, x0=x0, tol=tol, atol=0.0, maxiter=maxiter
+        )
         if singular:
             x = x - jnp.mean(x)
         return x

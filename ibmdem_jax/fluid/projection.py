@@ -12,6 +12,7 @@ Stencils (axis d; face k is the high face of cell k)::
     div_h:   (u_d[c] - u_d[c-1]) / h_d       (u_d[-1] = low boundary face value)
     grad_h:  (phi[k+1] - phi[k]) / h_d       (phi[n] = ghost: wrap / Neumann / -phi[n-1])
 """
+
 from __future__ import annotations
 
 import jax.numpy as jnp
@@ -38,8 +39,9 @@ def gradient_centre_to_face(phi, static: FluidStatic):
     for d in range(static.ndim):
         n = phi.shape[d]
         P = pad_pressure_high(phi, d, static)
-        comps.append((lax.slice_in_dim(P, 1, n + 1, axis=d) - lax.slice_in_dim(P, 0, n, axis=d))
-                     / static.grid.spacing[d])
+        comps.append(
+            (lax.slice_in_dim(P, 1, n + 1, axis=d) - lax.slice_in_dim(P, 0, n, axis=d)) / static.grid.spacing[d]
+        )
     return jnp.stack(comps)
 
 

@@ -15,6 +15,7 @@ modify u* between ``predict`` and ``correct`` (Kajishima's direct forcing f = al
 Builders return pure, jittable, vmappable functions; host-side helpers (``simulate``,
 ``check_state``) run jitted ``lax.scan`` chunks and raise ``SimulationError`` between them.
 """
+
 from __future__ import annotations
 
 import functools
@@ -39,14 +40,12 @@ def _padded(u, d, static, params):
 
 def advection_tendency(u, static: FluidStatic, params: FluidParams):
     """-div(u u) at every face, (ndim, *shape)."""
-    return jnp.stack([advection_face(u, d, _padded(u, d, static, params), static, params)
-                      for d in range(static.ndim)])
+    return jnp.stack([advection_face(u, d, _padded(u, d, static, params), static, params) for d in range(static.ndim)])
 
 
 def diffusion_tendency(u, static: FluidStatic, params: FluidParams):
     """nu lap u at every face, (ndim, *shape)."""
-    return jnp.stack([diffusion_face(u, d, _padded(u, d, static, params), static, params)
-                      for d in range(static.ndim)])
+    return jnp.stack([diffusion_face(u, d, _padded(u, d, static, params), static, params) for d in range(static.ndim)])
 
 
 def body_force(u, static: FluidStatic, params: FluidParams):
@@ -84,9 +83,16 @@ def make_fluid_stages(static: FluidStatic):
         finite = jnp.all(jnp.isfinite(u)) & jnp.all(jnp.isfinite(phi)) & jnp.isfinite(dt)
         err = raise_flag(err, ~finite, Flag.NON_FINITE)
         first_error = (state.error == 0) & (err != 0)
-        return FluidState(u=u, p=rho * phi, rhs_prev=R, dt_prev=dt, t=state.t + dt,
-                          step=state.step + 1, error=err,
-                          error_step=jnp.where(first_error, state.step + 1, state.error_step))
+        return FluidState(
+            u=u,
+            p=rho * phi,
+            rhs_prev=R,
+            dt_prev=dt,
+            t=state.t + dt,
+            step=state.step + 1,
+            error=err,
+            error_step=jnp.where(first_error, state.step + 1, state.error_step),
+        )
 
     return predict, correct
 
@@ -116,8 +122,16 @@ def init_state(static: FluidStatic, u=None, p=None, dtype=None) -> FluidState:
     p = jnp.zeros(static.grid.shape, dtype) if p is None else jnp.asarray(p, dtype)
     z = jnp.zeros((), dtype)
     i = jnp.zeros((), jnp.int32)
-    return FluidState(u=zero_fixed_faces(u, static), p=p, rhs_prev=jnp.zeros(shape, dtype),
-                      dt_prev=jnp.ones((), dtype), t=z, step=i, error=i, error_step=i - 1)
+    return FluidState(
+        u=zero_fixed_faces(u, static),
+        p=p,
+        rhs_prev=jnp.zeros(shape, dtype),
+        dt_prev=jnp.ones((), dtype),
+        t=z,
+        step=i,
+        error=i,
+        error_step=i - 1,
+    )
 
 
 def sample_velocity(static: FluidStatic, fn, dtype=None) -> np.ndarray:
@@ -152,11 +166,13 @@ def check_state(state: FluidState) -> None:
 def _chunk_runner(step, length: int):
     def run(state, params):
         return jax.lax.scan(lambda s, _: (step(s, params), None), state, None, length=length)[0]
+
     return jax.jit(run)
 
 
-def simulate(step, state: FluidState, params: FluidParams, n_steps: int, *, static=None,
-             chunk: int = 500, callback=None) -> FluidState:
+def simulate(
+    step, state: FluidState, params: FluidParams, n_steps: int, *, static=None, chunk: int = 500, callback=None
+) -> FluidState:
     """Host loop: ``n_steps`` steps in jitted ``lax.scan`` chunks, error check after each chunk.
 
     With ``static`` the time-step settings are checked first (a fixed dt above the stable limit is
@@ -175,8 +191,9 @@ def simulate(step, state: FluidState, params: FluidParams, n_steps: int, *, stat
     return state
 
 
-def simulate_until(step, state: FluidState, params: FluidParams, t_end: float, *, static=None,
-                   chunk: int = 200, max_steps: int = 10 ** 7) -> FluidState:
+def simulate_until(
+    step, state: FluidState, params: FluidParams, t_end: float, *, static=None, chunk: int = 200, max_steps: int = 10**7
+) -> FluidState:
     """Run chunks until t >= t_end (the last chunk may overshoot by < chunk steps; see ``t``)."""
     if static is not None:
         check_time_step(static, params, state.u)

@@ -11,6 +11,7 @@ index ``S = dt (A / CFL_LIMIT + V / VISCOUS_LIMIT) <= 1`` with CFL_LIMIT = 0.5, 
 0.2), so they are combined linearly. A fixed step with S > 1 (or cfl / viscous_number above their
 limits) is refused on the host before a run; a flow that accelerates past S = 1 is flagged.
 """
+
 from __future__ import annotations
 
 import jax.numpy as jnp
@@ -45,7 +46,7 @@ def advective_rate(u, static: FluidStatic, params: FluidParams):
 
 def viscous_rate(static: FluidStatic, params: FluidParams):
     """nu sum_a 1/h_a^2 (1/s)."""
-    return params.nu * sum(1.0 / h ** 2 for h in static.grid.spacing)
+    return params.nu * sum(1.0 / h**2 for h in static.grid.spacing)
 
 
 def time_step(u, static: FluidStatic, params: FluidParams):
@@ -53,8 +54,7 @@ def time_step(u, static: FluidStatic, params: FluidParams):
     if static.fixed_dt:
         return params.dt.astype(u.dtype)
     tiny = jnp.finfo(u.dtype).tiny
-    inv = (advective_rate(u, static, params) / params.cfl
-           + viscous_rate(static, params) / params.viscous_number)
+    inv = advective_rate(u, static, params) / params.cfl + viscous_rate(static, params) / params.viscous_number
     return jnp.minimum(1.0 / jnp.maximum(inv, tiny), params.max_dt).astype(u.dtype)
 
 
@@ -67,8 +67,7 @@ def stability_numbers(u, dt, static: FluidStatic, params: FluidParams):
 
 def stable_dt_limit(u, static: FluidStatic, params: FluidParams) -> float:
     """Largest stable step (S = 1) for field u (host-side, float)."""
-    inv = (float(advective_rate(u, static, params)) / CFL_LIMIT
-           + float(viscous_rate(static, params)) / VISCOUS_LIMIT)
+    inv = float(advective_rate(u, static, params)) / CFL_LIMIT + float(viscous_rate(static, params)) / VISCOUS_LIMIT
     return 1.0 / max(inv, 1e-300)
 
 
@@ -84,11 +83,14 @@ def check_time_step(static: FluidStatic, params: FluidParams, u) -> None:
                 f"fixed time step dt = {dt:.4g} s is above the stable limit "
                 f"{stable_dt_limit(u, static, params):.4g} s of AB2 + QUICK: CFL = {cfl:.3g}, "
                 f"viscous number = {visc:.3g}, stability index CFL/{CFL_LIMIT} + "
-                f"visc/{VISCOUS_LIMIT} = {index:.3g} > 1")
+                f"visc/{VISCOUS_LIMIT} = {index:.3g} > 1"
+            )
     else:
         cfl, visc = float(params.cfl), float(params.viscous_number)
         if not (0.0 < cfl <= CFL_LIMIT and 0.0 < visc <= VISCOUS_LIMIT):
-            raise SimulationError(f"params.cfl = {cfl:g} must be in (0, {CFL_LIMIT}] and "
-                                  f"params.viscous_number = {visc:g} in (0, {VISCOUS_LIMIT}]")
+            raise SimulationError(
+                f"params.cfl = {cfl:g} must be in (0, {CFL_LIMIT}] and "
+                f"params.viscous_number = {visc:g} in (0, {VISCOUS_LIMIT}]"
+            )
     if not np.isfinite(float(params.nu)) or float(params.nu) < 0:
         raise SimulationError(f"viscosity nu = {float(params.nu):g} must be finite and >= 0")

@@ -8,6 +8,7 @@ from the inlet, shifted by a sub-cell ``offset`` (in cells) so a vmapped batch o
 how the result depends on where the surface cuts the grid. Everything is one compiled step per
 resolution; a batch of offsets is ``jax.vmap`` over the particle position.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -30,14 +31,15 @@ LATERAL = ("periodic", "slip", "wall")
 @dataclasses.dataclass(frozen=True)
 class Channel:
     """Geometry of the single-particle flow (lengths in particle diameters)."""
+
     dp_over_dx: float
     reynolds: float
-    shape: str = "sphere"            # sphere | cylinder (L = D)
+    shape: str = "sphere"  # sphere | cylinder (L = D)
     width: float = 6.0
     length: float = 12.0
     upstream: float = 4.0
     lateral: str = "periodic"
-    inlet_velocity: float = 1.0      # 0 for a quiescent box (rotating-particle case)
+    inlet_velocity: float = 1.0  # 0 for a quiescent box (rotating-particle case)
     cfl: float = 0.4
 
     def __post_init__(self):
@@ -61,8 +63,9 @@ class Channel:
         fluid = FluidStatic(grid, (lat, lat, axial))
         geom = Geometry(self.shape, 1.0, 1.0 if self.shape == "cylinder" else 0.0)
         ibm = IbmStatic.for_fluid(fluid, geom, 1)
-        fp = make_params(fluid, nu=1.0 / self.reynolds, rho=1.0, inlet_velocity=self.inlet_velocity,
-                         cfl=self.cfl, viscous_number=0.2)
+        fp = make_params(
+            fluid, nu=1.0 / self.reynolds, rho=1.0, inlet_velocity=self.inlet_velocity, cfl=self.cfl, viscous_number=0.2
+        )
         return CoupledStatic(fluid, ibm), CoupledParams(fp, None)
 
     def centre(self) -> np.ndarray:
@@ -75,12 +78,19 @@ def axis_orientation(axis: str) -> np.ndarray:
     if axis == "along":
         return np.array([1.0, 0.0, 0.0, 0.0])
     if axis == "across":
-        return np.array([np.cos(np.pi / 4), 0.0, np.sin(np.pi / 4), 0.0])   # body z -> lab x
+        return np.array([np.cos(np.pi / 4), 0.0, np.sin(np.pi / 4), 0.0])  # body z -> lab x
     raise ValueError(f"axis {axis!r}; allowed: along, across")
 
 
-def initial_states(channel: Channel, static: CoupledStatic, params: CoupledParams, offsets,
-                   orientation=None, angular_velocity=(0.0, 0.0, 0.0), u0=None):
+def initial_states(
+    channel: Channel,
+    static: CoupledStatic,
+    params: CoupledParams,
+    offsets,
+    orientation=None,
+    angular_velocity=(0.0, 0.0, 0.0),
+    u0=None,
+):
     """A batch of coupled states (leading axis = offsets (B, 3), in cells) at t = 0, the gas at the
     uniform inlet velocity or at the face velocity ``u0`` (3, *shape) (e.g. a coarser grid's field)."""
     offsets = np.atleast_2d(np.asarray(offsets, float))
@@ -94,9 +104,14 @@ def initial_states(channel: Channel, static: CoupledStatic, params: CoupledParam
 
     def one(off):
         pos = jnp.asarray(channel.centre()[None] + off[None] * channel.h, dtype)
-        b = Bodies(pos, jnp.asarray(q[None], dtype), jnp.zeros((1, 3), dtype),
-                   jnp.asarray(np.asarray(angular_velocity, float)[None], dtype))
+        b = Bodies(
+            pos,
+            jnp.asarray(q[None], dtype),
+            jnp.zeros((1, 3), dtype),
+            jnp.asarray(np.asarray(angular_velocity, float)[None], dtype),
+        )
         return init_coupled_state(static, params, fluid0, b)
+
     return jax.vmap(one)(jnp.asarray(offsets, dtype))
 
 
@@ -123,12 +138,15 @@ def _batched_chunk(static: CoupledStatic, length: int, record):
         def body(s, _):
             s = step(s, params)
             return s, record(s)
+
         return jax.lax.scan(body, states, None, length=length)
+
     return jax.jit(jax.vmap(run, in_axes=(0, None)))
 
 
-def run_batch(static: CoupledStatic, params: CoupledParams, states, t_end: float, record=record_loads,
-              chunk: int = 200):
+def run_batch(
+    static: CoupledStatic, params: CoupledParams, states, t_end: float, record=record_loads, chunk: int = 200
+):
     """Advance a batch (leading axis) of coupled states to ``t_end`` in jitted chunks of ``chunk``
     steps, checking the gas error flags between chunks. ``record(state)`` (a module-level function,
     so the compiled chunk is cached) gives per-step values; returns (states, list of arrays (B, n,
@@ -156,7 +174,7 @@ def run_history(static: CoupledStatic, params: CoupledParams, states, t_end: flo
 
 def drag_coefficient(force_z, area: float, velocity: float = 1.0) -> np.ndarray:
     """Seed eq. 16: C_D = 2 F_d / (ρ_f u_s² A) (ρ_f = 1)."""
-    return 2.0 * np.asarray(force_z) / (velocity ** 2 * area)
+    return 2.0 * np.asarray(force_z) / (velocity**2 * area)
 
 
 def projected_area(shape: str, axis: str = "along") -> float:
@@ -166,13 +184,19 @@ def projected_area(shape: str, axis: str = "along") -> float:
     return np.pi / 4 if axis == "along" else 1.0
 
 
-def mean_drag(channel: Channel, offsets=((0.0, 0.0, 0.0),), t_end: float = 12.0, axis: str = "along",
-              window: float = 0.3):
+def mean_drag(
+    channel: Channel, offsets=((0.0, 0.0, 0.0),), t_end: float = 12.0, axis: str = "along", window: float = 0.3
+):
     """C_D (mean over the last ``window`` fraction of the run) per offset, plus run info."""
     static, params = channel.build()
     states = initial_states(channel, static, params, offsets, axis_orientation(axis))
     _, t, f, _, wall, steps = run_history(static, params, states, t_end)
     m = t[0] >= (1.0 - window) * t[0, -1]
     cd = drag_coefficient(f[:, m, 2].mean(1), projected_area(channel.shape, axis))
-    return cd, {"wall_s": wall, "steps": int(steps), "cells": int(np.prod(channel.cells())),
-                "t": t[0], "cd_history": drag_coefficient(f[:, :, 2], projected_area(channel.shape, axis))}
+    return cd, {
+        "wall_s": wall,
+        "steps": int(steps),
+        "cells": int(np.prod(channel.cells())),
+        "t": t[0],
+        "cd_history": drag_coefficient(f[:, :, 2], projected_area(channel.shape, axis)),
+    }

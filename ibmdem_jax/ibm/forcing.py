@@ -13,6 +13,7 @@ velocity: the cap is shared in proportion to α_i and Σ_i F_i = −ρ_f ΔV Σ 
 balance, tested). The loads are the seed's eq. 7–8 integrals; :mod:`ibmdem_jax.coupling` adds the
 inertia of the fluid inside the particle and buoyancy (the complete particle equations).
 """
+
 from __future__ import annotations
 
 import jax.numpy as jnp
@@ -33,17 +34,19 @@ def moments(boxes, values):
     """Σ w and Σ r × (w e_d) per particle for per-component point values ``values[d]`` (N, b, b, b);
     returns (force-like (N, 3), torque-like (N, 3)). The lever-arm sums use the box's separable
     coordinates: Σ r_a w = Σ_k r_a[k] (Σ over the other two axes of w)."""
+
     def lever(box, w, a):
         other = tuple(x for x in (1, 2, 3) if x != a + 1)
         return jnp.sum(box.rel[a].reshape(w.shape[0], -1) * jnp.sum(w, axis=other), axis=1)
+
     F, tx, ty, tz = [], 0.0, 0.0, 0.0
     for d, (box, w) in enumerate(zip(boxes, values)):
         F.append(jnp.sum(w, axis=(1, 2, 3)))
-        if d == 0:      # r × e_x = (0, r_z, −r_y)
+        if d == 0:  # r × e_x = (0, r_z, −r_y)
             ty, tz = ty + lever(box, w, 2), tz - lever(box, w, 1)
-        elif d == 1:    # r × e_y = (−r_z, 0, r_x)
+        elif d == 1:  # r × e_y = (−r_z, 0, r_x)
             tx, tz = tx - lever(box, w, 2), tz + lever(box, w, 0)
-        else:           # r × e_z = (r_y, −r_x, 0)
+        else:  # r × e_z = (r_y, −r_x, 0)
             tx, ty = tx + lever(box, w, 1), ty - lever(box, w, 0)
     return jnp.stack(F, axis=-1), jnp.stack([tx, ty, tz], axis=-1)
 
@@ -78,8 +81,11 @@ def direct_forcing(static: IbmStatic, boxes, u_hat, velocity, omega, dt, rho_f, 
     for d, box in enumerate(boxes):
         up = rigid_velocity(box, d, velocity, omega)
         idx = box.index.reshape(-1)
-        AB = jnp.zeros((n, 2), up.dtype).at[idx].add(
-            jnp.stack([box.alpha, box.alpha * up], -1).reshape(-1, 2), mode="drop")
+        AB = (
+            jnp.zeros((n, 2), up.dtype)
+            .at[idx]
+            .add(jnp.stack([box.alpha, box.alpha * up], -1).reshape(-1, 2), mode="drop")
+        )
         A, B = AB[:, 0], AB[:, 1]
         uh = u_hat[d].reshape(-1)
         s = share_factor(static, A, dt, relax_dt)

@@ -6,6 +6,7 @@ region of a cylinder). Body frame: centre of mass at the origin, cylinder axis a
 convention of :mod:`ibmdem_jax.dem.shapes`). All square roots are guarded so ``jax.grad`` stays
 finite on the axis and on the rim.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -28,6 +29,7 @@ def _safe_norm(sq):
 @dataclasses.dataclass(frozen=True)
 class Geometry:
     """A resolved particle shape (static, hashable): ``kind`` sphere|cylinder, lengths in m."""
+
     kind: str
     diameter: float
     length: float = 0.0
@@ -41,12 +43,12 @@ class Geometry:
     @property
     def volume(self) -> float:
         r = 0.5 * self.diameter
-        return 4.0 / 3.0 * math.pi * r ** 3 if self.kind == "sphere" else math.pi * r * r * self.length
+        return 4.0 / 3.0 * math.pi * r**3 if self.kind == "sphere" else math.pi * r * r * self.length
 
     @property
     def bounding_radius(self) -> float:
         r = 0.5 * self.diameter
-        return r if self.kind == "sphere" else float((r * r + 0.25 * self.length ** 2) ** 0.5)
+        return r if self.kind == "sphere" else float((r * r + 0.25 * self.length**2) ** 0.5)
 
     @property
     def surface_area(self) -> float:
@@ -59,7 +61,7 @@ class Geometry:
         RIM_FACTOR·π²·D for its two sharp rims (a rounded 90° edge would give π²D)."""
         if self.kind == "sphere":
             return 4.0 * math.pi * self.diameter
-        return 2.0 * math.pi * self.length + RIM_FACTOR * math.pi ** 2 * self.diameter
+        return 2.0 * math.pi * self.length + RIM_FACTOR * math.pi**2 * self.diameter
 
     def ramp_shift(self, width: float) -> float:
         """Outward bias of a linear ramp of ``width`` on a curved surface, (width²/24) ∮κ dA / A:

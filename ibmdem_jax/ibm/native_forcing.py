@@ -10,6 +10,7 @@ derivative is the VJP of that pure-JAX reference (:func:`reference_forced_veloci
 exactly today's. Under ``vmap`` the members go to the kernel at once. The caller
 (:func:`ibmdem_jax.coupling.ibm_stage`) keeps the reference on every platform but CPU.
 """
+
 from __future__ import annotations
 
 import functools
@@ -31,13 +32,22 @@ def _attributes(ibm, fluid) -> tuple:
     g, geo = ibm.grid, ibm.geometry
     width = ibm.ramp * ibm.h
     ghost = tuple(1 if lo == PERIODIC else (2 if hi == OUTLET else 0) for lo, hi in fluid.bc)
-    return (("shape", tuple(int(n) for n in g.shape)), ("origin", tuple(float(o) for o in g.origin)),
-            ("h", float(ibm.h)), ("periodic", tuple(int(p) for p in ibm.periodic)),
-            ("fixed_high", tuple(int(p) for p in ibm.fixed_high)), ("ghost", ghost),
-            ("cylinder", int(geo.kind == "cylinder")), ("radius", 0.5 * float(geo.diameter)),
-            ("half_length", 0.5 * float(geo.length)), ("width", float(width)),
-            ("shift", float(geo.ramp_shift(width))), ("reach", float(ibm.reach)), ("box", int(ibm.box)),
-            ("relax", int(ibm.relax_dt > 0)))
+    return (
+        ("shape", tuple(int(n) for n in g.shape)),
+        ("origin", tuple(float(o) for o in g.origin)),
+        ("h", float(ibm.h)),
+        ("periodic", tuple(int(p) for p in ibm.periodic)),
+        ("fixed_high", tuple(int(p) for p in ibm.fixed_high)),
+        ("ghost", ghost),
+        ("cylinder", int(geo.kind == "cylinder")),
+        ("radius", 0.5 * float(geo.diameter)),
+        ("half_length", 0.5 * float(geo.length)),
+        ("width", float(width)),
+        ("shift", float(geo.ramp_shift(width))),
+        ("reach", float(ibm.reach)),
+        ("box", int(ibm.box)),
+        ("relax", int(ibm.relax_dt > 0)),
+    )
 
 
 def _kwargs(attrs) -> dict:
@@ -54,10 +64,12 @@ def _kwargs(attrs) -> dict:
 
 def _call(attrs, u_star, p, position, orientation, velocity, omega, prm):
     dt = position.dtype
-    out = (jax.ShapeDtypeStruct(u_star.shape, dt), jax.ShapeDtypeStruct(position.shape, dt),
-           jax.ShapeDtypeStruct(position.shape, dt))
-    call = jax.ffi.ffi_call("ibmdem_ibm_forcing_fwd", out, vmap_method="broadcast_all",
-                            input_output_aliases={0: 0})
+    out = (
+        jax.ShapeDtypeStruct(u_star.shape, dt),
+        jax.ShapeDtypeStruct(position.shape, dt),
+        jax.ShapeDtypeStruct(position.shape, dt),
+    )
+    call = jax.ffi.ffi_call("ibmdem_ibm_forcing_fwd", out, vmap_method="broadcast_all", input_output_aliases={0: 0})
     return call(u_star, p, position, orientation, velocity, omega, prm, **_kwargs(attrs))
 
 
@@ -94,8 +106,10 @@ def forced_velocity(ibm, fluid, u_star, p, position, orientation, velocity, omeg
     native.require()
     dtype = u_star.dtype
     ref = ibm.relax_dt if relax_dt is None else relax_dt
-    prm = jnp.stack([jnp.asarray(dt, dtype), jnp.asarray(rho_f, dtype),
-                     jnp.asarray(ref if ibm.relax_dt > 0 else 1.0, dtype)])
+    prm = jnp.stack(
+        [jnp.asarray(dt, dtype), jnp.asarray(rho_f, dtype), jnp.asarray(ref if ibm.relax_dt > 0 else 1.0, dtype)]
+    )
     c = lambda a: jnp.asarray(a, dtype)
-    return _forced(ibm, fluid, _attributes(ibm, fluid), u_star, c(p), c(position), c(orientation), c(velocity),
-                   c(omega), prm)
+    return _forced(
+        ibm, fluid, _attributes(ibm, fluid), u_star, c(p), c(position), c(orientation), c(velocity), c(omega), prm
+    )

@@ -21,6 +21,7 @@ pressure gradient, the IBM forcing, the viscous term and the advection term (the
 kinetic-energy flux through inlet and outlet is the advection scheme's numerical dissipation); in a
 steady state the four sum to ≈ 0 and each is reported as a fraction of the pressure work.
 """
+
 from __future__ import annotations
 
 import jax
@@ -42,8 +43,9 @@ from .volume_fraction import IbmStatic, component_boxes, solid_fraction
 UPSTREAM, DOWNSTREAM = 2.0, 3.0
 
 
-def random_packing(n: int, L: float, H: float, seed: int = 0, depth: float | None = None,
-                   tol: float = 1e-3, sweeps: int = 20000) -> np.ndarray:
+def random_packing(
+    n: int, L: float, H: float, seed: int = 0, depth: float | None = None, tol: float = 1e-3, sweeps: int = 20000
+) -> np.ndarray:
     """Centres (n, 3) of ``n`` unit spheres in the slab z ∈ [UPSTREAM + ½, UPSTREAM + H − ½] of an
     ``L``-periodic box (x and y; with ``depth``, y ∈ [½, depth − ½] between walls), overlaps < ``tol``.
 
@@ -72,8 +74,9 @@ def random_packing(n: int, L: float, H: float, seed: int = 0, depth: float | Non
     raise RuntimeError(f"random_packing: {n} spheres do not fit at this density after {sweeps} sweeps")
 
 
-def build_case(centres, L: float, H: float, dp_over_dx: int, re: float, depth: float | None = None,
-               relax_scale: float = 1.0):
+def build_case(
+    centres, L: float, H: float, dp_over_dx: int, re: float, depth: float | None = None, relax_scale: float = 1.0
+):
     """(CoupledStatic, CoupledParams, batched initial state, Grid, IbmStatic, Bodies) of one point."""
     h = 1.0 / dp_over_dx
     W = L if depth is None else depth
@@ -81,8 +84,9 @@ def build_case(centres, L: float, H: float, dp_over_dx: int, re: float, depth: f
     ybc = ("periodic", "periodic") if depth is None else ("wall", "wall")
     fs = FluidStatic(grid, (("periodic", "periodic"), ybc, ("inlet", "outlet")))
     nu = 1.0 / re
-    ibm = IbmStatic.for_fluid(fs, Geometry("sphere", 1.0, 0.0), len(centres),
-                              relax_dt=relax_scale * expected_gas_step(h, 1.0, nu, 0.4))
+    ibm = IbmStatic.for_fluid(
+        fs, Geometry("sphere", 1.0, 0.0), len(centres), relax_dt=relax_scale * expected_gas_step(h, 1.0, nu, 0.4)
+    )
     ramp = 1.0
     cs = CoupledStatic(fs, ibm, None, enclosed_fluid=False, inlet_ramp=ramp)
     cp = CoupledParams(make_params(fs, nu=nu, rho=1.0, inlet_velocity=1.0, max_dt=ramp / 10), None)
@@ -105,8 +109,12 @@ def energy_budget(cs: CoupledStatic, cp: CoupledParams, state) -> dict:
     boxes = component_boxes(cs.ibm, b.position, b.orientation)
     f, _, _ = direct_forcing(cs.ibm, boxes, u_star - dt * grad_p, b.velocity, b.angular_velocity, dt, fp.rho)
     power = lambda tendency: float(jnp.sum(u * tendency) * fs.grid.cell_volume)
-    out = {"pressure": power(-grad_p), "forcing": power(f), "viscous": power(diffusion_tendency(u, fs, fp)),
-           "advection": power(advection_tendency(u, fs, fp))}
+    out = {
+        "pressure": power(-grad_p),
+        "forcing": power(f),
+        "viscous": power(diffusion_tendency(u, fs, fp)),
+        "advection": power(advection_tendency(u, fs, fp)),
+    }
     face = fs.grid.spacing[0] * fs.grid.spacing[1]
     top = [np.asarray(u[d][:, :, -1], float) for d in range(3)]
     ke_out = 0.5 * float(np.sum((top[0] ** 2 + top[1] ** 2 + top[2] ** 2) * top[2]) * face)
@@ -117,8 +125,17 @@ def energy_budget(cs: CoupledStatic, cp: CoupledParams, state) -> dict:
     return {k: v / out["pressure"] for k, v in out.items()} | {"pressure_work": out["pressure"]}
 
 
-def resistance(centres, L: float, H: float, dp_over_dx: int, re: float, t_end: float = 15.0,
-               depth: float | None = None, relax_scale: float = 1.0, energy: bool = False) -> dict:
+def resistance(
+    centres,
+    L: float,
+    H: float,
+    dp_over_dx: int,
+    re: float,
+    t_end: float = 15.0,
+    depth: float | None = None,
+    relax_scale: float = 1.0,
+    energy: bool = False,
+) -> dict:
     """Run one point to ``t_end`` d/U; the interior −dp/dz two ways and its references (module doc);
     with ``energy`` also the final state's ``energy_budget`` (fractions of the pressure work)."""
     cs, cp, batch, grid, ibm, b = build_case(centres, L, H, dp_over_dx, re, depth, relax_scale)
@@ -139,15 +156,27 @@ def resistance(centres, L: float, H: float, dp_over_dx: int, re: float, t_end: f
     beet = float(analysis.beetstra_gradient(1.0, 1.0 - phi_in, 1.0, 1.0, nu))
     g = grad(late)
     budget = {"energy": energy_budget(cs, cp, jax.tree_util.tree_map(lambda a: a[0], final))} if energy else {}
-    return budget | {"re": re, "dp_over_dx": dp_over_dx, "relax_scale": relax_scale, "depth": depth,
-            "phi_interior": phi_in, "n_interior": int(inside.sum()), "cells": grid.n_cells,
-            "steps": int(len(t)), "wall_s": wall, "gradient_force": g, "gradient_force_earlier": grad(mid),
-            "gradient_pressure": grad_p, "ergun": ergun, "beetstra": beet,
-            "force_over_ergun": g / ergun, "force_over_beetstra": g / beet, "pressure_over_ergun": grad_p / ergun}
+    return budget | {
+        "re": re,
+        "dp_over_dx": dp_over_dx,
+        "relax_scale": relax_scale,
+        "depth": depth,
+        "phi_interior": phi_in,
+        "n_interior": int(inside.sum()),
+        "cells": grid.n_cells,
+        "steps": int(len(t)),
+        "wall_s": wall,
+        "gradient_force": g,
+        "gradient_force_earlier": grad(mid),
+        "gradient_pressure": grad_p,
+        "ergun": ergun,
+        "beetstra": beet,
+        "force_over_ergun": g / ergun,
+        "force_over_beetstra": g / beet,
+        "pressure_over_ergun": grad_p / ergun,
+    }
 
 
 def nominal_count(phi: float, L: float, H: float, depth: float | None = None) -> int:
     """Number of unit spheres that fill the slab at solid fraction ``phi``."""
     return int(round(phi * L * (L if depth is None else depth) * H / (np.pi / 6)))
-
-

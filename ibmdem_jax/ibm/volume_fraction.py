@@ -12,6 +12,7 @@ default: Σ α ΔV equals the particle volume to < 1 % at d_p/Δ ≥ 8 for any p
 Lipschitz in the pose, so forces are differentiable almost everywhere. Points outside a wall-bounded
 axis (and fixed wall faces) carry α = 0; periodic axes wrap.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -47,6 +48,7 @@ class IbmStatic:
     1 where α = 1; see docs/ibm.md); fluid_torque: False drops the fluid torque on the particles (seed
     Fig. 16).
     """
+
     grid: Grid
     periodic: tuple
     geometry: Geometry
@@ -55,7 +57,7 @@ class IbmStatic:
     fluid_torque: bool = True
     fixed_high: tuple = (False, False, False)
     relax_dt: float = 0.0
-    kernels: str = "auto"      # the forcing: "native" (C++ custom call on CPU), "reference", "auto" (native when built)
+    kernels: str = "auto"  # the forcing: "native" (C++ custom call on CPU), "reference", "auto" (native when built)
 
     @classmethod
     def for_fluid(cls, fluid, geometry: Geometry, n_particles: int, **kw) -> "IbmStatic":
@@ -82,6 +84,7 @@ class IbmStatic:
         if self.kernels == "reference":
             return False
         from .. import native
+
         if self.kernels == "native" and not native.available():
             raise RuntimeError("kernels = 'native' but the native kernels are not built (`pip install -e .`)")
         return native.available()
@@ -110,13 +113,15 @@ class IbmStatic:
 class Box(NamedTuple):
     """One component's local boxes: flat grid index (N, b, b, b) (out-of-domain = n_cells, dropped),
     positions relative to the particle centre per axis (N, b) and α_i (N, b, b, b)."""
+
     index: Int[Array, "n b b b"]
     rel: tuple
     alpha: Float[Array, "n b b b"]
 
 
-def local_box(static: IbmStatic, position: Float[Array, "n 3"], orientation: Float[Array, "n 4"],
-              offsets=CENTRE) -> Box:
+def local_box(
+    static: IbmStatic, position: Float[Array, "n 3"], orientation: Float[Array, "n 4"], offsets=CENTRE
+) -> Box:
     """α_i in the local box of every particle, at the points with index offsets ``offsets``."""
     g, b, h = static.grid, static.box, static.h
     ar = jnp.arange(b)
@@ -124,7 +129,7 @@ def local_box(static: IbmStatic, position: Float[Array, "n 3"], orientation: Flo
     for a in range(3):
         xi = (position[:, a] - g.origin[a]) / h - offsets[a]
         k = jnp.ceil(xi - static.reach).astype(jnp.int32)[:, None] + ar[None, :]  # (N, b)
-        rel.append(g.origin[a] + (k + offsets[a]) * h - position[:, a:a + 1])
+        rel.append(g.origin[a] + (k + offsets[a]) * h - position[:, a : a + 1])
         n = g.shape[a]
         if static.periodic[a]:
             ks.append(jnp.mod(k, n))
@@ -134,16 +139,18 @@ def local_box(static: IbmStatic, position: Float[Array, "n 3"], orientation: Flo
             ks.append(k)
             valid.append((k >= 0) & (k < top))
     nx, ny, nz = g.shape
-    flat = (ks[0][:, :, None, None] * (ny * nz) + ks[1][:, None, :, None] * nz + ks[2][:, None, None, :])
+    flat = ks[0][:, :, None, None] * (ny * nz) + ks[1][:, None, :, None] * nz + ks[2][:, None, None, :]
     ok = valid[0][:, :, None, None] & valid[1][:, None, :, None] & valid[2][:, None, None, :]
     flat = jnp.where(ok, flat, g.n_cells)
-    R = quat.to_matrix(orientation)                                               # body -> lab
+    R = quat.to_matrix(orientation)  # body -> lab
     rx, ry, rz = rel[0][:, :, None, None], rel[1][:, None, :, None], rel[2][:, None, None, :]
-    body = [R[:, 0, j, None, None, None] * rx + R[:, 1, j, None, None, None] * ry
-            + R[:, 2, j, None, None, None] * rz for j in range(3)]               # Rᵀ r
+    body = [
+        R[:, 0, j, None, None, None] * rx + R[:, 1, j, None, None, None] * ry + R[:, 2, j, None, None, None] * rz
+        for j in range(3)
+    ]  # Rᵀ r
     width = static.ramp * h
     phi = static.geometry.signed_distance(*body) + static.geometry.ramp_shift(width)
-    alpha = jnp.where(ok, jnp.clip(0.5 - phi / width, 0.0, 1.0), 0.0)   # no fluid outside the box
+    alpha = jnp.where(ok, jnp.clip(0.5 - phi / width, 0.0, 1.0), 0.0)  # no fluid outside the box
     return Box(flat, (rx, ry, rz), alpha)
 
 
@@ -154,8 +161,7 @@ def component_boxes(static: IbmStatic, position, orientation) -> tuple[Box, Box,
 
 def scatter(static: IbmStatic, box: Box, values) -> Float[Array, "nx ny nz"]:
     """Σ over particles of per-point ``values`` (N, b, b, b) on the grid (out-of-domain dropped)."""
-    out = jnp.zeros((static.grid.n_cells,), values.dtype).at[box.index.reshape(-1)].add(
-        values.reshape(-1), mode="drop")
+    out = jnp.zeros((static.grid.n_cells,), values.dtype).at[box.index.reshape(-1)].add(values.reshape(-1), mode="drop")
     return out.reshape(static.grid.shape)
 
 

@@ -28,6 +28,7 @@ momentarily put more in one cell, which would make Ergun's terms blow up).
   (van der Hoef et al. 2005) F_d is the total fluid force on the particle less the mean-pressure-
   gradient part carried by its volume, so −∇p = n F_d / ε: K = F_d / (ε |u − v|).
 """
+
 from __future__ import annotations
 
 import jax.numpy as jnp
@@ -42,10 +43,10 @@ def _re(eps, slip, d, rho, mu):
 
 def gidaspow(eps, slip, d_v, psi, rho, mu, volume):
     d_e = psi * d_v
-    beta_ergun = 150.0 * (1 - eps) ** 2 * mu / (eps * d_e ** 2) + 1.75 * (1 - eps) * rho * slip / d_e
+    beta_ergun = 150.0 * (1 - eps) ** 2 * mu / (eps * d_e**2) + 1.75 * (1 - eps) * rho * slip / d_e
     re = _re(eps, slip, d_v, rho, mu)
-    cd = jnp.where(re < 1000.0, 24.0 / re * (1.0 + 0.15 * re ** 0.687), 0.44)
-    beta_wy = 0.75 * cd * rho * eps * (1 - eps) * slip / d_v * eps ** -2.65
+    cd = jnp.where(re < 1000.0, 24.0 / re * (1.0 + 0.15 * re**0.687), 0.44)
+    beta_wy = 0.75 * cd * rho * eps * (1 - eps) * slip / d_v * eps**-2.65
     beta = jnp.where(eps < 0.8, beta_ergun, beta_wy)
     return beta * volume / (eps * (1 - eps))
 
@@ -54,16 +55,22 @@ def di_felice(eps, slip, d_v, psi, rho, mu, volume):
     re = _re(eps, slip, d_v, rho, mu)
     cd = (0.63 + 4.8 / jnp.sqrt(re)) ** 2
     chi = 3.7 - 0.65 * jnp.exp(-0.5 * (1.5 - jnp.log10(re)) ** 2)
-    f_over_slip = 0.5 * cd * rho * jnp.pi * d_v ** 2 / 4 * eps ** 2 * slip * eps ** -chi
+    f_over_slip = 0.5 * cd * rho * jnp.pi * d_v**2 / 4 * eps**2 * slip * eps**-chi
     return f_over_slip / eps
 
 
 def beetstra(eps, slip, d_v, psi, rho, mu, volume):
     phi = 1.0 - eps
     re = _re(eps, slip, d_v, rho, mu)
-    F = (10.0 * phi / eps ** 2 + eps ** 2 * (1.0 + 1.5 * jnp.sqrt(phi))
-         + 0.413 * re / (24.0 * eps ** 2) * (1.0 / eps + 3.0 * phi * eps + 8.4 * re ** -0.343)
-         / (1.0 + 10.0 ** (3.0 * phi) * re ** (-(1.0 + 4.0 * phi) / 2.0)))
+    F = (
+        10.0 * phi / eps**2
+        + eps**2 * (1.0 + 1.5 * jnp.sqrt(phi))
+        + 0.413
+        * re
+        / (24.0 * eps**2)
+        * (1.0 / eps + 3.0 * phi * eps + 8.4 * re**-0.343)
+        / (1.0 + 10.0 ** (3.0 * phi) * re ** (-(1.0 + 4.0 * phi) / 2.0))
+    )
     return 3.0 * jnp.pi * mu * d_v * eps * F / eps
 
 

@@ -22,6 +22,7 @@ matrix is symmetric with unit column sums, so volume and momentum are still cons
 interpolation through the same filter stays the adjoint of spreading) until the kernel's standard
 deviation reaches ``length`` (the equal-volume diameter): passes = ceil((length² − h²/4)/(h²/2)).
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -37,23 +38,25 @@ from ..grid import Grid
 class Lattice:
     """Nodes x_k = origin + (k + offset) h along each axis, k = lo .. hi (inclusive): the first and
     last node that may carry weight (a wall face that is held at zero carries none)."""
+
     grid: Grid
-    offset: tuple          # per axis: 0.5 for cell centres, 1.0 along d for the faces of u_d
-    lo: tuple              # per axis: first node carrying weight
-    hi: tuple              # per axis: last node carrying weight
+    offset: tuple  # per axis: 0.5 for cell centres, 1.0 along d for the faces of u_d
+    lo: tuple  # per axis: first node carrying weight
+    hi: tuple  # per axis: last node carrying weight
     periodic: tuple
-    passes: tuple = (0, 0, 0)   # per axis: smoothing passes (module doc, "Averaging length")
+    passes: tuple = (0, 0, 0)  # per axis: smoothing passes (module doc, "Averaging length")
 
 
 def smoothing_passes(grid: Grid, length: float) -> tuple:
     """Filter passes per axis that bring the kernel's standard deviation to ``length``."""
-    return tuple(max(0, int(np.ceil((length ** 2 - h * h / 4) / (h * h / 2) - 1e-9))) for h in grid.spacing)
+    return tuple(max(0, int(np.ceil((length**2 - h * h / 4) / (h * h / 2) - 1e-9))) for h in grid.spacing)
 
 
 def centre_lattice(grid: Grid, periodic, length: float = 0.0) -> Lattice:
     n = grid.shape
-    return Lattice(grid, (0.5,) * 3, (0, 0, 0), tuple(m - 1 for m in n), tuple(periodic),
-                   smoothing_passes(grid, length))
+    return Lattice(
+        grid, (0.5,) * 3, (0, 0, 0), tuple(m - 1 for m in n), tuple(periodic), smoothing_passes(grid, length)
+    )
 
 
 def face_lattice(grid: Grid, periodic, d: int, high_fixed: bool, length: float = 0.0) -> Lattice:
@@ -95,15 +98,15 @@ def _axis_weights(x, a: int, lat: Lattice):
     """Per particle: the three node indices along axis a and their weights, (P, 3) each."""
     h = lat.grid.spacing[a]
     s = (x - lat.grid.origin[a]) / h - lat.offset[a]
-    k0 = jnp.floor(s + 0.5)                       # nearest node
-    t = s - k0                                    # in [-1/2, 1/2)
+    k0 = jnp.floor(s + 0.5)  # nearest node
+    t = s - k0  # in [-1/2, 1/2)
     w = jnp.stack([0.5 * (0.5 - t) ** 2, 0.75 - t * t, 0.5 * (0.5 + t) ** 2], axis=-1)
     k = k0.astype(jnp.int32)[:, None] + jnp.arange(-1, 2, dtype=jnp.int32)[None, :]
     n = lat.grid.shape[a]
     if lat.periodic[a]:
         k = jnp.mod(k, n)
     else:
-        k = jnp.clip(k, lat.lo[a], lat.hi[a])     # fold the weight beyond a boundary onto the last node
+        k = jnp.clip(k, lat.lo[a], lat.hi[a])  # fold the weight beyond a boundary onto the last node
     return k, w
 
 

@@ -17,6 +17,7 @@ exact with T = ½ ρ_f (d/2)⁵ C_R |Ω| Ω; the literature's definitions of Re_
 (it would be a curl source ½ ∇ × T δ; at these cell sizes it is far below the drag's force), so the
 option changes the particles' spin, not the gas: state it wherever angular momentum is compared.
 """
+
 from __future__ import annotations
 
 import jax.numpy as jnp
@@ -34,8 +35,9 @@ def correction(re_r):
     return jnp.where(re_r <= RE_STOKES, 1.0, (12.9 / jnp.sqrt(re) + 128.4 / re) * re / (64.0 * np.pi))
 
 
-def torque(omega_p: Float[Array, "n 3"], gas_vorticity_p: Float[Array, "n 3"], mu, rho, d_v: float,
-           inertia=None, dt=None):
+def torque(
+    omega_p: Float[Array, "n 3"], gas_vorticity_p: Float[Array, "n 3"], mu, rho, d_v: float, inertia=None, dt=None
+):
     """The rotational drag torque (N·m, lab frame) on each particle (module doc).
 
     With ``inertia`` (a scalar moment, kg m²) and ``dt``: the torque to hold over a step of ``dt``
@@ -44,8 +46,8 @@ def torque(omega_p: Float[Array, "n 3"], gas_vorticity_p: Float[Array, "n 3"], m
     in water is 0.17 s, of a 10 mm cylinder in air 100 s)."""
     rel = omega_p - 0.5 * gas_vorticity_p
     mag = jnp.sqrt(jnp.sum(rel * rel, axis=1) + 1e-300)
-    re_r = rho * d_v ** 2 * mag / mu
-    c = np.pi * mu * d_v ** 3 * correction(re_r)
+    re_r = rho * d_v**2 * mag / mu
+    c = np.pi * mu * d_v**3 * correction(re_r)
     if inertia is not None:
         x = c * dt / inertia
         c = c * jnp.where(x > 1e-6, -jnp.expm1(-x) / jnp.maximum(x, 1e-30), 1.0 - 0.5 * x)
@@ -55,11 +57,13 @@ def torque(omega_p: Float[Array, "n 3"], gas_vorticity_p: Float[Array, "n 3"], m
 def centre_vorticity(u_c: Float[Array, "3 nx ny nz"], spacing, periodic) -> Float[Array, "3 nx ny nz"]:
     """∇ × u at the cell centres from cell-centre velocities: central differences (periodic axes
     wrap; at the other ends one-sided), exact for linear fields."""
+
     def ddx(f, a):
         h = spacing[a]
         if periodic[a]:
             return (jnp.roll(f, -1, axis=a) - jnp.roll(f, 1, axis=a)) / (2 * h)
         return jnp.gradient(f, h, axis=a)
+
     ux, uy, uz = u_c
     return jnp.stack([ddx(uz, 1) - ddx(uy, 2), ddx(ux, 2) - ddx(uz, 0), ddx(uy, 0) - ddx(ux, 1)])
 

@@ -9,6 +9,7 @@ Gas step: adaptive CFL on the interstitial velocity, expected 1 / (A/cfl + ν Σ
 A = Σ_a 3.5 u_s / (ε_b h_a), ε_b = 0.45 (a bed's gas fraction); the DEM runs ``substeps`` =
 ceil(Δt_exp / Δt_DEM) steps per gas step and the gas step is capped at substeps × Δt_DEM.
 """
+
 from __future__ import annotations
 
 import math
@@ -29,19 +30,21 @@ EPS_BED = 0.45
 def shape_factors(shape: str, D: float, L: float) -> tuple[float, float, float]:
     """(volume, equal-volume diameter d_v, sphericity ψ) of a sphere or an L × D cylinder."""
     if shape == "sphere":
-        V = math.pi / 6 * D ** 3
+        V = math.pi / 6 * D**3
         return V, D, 1.0
-    V = math.pi / 4 * D ** 2 * L
-    S = math.pi * D * L + math.pi * D ** 2 / 2
+    V = math.pi / 4 * D**2 * L
+    S = math.pi * D * L + math.pi * D**2 / 2
     d_v = (6 * V / math.pi) ** (1 / 3)
-    return V, d_v, math.pi * d_v ** 2 / S
+    return V, d_v, math.pi * d_v**2 / S
 
 
 def build_meso(cfg: dict, dem_static, dem_params, dem_state, dt_info: dict) -> Coupled:
     flu, par, dom = cfg["fluid"], cfg["particles"], cfg["domain"]
     if par["fixed"]:
-        raise SceneError("particles.fixed = true is not supported by fluid.model = 'unresolved' (its particles "
-                         "are points that move with the DEM); use the resolved model for a frozen packing")
+        raise SceneError(
+            "particles.fixed = true is not supported by fluid.model = 'unresolved' (its particles "
+            "are points that move with the DEM); use the resolved model for a frozen packing"
+        )
     D = par["diameter"]
     V, d_v, psi = shape_factors(par["shape"], D, par["length"] or D)
     cell = 2.0 * d_v if flu["cell_size"] == "auto" else float(flu["cell_size"])
@@ -53,28 +56,65 @@ def build_meso(cfg: dict, dem_static, dem_params, dem_state, dt_info: dict) -> C
     rho, nu = flu["density"], flu["viscosity"] / flu["density"]
     fixed = flu["fixed_dt"] != "auto"
     A = sum(3.5 / 3.0 * abs(gb.u_s) / (EPS_BED * h) for h in grid.spacing)
-    dt_cfl = 1.0 / (A / flu["cfl"] + nu * sum(1.0 / h ** 2 for h in grid.spacing) / VISCOUS_NUMBER)
+    dt_cfl = 1.0 / (A / flu["cfl"] + nu * sum(1.0 / h**2 for h in grid.spacing) / VISCOUS_NUMBER)
     dt_exp = float(flu["fixed_dt"]) if fixed else dt_cfl
     dem_dt = dt_info["dt"]
     substeps = int(min(MAX_SUBSTEPS, max(1, math.ceil(dt_exp / dem_dt - 1e-9))))
     max_dt = substeps * dem_dt
-    fparams = make_params(fstatic, nu=nu, rho=rho, gravity=dom["gravity"], inlet_velocity=gb.u_s,
-                          wall_velocity=gb.wall_velocity, cfl=flu["cfl"], viscous_number=VISCOUS_NUMBER,
-                          dt=float(flu["fixed_dt"]) if fixed else 0.0, max_dt=max_dt)
+    fparams = make_params(
+        fstatic,
+        nu=nu,
+        rho=rho,
+        gravity=dom["gravity"],
+        inlet_velocity=gb.u_s,
+        wall_velocity=gb.wall_velocity,
+        cfl=flu["cfl"],
+        viscous_number=VISCOUS_NUMBER,
+        dt=float(flu["fixed_dt"]) if fixed else 0.0,
+        max_dt=max_dt,
+    )
     fstate = initial_gas(cfg, fstatic, fparams, gb)
-    static = MesoStatic(fstatic, dem_static, closure=flu["closure"], substeps=substeps, volume=V, d_v=d_v, psi=psi,
-                        inlet_ramp=cfg["boundary"]["ramp_time"], rotational_drag=flu["rotational_drag"],
-                        inertia_per_mass_mean=float(np.mean(dem_static.shape.inertia_per_mass())))
+    static = MesoStatic(
+        fstatic,
+        dem_static,
+        closure=flu["closure"],
+        substeps=substeps,
+        volume=V,
+        d_v=d_v,
+        psi=psi,
+        inlet_ramp=cfg["boundary"]["ramp_time"],
+        rotational_drag=flu["rotational_drag"],
+        inertia_per_mass_mean=float(np.mean(dem_static.shape.inertia_per_mass())),
+    )
     params = MesoParams(fparams, dem_params)
     state = jax.jit(init_meso_state, static_argnums=0)(static, params, fstate, dem_state)
     faces = cfg["boundary"]["faces"]
-    info = {"model": "unresolved", "closure": flu["closure"], "grid_shape": list(shape), "cell_size": float(min(grid.spacing)),
-            "cell_spacing": list(grid.spacing), "cells_per_diameter": float(D / min(grid.spacing)), "substeps": substeps,
-            "dem_dt_cap": dem_dt, "gas_dt_expected": dt_exp, "gas_max_dt": max_dt,
-            "gas_dt_mode": "fixed" if fixed else "cfl", "nu": nu, "rho_f": rho, "inlet_velocity": gb.u_s,
-            "n_cells": grid.n_cells, "plenum": 0.0, "inlet_ramp": cfg["boundary"]["ramp_time"],
-            "faces": " ".join(f"{f}={faces[f]['kind']}" for f in faces), "fixed_bodies": False,
-            "outlet_sponge": gb.sponge, "sponge_rate": cfg["boundary"]["sponge_rate"], "dem_multirate": False,
-            "particle_volume": V, "equal_volume_diameter": d_v, "sphericity": psi,
-            "rotational_drag": flu["rotational_drag"]}
+    info = {
+        "model": "unresolved",
+        "closure": flu["closure"],
+        "grid_shape": list(shape),
+        "cell_size": float(min(grid.spacing)),
+        "cell_spacing": list(grid.spacing),
+        "cells_per_diameter": float(D / min(grid.spacing)),
+        "substeps": substeps,
+        "dem_dt_cap": dem_dt,
+        "gas_dt_expected": dt_exp,
+        "gas_max_dt": max_dt,
+        "gas_dt_mode": "fixed" if fixed else "cfl",
+        "nu": nu,
+        "rho_f": rho,
+        "inlet_velocity": gb.u_s,
+        "n_cells": grid.n_cells,
+        "plenum": 0.0,
+        "inlet_ramp": cfg["boundary"]["ramp_time"],
+        "faces": " ".join(f"{f}={faces[f]['kind']}" for f in faces),
+        "fixed_bodies": False,
+        "outlet_sponge": gb.sponge,
+        "sponge_rate": cfg["boundary"]["sponge_rate"],
+        "dem_multirate": False,
+        "particle_volume": V,
+        "equal_volume_diameter": d_v,
+        "sphericity": psi,
+        "rotational_drag": flu["rotational_drag"],
+    }
     return Coupled(static, params, state, info)

@@ -39,6 +39,7 @@ u_s, not u_s/ε: the first cell above the distributor); the cell is the averagin
 the seed's comparison), so nothing below it is resolved — in particular the no-slip walls act on U
 through one cell (the seed's Fig. 14 point).
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -68,11 +69,11 @@ class MesoStatic:
     dem: DemStatic
     closure: str = "gidaspow"
     substeps: int = 1
-    volume: float = 0.0          # particle volume V (m³)
-    d_v: float = 0.0             # equal-volume sphere diameter (m)
-    psi: float = 1.0             # sphericity
+    volume: float = 0.0  # particle volume V (m³)
+    d_v: float = 0.0  # equal-volume sphere diameter (m)
+    psi: float = 1.0  # sphericity
     inlet_ramp: float = 0.0
-    dem_dt_cap: float = 0.0      # (no multirate DEM in this model; for the host loop's checks)
+    dem_dt_cap: float = 0.0  # (no multirate DEM in this model; for the host loop's checks)
     enclosed_fluid: bool = False
     rotational_drag: bool = False  # the spin's drag torque (module ``rotation``); off: no fluid torque
     inertia_per_mass_mean: float = 0.0  # mean principal moment ÷ mass (m²): the spin's relaxation over a step
@@ -89,11 +90,11 @@ class MesoStatic:
 
 
 class MesoState(NamedTuple):
-    fluid: FluidState                   # u: superficial velocity U = ε u on the faces
-    bodies: object                      # DemState
-    fluid_force: Float[Array, "n 3"]    # drag + buoyancy held over the DEM sub-steps
-    fluid_torque: Float[Array, "n 3"]   # zero, or the rotational drag (``rotational_drag``)
-    eps: Float[Array, "nx ny nz"]       # gas fraction at the particles of the last step
+    fluid: FluidState  # u: superficial velocity U = ε u on the faces
+    bodies: object  # DemState
+    fluid_force: Float[Array, "n 3"]  # drag + buoyancy held over the DEM sub-steps
+    fluid_torque: Float[Array, "n 3"]  # zero, or the rotational drag (``rotational_drag``)
+    eps: Float[Array, "nx ny nz"]  # gas fraction at the particles of the last step
 
 
 def gas_fraction(static: MesoStatic, position, centre_weights=None):
@@ -109,8 +110,17 @@ def face_average(eps, static: MesoStatic):
     """ε at the faces of each component (mean of the two cells; the last face: its cell)."""
     out = []
     for d in range(3):
-        nxt = jnp.roll(eps, -1, axis=d) if static.fluid.periodic(d) else jnp.concatenate(
-            [jax.lax.slice_in_dim(eps, 1, eps.shape[d], axis=d), jax.lax.slice_in_dim(eps, eps.shape[d] - 1, eps.shape[d], axis=d)], axis=d)
+        nxt = (
+            jnp.roll(eps, -1, axis=d)
+            if static.fluid.periodic(d)
+            else jnp.concatenate(
+                [
+                    jax.lax.slice_in_dim(eps, 1, eps.shape[d], axis=d),
+                    jax.lax.slice_in_dim(eps, eps.shape[d] - 1, eps.shape[d], axis=d),
+                ],
+                axis=d,
+            )
+        )
         out.append(0.5 * (eps + nxt))
     return jnp.stack(out)
 
@@ -126,8 +136,9 @@ def make_meso_step(static: MesoStatic):
     predict, _ = make_fluid_stages(fs)
     solve = make_poisson_solver(fs)
     advance = _dem_advance(static, make_dem_step(static.dem))
-    faces = [face_lattice(fs.grid, static.periodic, d, fixed_face_index(fs, d) is not None, static.d_v)
-             for d in range(3)]
+    faces = [
+        face_lattice(fs.grid, static.periodic, d, fixed_face_index(fs, d) is not None, static.d_v) for d in range(3)
+    ]
     lat_c = centre_lattice(fs.grid, static.periodic, static.d_v)
     dV = fs.grid.cell_volume
 
@@ -136,7 +147,7 @@ def make_meso_step(static: MesoStatic):
         rho = fp.rho.astype(state.fluid.u.dtype)
         b = state.bodies
         x, v = b.position, b.velocity
-        Wc = weights(lat_c, x)                    # the centre lattice's weights: ε and ε at the particles
+        Wc = weights(lat_c, x)  # the centre lattice's weights: ε and ε at the particles
         eps_c = gas_fraction(static, x, Wc)
         eps_f = jnp.clip(face_average(eps_c, static), drag.EPS_MIN, 1.0)
         U = state.fluid.u
@@ -160,7 +171,7 @@ def make_meso_step(static: MesoStatic):
         with jax.named_scope("meso_drag"):
             A = jnp.stack([spread(faces[d], *W[d], K) for d in range(3)]) / (rho * dV * eps_f)
             S = jnp.stack([spread(faces[d], *W[d], K * v[:, d]) for d in range(3)]) / (rho * dV)
-            grad_p = gradient_centre_to_face(state.fluid.p / rho, fs)        # incremental: p^n in the predictor
+            grad_p = gradient_centre_to_face(state.fluid.p / rho, fs)  # incremental: p^n in the predictor
             U2 = zero_fixed_faces((U_star - dt * grad_p + dt * S) / (1.0 + dt * A), fs)
             u_new = jnp.stack([gather(faces[d], *W[d], U2[d] / eps_f[d]) for d in range(3)], axis=1)
             force = K[:, None] * (u_new - v) - rho * static.volume * fp.gravity.astype(U.dtype)
@@ -178,14 +189,24 @@ def make_meso_step(static: MesoStatic):
         finite = jnp.all(jnp.isfinite(U_new)) & jnp.all(jnp.isfinite(phi)) & jnp.all(jnp.isfinite(force))
         err = errors.raise_flag(err, ~finite, errors.Flag.NON_FINITE)
         first = (f.error == 0) & (err != 0)
-        fluid = FluidState(u=U_new, p=rho * phi, rhs_prev=R, dt_prev=dt, t=f.t + dt, step=f.step + 1, error=err,
-                           error_step=jnp.where(first, f.step + 1, f.error_step))
+        fluid = FluidState(
+            u=U_new,
+            p=rho * phi,
+            rhs_prev=R,
+            dt_prev=dt,
+            t=f.t + dt,
+            step=f.step + 1,
+            error=err,
+            error_step=jnp.where(first, f.step + 1, f.error_step),
+        )
         if static.rotational_drag:
             u_c = rotation.centre_velocity(u, [low_face_value(u[d], d, fs, fp) for d in range(3)])
             vort = rotation.centre_vorticity(u_c, fs.grid.spacing, static.periodic)
             vort_p = jnp.stack([gather(lat_c, *Wc, vort[c]) for c in range(3)], axis=1)
             inertia = params.dem.density * static.volume * static.inertia_per_mass_mean
-            torque = rotation.torque(b.angular_velocity, vort_p, fp.nu * rho, rho, static.d_v, inertia, dt).astype(force.dtype)
+            torque = rotation.torque(b.angular_velocity, vort_p, fp.nu * rho, rho, static.d_v, inertia, dt).astype(
+                force.dtype
+            )
         else:
             torque = jnp.zeros_like(force)
         b = advance(b, params.dem, dt, force, torque)

@@ -6,6 +6,7 @@ fast CPU path can run; when the library is missing (a platform without a C++ com
 that was never installed) every kernel falls back to its pure-JAX reference, with one warning.
 The pure-JAX code stays the reference and the GPU path (:mod:`ibmdem_jax.dem.native_contact`).
 """
+
 from __future__ import annotations
 
 import ctypes
@@ -17,7 +18,7 @@ import warnings
 import jax
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-TARGETS = {                     # FFI target name -> exported handler symbol
+TARGETS = {  # FFI target name -> exported handler symbol
     "ibmdem_dem_contact_fwd": "IbmdemDemContactFwd",
     "ibmdem_dem_contact_bwd": "IbmdemDemContactBwd",
     "ibmdem_dem_neighbours_fwd": "IbmdemDemNeighboursFwd",
@@ -35,9 +36,12 @@ def library_path() -> str | None:
 def _load() -> bool:
     path = library_path()
     if path is None:
-        warnings.warn("ibmdem-jax's native CPU kernels are not built (no ibmdem_jax/native/_kernels*.so; "
-                      "`make install` or `pip install -e .` builds them): using the pure-JAX kernels",
-                      RuntimeWarning, stacklevel=3)
+        warnings.warn(
+            "ibmdem-jax's native CPU kernels are not built (no ibmdem_jax/native/_kernels*.so; "
+            "`make install` or `pip install -e .` builds them): using the pure-JAX kernels",
+            RuntimeWarning,
+            stacklevel=3,
+        )
         return False
     lib = ctypes.cdll.LoadLibrary(path)
     for name, symbol in TARGETS.items():
@@ -53,5 +57,6 @@ def available() -> bool:
 def require() -> None:
     """Register the kernels, or say in one line why they cannot run (called by every wrapper)."""
     if not _load():
-        raise RuntimeError("the native kernels are not built (`pip install -e .` builds them); "
-                           "use kernels = 'reference'")
+        raise RuntimeError(
+            "the native kernels are not built (`pip install -e .` builds them); use kernels = 'reference'"
+        )

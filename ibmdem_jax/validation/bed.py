@@ -5,6 +5,7 @@ torque) that take tens of minutes on 2 CPU cores. References: shared/VALIDATION.
 Which cases the test suite runs is stated in tests/test_bed_validation.py; the cases that do not
 pass at CPU resolutions are registered all the same, so ``ibmdem validate`` reports them.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -16,8 +17,19 @@ import numpy as np
 
 from .. import analysis, io
 from ..bed_report import weight_and_head
-from ..packed_bed import (D_V, MU, RHO, RHO_P, ROOT, bed_weight, crossing, ensure_packing, ergun_pressure_drop,
-                          fit_quadratic, frozen_bed)
+from ..packed_bed import (
+    D_V,
+    MU,
+    RHO,
+    RHO_P,
+    ROOT,
+    bed_weight,
+    crossing,
+    ensure_packing,
+    ergun_pressure_drop,
+    fit_quadratic,
+    frozen_bed,
+)
 from .registry import Metric, bound, case
 
 BED_SCENE = ROOT / "experiments" / "bed_h50_cpu.toml"
@@ -34,10 +46,12 @@ def _packing():
 # Δp at u_s = 1.0 m/s and U_mf from Δp = a u + b u² through its 1.0 and 1.4 m/s points.
 BODY_FITTED_DP_1MS_PA = 168.7
 BODY_FITTED_UMF = 1.24
-_BODY_FITTED_WHY = ("Ergun / Wen–Yu are contradicted for this packing (two cylinders deep, flat faces on the "
-                    "walls) by a body-fitted OpenFOAM solution of the same packing: 168.7 Pa at 1 m/s, 2.1× "
-                    "Ergun, U_mf 1.24 m/s (docs/bed.md); the finer body-fitted mesh (d/Δ = 10) diverged, so "
-                    "that reference rests on one refined mesh")
+_BODY_FITTED_WHY = (
+    "Ergun / Wen–Yu are contradicted for this packing (two cylinders deep, flat faces on the "
+    "walls) by a body-fitted OpenFOAM solution of the same packing: 168.7 Pa at 1 m/s, 2.1× "
+    "Ergun, U_mf 1.24 m/s (docs/bed.md); the finer body-fitted mesh (d/Δ = 10) diverged, so "
+    "that reference rests on one refined mesh"
+)
 
 
 def frozen_vs_ergun(u_s: float, dp_over_dx: int, body_fitted: float | None = None) -> dict:
@@ -49,19 +63,29 @@ def frozen_vs_ergun(u_s: float, dp_over_dx: int, body_fitted: float | None = Non
     tag = f"u{u_s:g}_dp{dp_over_dx}"
     if body_fitted is None:
         return {f"dp_over_ergun_{tag}": Metric(r["dp_mean_pa"], ref, 0.15)}
-    return {f"dp_vs_body_fitted_{tag}": Metric(r["dp_mean_pa"], body_fitted, 0.15),
-            f"dp_vs_ergun_{tag}": Metric(r["dp_mean_pa"], ref, 0.15, info=True)}
+    return {
+        f"dp_vs_body_fitted_{tag}": Metric(r["dp_mean_pa"], body_fitted, 0.15),
+        f"dp_vs_ergun_{tag}": Metric(r["dp_mean_pa"], ref, 0.15, info=True),
+    }
 
 
-@case("bed-ergun-viscous", "bed", "Frozen H0 = 50 mm packing, u_s = 0.01 m/s (Re_p ≈ 7), d/Δ = 8: Δp vs "
-      "Ergun at the packing's voidage (15 %)")
+@case(
+    "bed-ergun-viscous",
+    "bed",
+    "Frozen H0 = 50 mm packing, u_s = 0.01 m/s (Re_p ≈ 7), d/Δ = 8: Δp vs Ergun at the packing's voidage (15 %)",
+)
 def _ergun_viscous():
     return frozen_vs_ergun(0.01, 8)
 
 
-@case("bed-ergun-1ms", "bed", "Frozen H0 = 50 mm packing, u_s = 1.0 m/s (Re_p ≈ 670), d/Δ = 8: Δp vs the "
-      "body-fitted OpenFOAM solution of the same packing, 168.7 Pa (15 %); Ergun (78.7 Pa) as information",
-      tier="contradicted", reason=_BODY_FITTED_WHY)
+@case(
+    "bed-ergun-1ms",
+    "bed",
+    "Frozen H0 = 50 mm packing, u_s = 1.0 m/s (Re_p ≈ 670), d/Δ = 8: Δp vs the "
+    "body-fitted OpenFOAM solution of the same packing, 168.7 Pa (15 %); Ergun (78.7 Pa) as information",
+    tier="contradicted",
+    reason=_BODY_FITTED_WHY,
+)
 def _ergun_1ms():
     # d/Δ = 8 (≈ 1.5 min): the IBM converges onto the body-fitted value from below (133 / 149 / 156 /
     # 160 Pa at d/Δ = 5 / 8 / 12 / 16, README); d/Δ = 5 is 21 % below it
@@ -77,18 +101,26 @@ def umf_from_sweep(dp_over_dx: int, velocities=SWEEP) -> tuple[float, dict]:
     return crossing(a, b, weight), {"a": a, "b": b, "weight_pa": weight, "dp_pa": dps}
 
 
-@case("bed-umf", "bed", "U_mf from the frozen-bed Δp(u_s) sweep (0.1–1.4 m/s, d/Δ = 5) meeting the bed "
-      "weight vs the body-fitted OpenFOAM packed branch's 1.24 m/s (20 %); Wen–Yu 1.81 m/s as information",
-      tier="contradicted", reason=_BODY_FITTED_WHY)
+@case(
+    "bed-umf",
+    "bed",
+    "U_mf from the frozen-bed Δp(u_s) sweep (0.1–1.4 m/s, d/Δ = 5) meeting the bed "
+    "weight vs the body-fitted OpenFOAM packed branch's 1.24 m/s (20 %); Wen–Yu 1.81 m/s as information",
+    tier="contradicted",
+    reason=_BODY_FITTED_WHY,
+)
 def _umf():
     umf, _ = umf_from_sweep(5)
-    return {"umf_vs_body_fitted_dp5": Metric(umf, BODY_FITTED_UMF, 0.20),
-            "umf_vs_wen_yu_dp5": Metric(umf, float(analysis.wen_yu_umf(D_V, RHO_P, RHO, MU)), 0.20, info=True)}
+    return {
+        "umf_vs_body_fitted_dp5": Metric(umf, BODY_FITTED_UMF, 0.20),
+        "umf_vs_wen_yu_dp5": Metric(umf, float(analysis.wen_yu_umf(D_V, RHO_P, RHO, MU)), 0.20, info=True),
+    }
 
 
 def bed_run(t_end: float, overrides=(), out=None):
     """Run the CPU bed scene (d/Δ = 5, u_s = 2.8 m/s) to ``t_end`` into a run file; returns its path."""
     from .. import coupled_run, scenes
+
     ensure_packing("pour_h50")
     scene = scenes.load(str(BED_SCENE), [f"time.end={t_end}", "output.fields_every=0", *overrides])
     out = pathlib.Path(out or tempfile.mkdtemp(prefix="ibmdem_bed_")) / "bed.h5"
@@ -107,10 +139,15 @@ def weight_balance(path, t0: float, member: int | None = None) -> float:
     return float((dp[t >= t0].mean() - head) / weight)
 
 
-@case("bed-weight-balance", "bed", "H0 = 50 mm bed at u_s = 2.8 m/s, d/Δ = 4, 2 s, over 0.5–2 s (≈ 4 slug "
-      "cycles): the particles' vertical momentum balance (time-mean Δp + wall/floor contact push − "
-      "momentum change) closes on the buoyant weight (5 %); Δp alone carries 85–105 % of it",
-      tier="slow", reason="≈ 8–15 min on 2 cores (2 s of the coupled bed)")
+@case(
+    "bed-weight-balance",
+    "bed",
+    "H0 = 50 mm bed at u_s = 2.8 m/s, d/Δ = 4, 2 s, over 0.5–2 s (≈ 4 slug "
+    "cycles): the particles' vertical momentum balance (time-mean Δp + wall/floor contact push − "
+    "momentum change) closes on the buoyant weight (5 %); Δp alone carries 85–105 % of it",
+    tier="slow",
+    reason="≈ 8–15 min on 2 cores (2 s of the coupled bed)",
+)
 def _weight_balance():
     # 0.5–2 s, not 0.3–1 s (until 2026-12-15): two slug cycles after the start-up plug are a sample,
     # not a time mean — two 1 s d/Δ = 6 runs that differ only in the DEM's step cadence gave 0.887
@@ -123,16 +160,23 @@ def _weight_balance():
     # CI; the balance is a conservation statement that holds on any grid, and the resolution study
     # (docs/bed.md) has d/Δ = 4 within the run-to-run scatter of d/Δ = 5–8 (Δp/W 0.974 vs 0.93–0.95).
     from ..bed_report import momentum_balance
+
     path = bed_run(2.0, ["fluid.cells_per_diameter=4"])
     mb = momentum_balance(path, 0.5)
-    return {"momentum_balance_closure": Metric(mb["closure"], 1.0, 0.05),
-            "dp_over_weight": Metric(mb["dp"], 0.95, 0.10, relative=False)}
+    return {
+        "momentum_balance_closure": Metric(mb["closure"], 1.0, 0.05),
+        "dp_over_weight": Metric(mb["dp"], 0.95, 0.10, relative=False),
+    }
 
 
-@case("bed-resume", "bed", "H0 = 50 mm bed, d/Δ = 5: 0.01 s resumed from a checkpoint at 0.005 s equals "
-      "the straight run bit for bit")
+@case(
+    "bed-resume",
+    "bed",
+    "H0 = 50 mm bed, d/Δ = 5: 0.01 s resumed from a checkpoint at 0.005 s equals the straight run bit for bit",
+)
 def _resume():
     from .. import coupled_run, scenes
+
     ensure_packing("pour_h50")
     tmp = pathlib.Path(tempfile.mkdtemp(prefix="ibmdem_resume_"))
     sets = ["output.interval=0.0025", "output.fields_every=2"]
@@ -143,18 +187,31 @@ def _resume():
     coupled_run.run_scene(full, tmp / "b.h5", resume=True, progress=False)
     diff = 0.0
     with h5py.File(tmp / "a.h5") as a, h5py.File(tmp / "b.h5") as b:
-        for k in ("particles/position", "particles/angular_velocity", "particles/fluid_force",
-                  "diagnostics/pressure_drop", "fields/velocity", "checkpoint/coupled/fluid_u"):
+        for k in (
+            "particles/position",
+            "particles/angular_velocity",
+            "particles/fluid_force",
+            "diagnostics/pressure_drop",
+            "fields/velocity",
+            "checkpoint/coupled/fluid_u",
+        ):
             x, y = a[k][()], b[k][()]
             diff = max(diff, float("inf") if x.shape != y.shape else float(np.max(np.abs(x - y))))
     return {"max_abs_difference": bound(diff, 0.0)}
 
 
-@case("bed-spectrum", "bed", "H0 = 50 mm bed at u_s = 2.8 m/s, d/Δ = 5, 4 s (≈ 40 min on 2 cores): dominant "
-      "Δp frequency in 1–4 Hz; the dominant frequency of the tracked particles' vertical velocity within "
-      "one bin of it", tier="slow", reason="≈ 40 min on 2 cores (4 s of the coupled bed)")
+@case(
+    "bed-spectrum",
+    "bed",
+    "H0 = 50 mm bed at u_s = 2.8 m/s, d/Δ = 5, 4 s (≈ 40 min on 2 cores): dominant "
+    "Δp frequency in 1–4 Hz; the dominant frequency of the tracked particles' vertical velocity within "
+    "one bin of it",
+    tier="slow",
+    reason="≈ 40 min on 2 cores (4 s of the coupled bed)",
+)
 def _spectrum():
     from ..bed_report import analyse
+
     path = bed_run(4.0, ["output.interval=0.002"])
     rep = analyse(path, path.parent, t0=0.5)
     f, df = rep["dominant_frequency_hz"], rep["frequency_resolution_hz"]
@@ -165,15 +222,20 @@ def _spectrum():
     return out
 
 
-@case("bed-fluid-torque", "bed", "H0 = 50 mm bed, d/Δ = 5, 2 s with and without the fluid torque "
-      "(≈ 40 min on 2 cores): mean |ω| per axis larger with it (seed Fig. 16)", tier="not-met",
-      reason="the seed's claim (Fig. 16) is not reproduced: with and without the gas torque the mean |ω| "
-             "differ by less than the run-to-run scatter (docs/bed.md \"Fluid torque\"); ≈ 40 min")
+@case(
+    "bed-fluid-torque",
+    "bed",
+    "H0 = 50 mm bed, d/Δ = 5, 2 s with and without the fluid torque "
+    "(≈ 40 min on 2 cores): mean |ω| per axis larger with it (seed Fig. 16)",
+    tier="not-met",
+    reason="the seed's claim (Fig. 16) is not reproduced: with and without the gas torque the mean |ω| "
+    "differ by less than the run-to-run scatter (docs/bed.md \"Fluid torque\"); ≈ 40 min",
+)
 def _fluid_torque():
     runs = [bed_run(2.0, [f"fluid.fluid_torque={flag}", "output.interval=0.002"]) for flag in ("true", "false")]
     om = []
     for p in runs:
         with h5py.File(p) as f:
             t, w = f["time"][:], f["particles/angular_velocity"][:]
-        om.append(analysis.mean_abs_omega(w)[t >= 0.5].mean(0))   # after the start-up plug (README)
+        om.append(analysis.mean_abs_omega(w)[t >= 0.5].mean(0))  # after the start-up plug (README)
     return {f"omega_{a}_without_over_with": bound(om[1][k] / om[0][k], 1.0) for k, a in enumerate("xyz")}

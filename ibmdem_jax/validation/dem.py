@@ -4,6 +4,7 @@ Every case builds a tiny system through the public API (shapes → DemStatic →
 ``make_dem_step``), runs it in a jitted ``lax.scan`` and compares with a closed-form result. Sweeps
 over restitution run as one ``vmap`` (one compile per geometry).
 """
+
 from __future__ import annotations
 
 import functools
@@ -25,7 +26,7 @@ SPHERE = make_shape("sphere", 0.010)
 CYL21 = make_shape("cylinder", 0.010, 0.010, "21-sphere")
 LONG3 = make_shape("cylinder", 0.010, 0.030, "3-sphere")
 BOX = (0.2, 0.2, 0.2)
-STEPS_PER_COLLISION = 64   # validation resolution (second-order scheme: e error ≤ 0.4 % at e = 0.1)
+STEPS_PER_COLLISION = 64  # validation resolution (second-order scheme: e error ≤ 0.4 % at e = 0.1)
 
 
 def clipped_restitution(e: float) -> float:
@@ -45,13 +46,13 @@ def _runner(static: DemStatic, n_steps: int, record: str):
     r = float(max(static.shape.radii))
 
     def rec(s):
-        if record == "pair_gap":      # body 0 vs 1 centre distance minus contact distance (1-sphere)
+        if record == "pair_gap":  # body 0 vs 1 centre distance minus contact distance (1-sphere)
             return jnp.linalg.norm(s.position[1] - s.position[0]) - 2 * r
-        if record == "wall_gap":      # lowest sphere surface above z = 0
+        if record == "wall_gap":  # lowest sphere surface above z = 0
             off = jnp.asarray(np.asarray(static.shape.offsets), FLOAT())
             zs = s.position[0, 2] + (quat.rotate(s.orientation[0], off))[:, 2]
             return jnp.min(zs) - r
-        if record == "face_gap":      # cylinder faces along z (bodies 0 below 1)
+        if record == "face_gap":  # cylinder faces along z (bodies 0 below 1)
             return s.position[1, 2] - s.position[0, 2] - static.shape.length
         if record == "z0":
             return s.position[0, 2]
@@ -67,7 +68,9 @@ def _runner(static: DemStatic, n_steps: int, record: str):
         def body(s, _):
             s = step(s, params)
             return s, rec(s)
+
         return jax.lax.scan(body, state, None, length=n_steps)
+
     return run
 
 
@@ -83,17 +86,17 @@ def _contact_duration(gap: np.ndarray, dt: float) -> float:
     return (t_out - t_in) * dt
 
 
-def _impact_batch(static, restitutions, kind: str, v0: float = 1.0, k_n: float = 810.0,
-                  clip: bool = False):
+def _impact_batch(static, restitutions, kind: str, v0: float = 1.0, k_n: float = 810.0, clip: bool = False):
     """vmapped normal impacts; returns (measured e, measured t_c, analytic t_c) per restitution."""
     es = np.asarray(restitutions, np.float32)
     base = make_params(dt=1e-5, k_n=k_n, restitution=float(es[0]), gravity=(0, 0, 0))
     n_par = 7 if kind == "face" else 1
-    tcs = np.array([collision_time(base._replace(restitution=FLOAT()(e)), static, n_par,
-                                   wall=(kind == "wall")) for e in es])
+    tcs = np.array(
+        [collision_time(base._replace(restitution=FLOAT()(e)), static, n_par, wall=(kind == "wall")) for e in es]
+    )
     dts = tcs / STEPS_PER_COLLISION
     n_steps = int(3 * STEPS_PER_COLLISION)
-    gap0 = 0.25 * v0 * tcs.max()            # start a quarter collision time before contact
+    gap0 = 0.25 * v0 * tcs.max()  # start a quarter collision time before contact
     if kind == "wall":
         pos = [[0.1, 0.1, SPHERE.radii[0] + gap0]]
         vel = [[0, 0, -v0]]
@@ -126,12 +129,14 @@ def _static(shape, n, walls=(), **kw):
 E_SWEEP = (0.1, 0.59, 0.9)
 
 
-@case("dem-normal-impact", "dem",
-      "sphere–sphere and sphere–wall normal impact: restitution = e (0.5 %), duration = t_c (2 %)")
+@case(
+    "dem-normal-impact",
+    "dem",
+    "sphere–sphere and sphere–wall normal impact: restitution = e (0.5 %), duration = t_c (2 %)",
+)
 def normal_impact():
     out = {}
-    for kind, static in (("pair", _static(SPHERE, 2)),
-                         ("wall", _static(SPHERE, 1, box_walls(BOX, faces=("z-",))))):
+    for kind, static in (("pair", _static(SPHERE, 2)), ("wall", _static(SPHERE, 1, box_walls(BOX, faces=("z-",))))):
         out.update(_impact_metrics(static, kind))
     return out
 
@@ -146,14 +151,20 @@ def _impact_metrics(static, kind: str) -> dict:
     return out
 
 
-@case("dem-cylinder-face-impact", "dem",
-      "two 21-sphere cylinders face to face (7 sphere pairs in parallel): e (0.5 %), t_c (2 %)")
+@case(
+    "dem-cylinder-face-impact",
+    "dem",
+    "two 21-sphere cylinders face to face (7 sphere pairs in parallel): e (0.5 %), t_c (2 %)",
+)
 def cylinder_face_impact():
     return _impact_metrics(_static(CYL21, 2), "face")
 
 
-@case("dem-clipped-tension", "dem",
-      "normal force clipped at zero: restitution rises to the closed-form value (VALIDATION table)")
+@case(
+    "dem-clipped-tension",
+    "dem",
+    "normal force clipped at zero: restitution rises to the closed-form value (VALIDATION table)",
+)
 def clipped_tension():
     static = _static(SPHERE, 1, box_walls(BOX, faces=("z-",)), clip_tension=True)
     es = (0.1, 0.5, 0.9)
@@ -166,8 +177,11 @@ def clipped_tension():
     return out
 
 
-@case("dem-oblique-impact", "dem",
-      "oblique sphere–wall impact, gross sliding: e_t = 1 − μ(1+e)/tanθ and ω' = 2.5 μ(1+e)V_n/R (2 %)")
+@case(
+    "dem-oblique-impact",
+    "dem",
+    "oblique sphere–wall impact, gross sliding: e_t = 1 − μ(1+e)/tanθ and ω' = 2.5 μ(1+e)V_n/R (2 %)",
+)
 def oblique_impact():
     static_free = _static(SPHERE, 1, box_walls(BOX, faces=("z-",)))
     static_clip = _static(SPHERE, 1, box_walls(BOX, faces=("z-",)), clip_tension=True)
@@ -201,9 +215,12 @@ def free_top(n_steps: int = 4000, dt: float = 2e-4, omega=(3.0, 0.0, 40.0)):
     return static, p, s0, s1, np.asarray(wb, float)
 
 
-@case("dem-torque-free-cylinder", "dem",
-      "torque-free symmetric top: energy and angular momentum conserved, body-frame precession "
-      "Ω = (I_a − I_t)/I_t ω_axial within 1 %")
+@case(
+    "dem-torque-free-cylinder",
+    "dem",
+    "torque-free symmetric top: energy and angular momentum conserved, body-frame precession "
+    "Ω = (I_a − I_t)/I_t ω_axial within 1 %",
+)
 def torque_free():
     static, p, s0, s1, wb = free_top()
     e0 = energies(static, p, s0)["kinetic_rotational"]
@@ -213,14 +230,17 @@ def torque_free():
     def L_lab(s):
         R = np.asarray(quat.to_matrix(s.orientation[0]))
         return R @ (I * (R.T @ np.asarray(s.angular_velocity[0])))
+
     L0, L1 = L_lab(s0), L_lab(s1)
     phase = np.unwrap(np.arctan2(wb[:, 1], wb[:, 0]))
     t = np.arange(1, len(phase) + 1) * float(p.dt)
     rate = np.polyfit(t, phase, 1)[0]
     ref = (I[2] - I[0]) / I[0] * wb[0, 2]
-    return {"energy_drift_rel": bound(abs(float(e1 / e0) - 1), 1e-4),
-            "angular_momentum_drift_rel": bound(float(np.linalg.norm(L1 - L0) / np.linalg.norm(L0)), 1e-4),
-            "precession_rate_rad_s": Metric(float(rate), float(ref), 0.01)}
+    return {
+        "energy_drift_rel": bound(abs(float(e1 / e0) - 1), 1e-4),
+        "angular_momentum_drift_rel": bound(float(np.linalg.norm(L1 - L0) / np.linalg.norm(L0)), 1e-4),
+        "precession_rate_rad_s": Metric(float(rate), float(ref), 0.01),
+    }
 
 
 def _tilted_gravity(theta: float, g: float = 9.81):
@@ -235,7 +255,7 @@ def _standing_cylinder(theta: float, mu: float, v_up: float, t_end: float, k_t: 
     dt = collision_time(p, static, 7, wall=True) / STEPS_PER_COLLISION
     p = p._replace(dt=FLOAT()(dt))
     # settle on the floor first (vertical gravity), then tilt
-    s0 = init_state(static, p, [[0.1, 0.1, 0.005 + 1e-6]])   # just touching; settles in ~20 ms
+    s0 = init_state(static, p, [[0.1, 0.1, 0.005 + 1e-6]])  # just touching; settles in ~20 ms
     s1, _ = _runner(static, int(0.05 / dt), "none")(s0, p)
     p2 = p._replace(gravity=jnp.asarray(_tilted_gravity(theta), FLOAT()))
     s1 = s1._replace(velocity=s1.velocity.at[0, 0].set(-v_up))
@@ -244,9 +264,12 @@ def _standing_cylinder(theta: float, mu: float, v_up: float, t_end: float, k_t: 
     return np.asarray(xs, float), dt, float(s1.position[0, 0]), static, p2, s1
 
 
-@case("dem-static-friction", "dem",
-      "cylinder on an incline (tilted gravity): sticks below atan μ (creep < 10 µm), slides above it "
-      "with a = g(sin θ − μ cos θ) (2 %)")
+@case(
+    "dem-static-friction",
+    "dem",
+    "cylinder on an incline (tilted gravity): sticks below atan μ (creep < 10 µm), slides above it "
+    "with a = g(sin θ − μ cos θ) (2 %)",
+)
 def static_friction():
     mu = 0.34
     crit = math.degrees(math.atan(mu))
@@ -262,7 +285,7 @@ def static_friction():
     return out
 
 
-def stopping_height(mu, theta=math.radians(10.0), v_up=0.2, t_end=0.12):
+def stopping_height(mu, theta=0.17453292519943295, v_up=0.2, t_end=0.12):  # theta: 10°
     """Height gained by a cylinder (L = 3D, 3-sphere template, lying on its side with its axis up
     the incline) launched up an incline before friction stops it (θ < atan μ), as a differentiable
     function of μ (the rigid-block answer is v²/(2g(sin θ + μ cos θ)) sin θ). The long, lying body
@@ -277,17 +300,20 @@ def stopping_height(mu, theta=math.radians(10.0), v_up=0.2, t_end=0.12):
     run = _runner(static, int(t_end / dt), "none")
 
     def height(mu):
-        pm = p._replace(friction_pw=jnp.asarray(mu, FLOAT()),
-                        gravity=jnp.asarray(_tilted_gravity(theta), FLOAT()))
+        pm = p._replace(friction_pw=jnp.asarray(mu, FLOAT()), gravity=jnp.asarray(_tilted_gravity(theta), FLOAT()))
         s = settled._replace(velocity=settled.velocity.at[0, 0].set(-v_up))
         s1, _ = run(s, pm)
         return -(s1.position[0, 0] - settled.position[0, 0]) * math.sin(theta)
+
     return height(mu), height
 
 
-@case("dem-gradients", "dem",
-      "jax.grad vs central finite differences: d(rebound velocity)/de and d(rest height)/dμ (2 %), "
-      "gradients finite through contact start and end; rest height vs the analytic stopping height")
+@case(
+    "dem-gradients",
+    "dem",
+    "jax.grad vs central finite differences: d(rebound velocity)/de and d(rest height)/dμ (2 %), "
+    "gradients finite through contact start and end; rest height vs the analytic stopping height",
+)
 def gradients():
     out = {}
     static = _static(SPHERE, 1, box_walls(BOX, faces=("z-",)))
@@ -301,6 +327,7 @@ def gradients():
         s0 = s0._replace(position=s0.position.at[0, 2].set(z0))
         s1, _ = run(s0, p._replace(restitution=jnp.asarray(e, FLOAT())))
         return s1.velocity[0, 2]
+
     # both derivatives from one reverse pass (one backward compile: the compile, not the 192 steps, costs)
     g, gz = (float(v) for v in jax.grad(rebound, argnums=(0, 1))(0.59, SPHERE.radii[0] + 0.25 * tc))
     h = 0.02
@@ -314,25 +341,35 @@ def gradients():
     hm = 0.02
     fdm = float((height(mu + hm) - height(mu - hm)) / (2 * hm))
     a = 9.81 * (math.sin(theta) + mu * math.cos(theta))
-    h_ref = v_up ** 2 / (2 * a) * math.sin(theta)
+    h_ref = v_up**2 / (2 * a) * math.sin(theta)
     out["rest_height_m"] = Metric(float(h0), h_ref, 0.05)
     out["drest_height_dmu_grad_vs_fd"] = Metric(gm, fdm, 0.02)
     out["drest_height_dmu_vs_analytic"] = Metric(gm, -h_ref * 9.81 * math.cos(theta) / a, 0.05)
     return out
 
 
-@case("dem-energy-box", "dem",
-      "undamped (e = 1), frictionless box of 16 clumps, no gravity: total energy conserved within 1 % "
-      "over many collisions")
+@case(
+    "dem-energy-box",
+    "dem",
+    "undamped (e = 1), frictionless box of 16 clumps, no gravity: total energy conserved within 1 % "
+    "over many collisions",
+)
 def energy_box():
     from ..scenes import build
-    raw = {"domain": {"size": [0.06, 0.06, 0.06], "walls": ["x-", "x+", "y-", "y+", "z-", "z+"],
-                      "gravity": [0.0, 0.0, 0.0]},
-           "particles": {"diameter": 0.01, "density": 900.0, "count": 16, "velocity_jitter": 0.5, "seed": 3},
-           "contact": {"restitution": 1.0, "friction_pp": 0.0, "friction_pw": 0.0},
-           "time": {"end": 0.5}}
+
+    raw = {
+        "domain": {
+            "size": [0.06, 0.06, 0.06],
+            "walls": ["x-", "x+", "y-", "y+", "z-", "z+"],
+            "gravity": [0.0, 0.0, 0.0],
+        },
+        "particles": {"diameter": 0.01, "density": 900.0, "count": 16, "velocity_jitter": 0.5, "seed": 3},
+        "contact": {"restitution": 1.0, "friction_pp": 0.0, "friction_pw": 0.0},
+        "time": {"end": 0.5},
+    }
     sc = build(raw)
     from ..simulation import advance
+
     e_of = jax.jit(lambda s: sum(energies(sc.static, sc.params, s).values()))
     s = sc.state
     e0 = float(e_of(s))
@@ -341,13 +378,18 @@ def energy_box():
     for _ in range(n_chunks):
         s = advance(sc.static, sc.params, s, steps)
         worst = max(worst, abs(float(e_of(s)) / e0 - 1))
-    return {"energy_error_max_rel": bound(worst, 0.01),
-            "sim_time_s": Metric(float(s.time), float(steps * n_chunks * sc.params.dt), 1e-3)}
+    return {
+        "energy_error_max_rel": bound(worst, 0.01),
+        "sim_time_s": Metric(float(s.time), float(steps * n_chunks * sc.params.dt), 1e-3),
+    }
 
 
-@case("dem-resting-bed", "dem",
-      "a poured bed of 24 cylinders, once at rest (rms body speed < 30 µm/s, reached within 1.5 s), "
-      "does not creep: max body displacement over the next 0.5 s < 5 µm")
+@case(
+    "dem-resting-bed",
+    "dem",
+    "a poured bed of 24 cylinders, once at rest (rms body speed < 30 µm/s, reached within 1.5 s), "
+    "does not creep: max body displacement over the next 0.5 s < 5 µm",
+)
 def resting_bed():
     # "At rest" is a criterion, not a fixed time: when the pour settles is chaotic (round-off-level
     # changes to the DEM moved this bed's last collapse from before 0.6 s to 0.55 s, leaving a body
@@ -357,13 +399,16 @@ def resting_bed():
     from ..diagnostics import rms_velocity
     from ..scenes import build
     from ..simulation import advance
-    raw = {"domain": {"size": [0.06, 0.02, 0.2]},
-           "particles": {"diameter": 0.01, "density": 900.0, "count": 24, "velocity_jitter": 0.2, "seed": 5},
-           "time": {"end": 2.0}}
+
+    raw = {
+        "domain": {"size": [0.06, 0.02, 0.2]},
+        "particles": {"diameter": 0.01, "density": 900.0, "count": 24, "velocity_jitter": 0.2, "seed": 5},
+        "time": {"end": 2.0},
+    }
     sc = build(raw)
     chunk = int(round(0.05 / float(sc.params.dt)))
     s, t_rest = sc.state, None
-    for k in range(1, 31):                       # up to 1.5 s
+    for k in range(1, 31):  # up to 1.5 s
         s = advance(sc.static, sc.params, s, chunk)
         if float(rms_velocity(s.velocity)) < 3e-5:
             t_rest = k * chunk * float(sc.params.dt)
@@ -377,17 +422,25 @@ def resting_bed():
     return {"rest_time_s": bound(t_rest, 1.5), "max_drift_over_0.5s_at_rest_m": bound(drift, 5e-6)}
 
 
-@case("dem-extreme", "dem",
-      "stiff (k_n × 1000, automatic Δt), e = 0.01, e = 1 and 10 m/s impacts stay accurate; a 10 m/s "
-      "impact too deep for k_n is reported as an error")
+@case(
+    "dem-extreme",
+    "dem",
+    "stiff (k_n × 1000, automatic Δt), e = 0.01, e = 1 and 10 m/s impacts stay accurate; a 10 m/s "
+    "impact too deep for k_n is reported as an error",
+)
 def extreme():
     from ..errors import SimulationError
     from ..simulation import advance
+
     out = {}
     wall = box_walls(BOX, faces=("z-",))
     static = _static(SPHERE, 1, wall)
-    for label, e, k, v0 in (("stiff_kn_x1000", 0.59, 810e3, 1.0), ("e0.01", 0.01, 810.0, 1.0),
-                            ("e1", 1.0, 810.0, 1.0), ("v10_stiff", 0.59, 810e3, 10.0)):
+    for label, e, k, v0 in (
+        ("stiff_kn_x1000", 0.59, 810e3, 1.0),
+        ("e0.01", 0.01, 810.0, 1.0),
+        ("e1", 1.0, 810.0, 1.0),
+        ("v10_stiff", 0.59, 810e3, 10.0),
+    ):
         e_m, _, _ = _impact_batch(static, (e,), "wall", v0=v0, k_n=k)
         tol, rel = (0.002, False) if e < 0.05 else (0.005, True)
         out[f"{label}_restitution"] = Metric(float(e_m[0]), e, tol, relative=rel)
@@ -403,9 +456,12 @@ def extreme():
     return out
 
 
-@case("dem-integrator-order", "dem",
-      "second-order convergence (fitted slope 2 ± 0.2): free asymmetric rigid body orientation and a "
-      "damped sphere oscillating on a wall")
+@case(
+    "dem-integrator-order",
+    "dem",
+    "second-order convergence (fitted slope 2 ± 0.2): free asymmetric rigid body orientation and a "
+    "damped sphere oscillating on a wall",
+)
 def integrator_order():
     out = {}
     # torque-free asymmetric body: orientation error at T vs a fine reference
@@ -419,6 +475,7 @@ def integrator_order():
         s0 = init_state(static, p, [[0.1, 0.1, 0.1]], orientation=q0, angular_velocity=[[20.0, 5.0, 60.0]])
         s1, _ = _runner(static, n, "none")(s0, p)
         return np.asarray(s1.orientation[0], float)
+
     with jax.enable_x64(True):
         ref = final_q(8192)
         ns = np.array([64, 128, 256])
@@ -441,6 +498,7 @@ def integrator_order():
         s0 = init_state(wstatic, p, [[0.1, 0.1, z_eq - A]])
         s1, _ = _runner(wstatic, n, "none")(s0, p)
         return float(s1.position[0, 2]) - z_eq
+
     wd = w0 * math.sqrt(1 - g * g)
     exact = -A * math.exp(-g * w0 * T2) * (math.cos(wd * T2) + g * w0 / wd * math.sin(wd * T2))
     with jax.enable_x64(True):

@@ -7,6 +7,7 @@ boundary layers against Durst et al. 2005), hydrostatic balance with an outlet, 
 periodic box, projection round-off and gradients against finite differences. The helper functions
 are public so tests, benchmarks and experiments reuse the same set-ups.
 """
+
 from __future__ import annotations
 
 import time
@@ -15,9 +16,19 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..fluid import (FluidStatic, divergence_face_to_centre, init_state, kinetic_energy,
-                     make_fluid_step, make_params, make_poisson_solver, project, sample_velocity,
-                     simulate, simulate_until)
+from ..fluid import (
+    FluidStatic,
+    divergence_face_to_centre,
+    init_state,
+    kinetic_energy,
+    make_fluid_step,
+    make_params,
+    make_poisson_solver,
+    project,
+    sample_velocity,
+    simulate,
+    simulate_until,
+)
 from ..fluid.timestep import advective_rate, viscous_rate
 from ..grid import Grid
 from .registry import Metric, bound, case
@@ -25,23 +36,28 @@ from .registry import Metric, bound, case
 PER = ("periodic", "periodic")
 
 # Ghia, Ghia & Shin (1982) Table I, u on the vertical centreline (VALIDATION.md)
-GHIA_Y = np.array([0.9766, 0.9531, 0.8516, 0.7344, 0.6172, 0.5000, 0.4531, 0.2813, 0.1719, 0.1016,
-                   0.0625])
-GHIA_U = {100: np.array([0.84123, 0.68717, 0.23151, 0.00332, -0.13641, -0.20581, -0.21090, -0.15662,
-                         -0.10150, -0.06434, -0.04192]),
-          1000: np.array([0.65928, 0.46604, 0.33304, 0.18719, 0.05702, -0.06080, -0.10648, -0.27805,
-                          -0.38289, -0.29730, -0.20196])}
+GHIA_Y = np.array([0.9766, 0.9531, 0.8516, 0.7344, 0.6172, 0.5000, 0.4531, 0.2813, 0.1719, 0.1016, 0.0625])
+GHIA_U = {
+    100: np.array(
+        [0.84123, 0.68717, 0.23151, 0.00332, -0.13641, -0.20581, -0.21090, -0.15662, -0.10150, -0.06434, -0.04192]
+    ),
+    1000: np.array(
+        [0.65928, 0.46604, 0.33304, 0.18719, 0.05702, -0.06080, -0.10648, -0.27805, -0.38289, -0.29730, -0.20196]
+    ),
+}
 
 
 def fixed_dt_for(static, params, u, t_end, safety=1.0):
     """A fixed step that lands exactly on t_end and respects the adaptive step's limit at u."""
-    inv = (float(advective_rate(u, static, params)) / float(params.cfl)
-           + float(viscous_rate(static, params)) / float(params.viscous_number))
+    inv = float(advective_rate(u, static, params)) / float(params.cfl) + float(viscous_rate(static, params)) / float(
+        params.viscous_number
+    )
     n = int(np.ceil(t_end * inv / safety))
     return t_end / n, n
 
 
 # ------------------------------------------------------------------ Taylor-Green
+
 
 def taylor_green_error(n: int, nu: float, t_end: float, cfl: float = 0.4, dtype=jnp.float32):
     """Max face-velocity error of the 2-D Taylor-Green vortex (k = 1, U = 1, box 2 pi) at t_end,
@@ -67,8 +83,11 @@ def convergence_slope(ns, errors) -> float:
     return float(-np.polyfit(np.log(ns), np.log(errors), 1)[0])
 
 
-@case("gas-taylor-green", "gas",
-      "Taylor-Green vortex: order of accuracy (slope 2 +/- 0.2 at Re = 2; QUICK-dominated Re = 100)")
+@case(
+    "gas-taylor-green",
+    "gas",
+    "Taylor-Green vortex: order of accuracy (slope 2 +/- 0.2 at Re = 2; QUICK-dominated Re = 100)",
+)
 def taylor_green_case():
     """At Re = U/(k nu) = 2 the error is the scheme's formal second-order part (central diffusion,
     linear interpolation, AB2): slope 2 +/- 0.2 over 32, 64, 128. At Re = 100 the third-order QUICK
@@ -86,14 +105,16 @@ def taylor_green_case():
 
 # ------------------------------------------------------------------ Poiseuille
 
+
 def channel_poiseuille(ny: int = 32, dtype=jnp.float32):
     """Body-force-driven plane channel (periodic x, walls y, H = 1, nu = 1, f = 8 so u_max = 1),
     run from rest to t = 1.2 H^2/nu. Returns (max |u - u_exact| / u_max, state, static)."""
     H, nu, f = 1.0, 1.0, 8.0
     static = FluidStatic(Grid((4, ny), (0.25, H / ny)), (PER, ("wall", "wall")))
     params = make_params(static, nu=nu, gravity=(f, 0.0), dtype=dtype)
-    state = simulate_until(make_fluid_step(static), init_state(static, dtype=dtype), params,
-                           1.2 * H * H / nu, static=static, chunk=500)
+    state = simulate_until(
+        make_fluid_step(static), init_state(static, dtype=dtype), params, 1.2 * H * H / nu, static=static, chunk=500
+    )
     y = static.grid.centres(1)
     exact = f / (2 * nu) * y * (H - y)
     u = np.asarray(state.u[0], float)
@@ -105,9 +126,14 @@ def duct_exact(y, z, a, b, G, nu, terms=41):
     Fourier-series solution (e.g. White, Viscous Fluid Flow, sec. 3-3)."""
     s = 0.0
     for i in range(1, 2 * terms, 2):
-        s = s + (-1) ** ((i - 1) // 2) * (1 - np.cosh(i * np.pi * z / (2 * a)) / np.cosh(i * np.pi * b / (2 * a))) \
-            * np.cos(i * np.pi * y / (2 * a)) / i ** 3
-    return 16 * a * a * G / (nu * np.pi ** 3) * s
+        s = (
+            s
+            + (-1) ** ((i - 1) // 2)
+            * (1 - np.cosh(i * np.pi * z / (2 * a)) / np.cosh(i * np.pi * b / (2 * a)))
+            * np.cos(i * np.pi * y / (2 * a))
+            / i**3
+        )
+    return 16 * a * a * G / (nu * np.pi**3) * s
 
 
 def duct_poiseuille(n: int = 24, dtype=jnp.float32):
@@ -116,8 +142,9 @@ def duct_poiseuille(n: int = 24, dtype=jnp.float32):
     W, nu, G = 1.0, 1.0, 1.0
     static = FluidStatic(Grid((4, n, n), (0.25, W / n, W / n)), (PER, ("wall", "wall"), ("wall", "wall")))
     params = make_params(static, nu=nu, gravity=(G, 0.0, 0.0), dtype=dtype)
-    state = simulate_until(make_fluid_step(static), init_state(static, dtype=dtype), params,
-                           0.7 * W * W / nu, static=static, chunk=500)
+    state = simulate_until(
+        make_fluid_step(static), init_state(static, dtype=dtype), params, 0.7 * W * W / nu, static=static, chunk=500
+    )
     yc = static.grid.centres(1) - W / 2
     exact = duct_exact(yc[:, None], yc[None, :], W / 2, W / 2, G, nu)
     u = np.asarray(state.u[0, 0], float)
@@ -128,11 +155,11 @@ def duct_poiseuille(n: int = 24, dtype=jnp.float32):
 def poiseuille_case():
     e_channel, _, _ = channel_poiseuille()
     e_duct, _ = duct_poiseuille()
-    return {"channel_max_rel_error": bound(e_channel, 0.005),
-            "duct_max_rel_error": bound(e_duct, 0.005)}
+    return {"channel_max_rel_error": bound(e_channel, 0.005), "duct_max_rel_error": bound(e_duct, 0.005)}
 
 
 # ------------------------------------------------------------------ lid-driven cavity
+
 
 def cavity(n: int, re: float, t_end: float, dtype=jnp.float32, chunk: int = 500):
     """2-D lid-driven cavity (unit box, lid u = 1 at the top, nu = 1/Re) run to t_end.
@@ -141,8 +168,9 @@ def cavity(n: int, re: float, t_end: float, dtype=jnp.float32, chunk: int = 500)
     lid = np.zeros((2, 2, 2))
     lid[1, 1, 0] = 1.0
     params = make_params(static, nu=1.0 / re, wall_velocity=lid, dtype=dtype)
-    state = simulate_until(make_fluid_step(static), init_state(static, dtype=dtype), params, t_end,
-                           static=static, chunk=chunk)
+    state = simulate_until(
+        make_fluid_step(static), init_state(static, dtype=dtype), params, t_end, static=static, chunk=chunk
+    )
     return state, static, centreline_u(state, static)
 
 
@@ -158,21 +186,21 @@ def centreline_u(state, static, y=GHIA_Y):
 def cavity_re100_case():
     state, _, u = cavity(64, 100.0, 15.0)
     err = np.abs(u - GHIA_U[100])
-    return {"max_abs_error_u_lid": bound(err.max(), 0.02),
-            "mean_abs_error_u_lid": bound(err.mean(), 0.01)}
+    return {"max_abs_error_u_lid": bound(err.max(), 0.02), "mean_abs_error_u_lid": bound(err.mean(), 0.01)}
 
 
 # ------------------------------------------------------------------ inlet / outlet
 
-def inlet_channel(re: float = 50.0, ny: int = 16, length: float = 8.0, t_end: float = 20.0,
-                  dtype=jnp.float32):
+
+def inlet_channel(re: float = 50.0, ny: int = 16, length: float = 8.0, t_end: float = 20.0, dtype=jnp.float32):
     """Plane channel H = 1 with a uniform inlet (U = 1, x low), pressure outlet (x high), no-slip
     walls; Re = U H / nu. Returns (state, static, params)."""
     nx = int(round(length * ny))
     static = FluidStatic(Grid((nx, ny), (1.0 / ny, 1.0 / ny)), (("inlet", "outlet"), ("wall", "wall")))
     params = make_params(static, nu=1.0 / re, inlet_velocity=1.0, dtype=dtype)
-    state = simulate_until(make_fluid_step(static), init_state(static, dtype=dtype), params, t_end,
-                           static=static, chunk=500)
+    state = simulate_until(
+        make_fluid_step(static), init_state(static, dtype=dtype), params, t_end, static=static, chunk=500
+    )
     return state, static, params
 
 
@@ -191,36 +219,45 @@ def inlet_channel_metrics(state, static, params):
     dev = u[int(0.85 * g.shape[0])]
     profile_err = np.abs(dev - 6 * s * (1 - s)).max() / 1.5
     ny = g.shape[1]
-    uc = 0.5 * (u[:, ny // 2 - 1] + u[:, ny // 2])          # centreline (mean of the middle cells)
+    uc = 0.5 * (u[:, ny // 2 - 1] + u[:, ny // 2])  # centreline (mean of the middle cells)
     uc_inf = uc[int(0.85 * g.shape[0])]
     x = g.faces(0)
     k = int(np.argmax(uc >= 0.99 * uc_inf))
-    x99 = np.interp(0.99 * uc_inf, uc[k - 1:k + 1], x[k - 1:k + 1])
+    x99 = np.interp(0.99 * uc_inf, uc[k - 1 : k + 1], x[k - 1 : k + 1])
     delta_star = (1.0 - u / uc[:, None]).sum(axis=1) * hy / 2  # displacement thickness per wall
     monotone = bool(np.all(np.diff(uc[: int(0.5 * g.shape[0])]) > -1e-6))
-    return {"mass_imbalance": abs(q_out - q_in) / q_in, "developed_profile_error": profile_err,
-            "x99_over_H": x99, "centreline_monotone": monotone, "delta_star": delta_star,
-            "div_max": float(np.abs(np.asarray(divergence_face_to_centre(state.u, static, params))).max())}
+    return {
+        "mass_imbalance": abs(q_out - q_in) / q_in,
+        "developed_profile_error": profile_err,
+        "x99_over_H": x99,
+        "centreline_monotone": monotone,
+        "delta_star": delta_star,
+        "div_max": float(np.abs(np.asarray(divergence_face_to_centre(state.u, static, params))).max()),
+    }
 
 
-@case("gas-inlet-outlet", "gas",
-      "Uniform inlet into a plane channel: mass balance, developing wall layers (Durst 2005), Poiseuille exit")
+@case(
+    "gas-inlet-outlet",
+    "gas",
+    "Uniform inlet into a plane channel: mass balance, developing wall layers (Durst 2005), Poiseuille exit",
+)
 def inlet_outlet_case():
     re = 50.0
     state, static, params = inlet_channel(re=re)
     m = inlet_channel_metrics(state, static, params)
-    return {"mass_imbalance": bound(m["mass_imbalance"], 1e-5),
-            "developed_profile_error": bound(m["developed_profile_error"], 0.01),
-            "development_length_L99_over_H": Metric(m["x99_over_H"], durst_development_length(re), 0.15),
-            "centreline_accelerates_monotonically": bound(0.0 if m["centreline_monotone"] else 1.0, 0.0)}
+    return {
+        "mass_imbalance": bound(m["mass_imbalance"], 1e-5),
+        "developed_profile_error": bound(m["developed_profile_error"], 0.01),
+        "development_length_L99_over_H": Metric(m["x99_over_H"], durst_development_length(re), 0.15),
+        "centreline_accelerates_monotonically": bound(0.0 if m["centreline_monotone"] else 1.0, 0.0),
+    }
 
 
 def hydrostatic(dtype=jnp.float32, steps: int = 200):
     """Box 0.1 x 0.1 x 0.2 m, free-slip side walls, uniform inlet 0.1 m/s at the bottom, outlet at the
     top, gravity -9.81 z, air density: exact answer u = (0, 0, U_in), p = rho g (H - z)."""
     static = FluidStatic(Grid((8, 8, 16), (0.0125,) * 3), (("slip", "slip"), ("slip", "slip"), ("inlet", "outlet")))
-    params = make_params(static, nu=1.5e-5, rho=1.205, gravity=(0.0, 0.0, -9.81), inlet_velocity=0.1,
-                         dtype=dtype)
+    params = make_params(static, nu=1.5e-5, rho=1.205, gravity=(0.0, 0.0, -9.81), inlet_velocity=0.1, dtype=dtype)
     state = simulate(make_fluid_step(static), init_state(static, dtype=dtype), params, steps, static=static)
     z = static.grid.centres(2)
     H = static.grid.extent[2]
@@ -239,6 +276,7 @@ def hydrostatic_case():
 
 # ------------------------------------------------------------------ conservation and round-off
 
+
 def random_solenoidal(static, params, key, amplitude=1.0, dtype=jnp.float32):
     """A random divergence-free face field (projected white noise, smoothed)."""
     u = amplitude * jax.random.normal(key, (static.ndim,) + static.grid.shape, dtype)
@@ -253,8 +291,7 @@ def periodic_momentum(n: int = 16, steps: int = 50, dtype=jnp.float32):
     params = make_params(static, nu=1e-3, dtype=dtype)
     u0 = random_solenoidal(static, params, jax.random.PRNGKey(0), dtype=dtype)
     u0 = u0 + jnp.asarray([0.3, -0.2, 0.1], dtype).reshape(3, 1, 1, 1)  # net momentum to conserve
-    state = simulate(make_fluid_step(static), init_state(static, u0, dtype=dtype), params, steps,
-                     static=static)
+    state = simulate(make_fluid_step(static), init_state(static, u0, dtype=dtype), params, steps, static=static)
     m0 = np.asarray(u0, np.float64).sum(axis=(1, 2, 3))
     m1 = np.asarray(state.u, np.float64).sum(axis=(1, 2, 3))
     scale = np.abs(np.asarray(u0, np.float64)).sum()
@@ -307,6 +344,7 @@ def projection_case():
 
 # ------------------------------------------------------------------ gradients
 
+
 def ke_after_steps(static, steps, u0):
     step = make_fluid_step(static)
 
@@ -323,8 +361,9 @@ def gradient_checks(steps: int = 10):
     out = {}
     with jax.enable_x64(True):
         st = FluidStatic(Grid.from_extent((2 * np.pi,) * 2, (16, 16)), (PER, PER), fixed_dt=True)
-        u0 = jnp.asarray(sample_velocity(st, lambda x, y: (-np.cos(x) * np.sin(y) + 0.3 * np.sin(2 * y),
-                                                            np.sin(x) * np.cos(y))))
+        u0 = jnp.asarray(
+            sample_velocity(st, lambda x, y: (-np.cos(x) * np.sin(y) + 0.3 * np.sin(2 * y), np.sin(x) * np.cos(y)))
+        )
         f = ke_after_steps(st, steps, u0)
         p = make_params(st, nu=0.05, dt=0.02)
         g = jax.grad(f)(p).nu
@@ -337,8 +376,9 @@ def gradient_checks(steps: int = 10):
         p = make_params(st, nu=0.02, inlet_velocity=1.0, dt=0.02)
         g = jax.grad(f)(p)
         eps = 1e-5
-        fd_u = (f(p._replace(inlet_velocity=p.inlet_velocity + eps))
-                - f(p._replace(inlet_velocity=p.inlet_velocity - eps))) / (2 * eps)
+        fd_u = (
+            f(p._replace(inlet_velocity=p.inlet_velocity + eps)) - f(p._replace(inlet_velocity=p.inlet_velocity - eps))
+        ) / (2 * eps)
         fd_nu = (f(p._replace(nu=p.nu + eps)) - f(p._replace(nu=p.nu - eps))) / (2 * eps)
         out["dke_dinlet"] = (float(g.inlet_velocity), float(fd_u))
         out["dke_dnu_channel"] = (float(g.nu), float(fd_nu))

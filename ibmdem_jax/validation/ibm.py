@@ -7,6 +7,7 @@ force balance (ρ_p − ρ_f) V g = ½ ρ_f U² (π/4) D² C_D(Re) for the termi
 conservation of particle volume and momentum by construction of α and the forcing; central finite
 differences for the gradients. Set-ups are nondimensional (D = 1, ρ_f = 1, U = 1, ν = 1/Re).
 """
+
 from __future__ import annotations
 
 import math
@@ -26,7 +27,7 @@ from .registry import Metric, bound, case
 
 
 def schiller_naumann(re: float) -> float:
-    return 24.0 / re * (1.0 + 0.15 * re ** 0.687)
+    return 24.0 / re * (1.0 + 0.15 * re**0.687)
 
 
 def random_poses(n: int, centre, spread: float, seed: int = 0):
@@ -37,6 +38,7 @@ def random_poses(n: int, centre, spread: float, seed: int = 0):
 
 
 # ------------------------------------------------------------------ volume fraction
+
 
 def volume_errors(kind: str, dp_over_dx: float, n: int = 64, seed: int = 0) -> np.ndarray:
     """Relative error of Σ α ΔV against the true volume at ``n`` random poses and sub-cell offsets."""
@@ -50,8 +52,11 @@ def volume_errors(kind: str, dp_over_dx: float, n: int = 64, seed: int = 0) -> n
     return np.asarray(v) / float(geom.volume) - 1.0
 
 
-@case("ibm-volume", "ibm", "Σα ΔV = particle volume within 1 % at d/Δ ≥ 8 (random poses); α continuous; "
-      "overlaps capped at 1; wall cut exact")
+@case(
+    "ibm-volume",
+    "ibm",
+    "Σα ΔV = particle volume within 1 % at d/Δ ≥ 8 (random poses); α continuous; overlaps capped at 1; wall cut exact",
+)
 def _volume():
     out = {}
     for kind in ("sphere", "cylinder"):
@@ -72,22 +77,28 @@ def _volume():
     st2 = IbmStatic(Grid((24,) * 3, (h,) * 3), (False,) * 3, Geometry("sphere", 1.0), 2)
     pos2 = jnp.asarray([[1.3, 1.5, 1.5], [1.7, 1.5, 1.5]], jnp.float32)
     alpha = solid_fraction(st2, pos2, jnp.asarray([[1.0, 0, 0, 0]] * 2, jnp.float32))
-    d, r = 0.4, 0.5   # lens volume of two spheres of radius r at distance d
+    d, r = 0.4, 0.5  # lens volume of two spheres of radius r at distance d
     lens = math.pi * (4 * r + d) * (2 * r - d) ** 2 / 12
-    union = 2 * 4 / 3 * math.pi * r ** 3 - lens
+    union = 2 * 4 / 3 * math.pi * r**3 - lens
     out["overlap_max_alpha"] = bound(float(alpha.max()) - 1.0, 1e-6)
-    out["overlap_union_volume"] = Metric(float(alpha.sum()) * h ** 3, union, 0.02)
+    out["overlap_union_volume"] = Metric(float(alpha.sum()) * h**3, union, 0.02)
     # a sphere cut in half by a wall: the inside half only
-    half = particle_volume(st2, jnp.asarray([[1.5, 1.5, 0.0]] * 2, jnp.float32),
-                           jnp.asarray([[1.0, 0, 0, 0]] * 2, jnp.float32))
-    out["wall_cut_half_volume"] = Metric(float(half[0]), 2 / 3 * math.pi * r ** 3, 0.01)
+    half = particle_volume(
+        st2, jnp.asarray([[1.5, 1.5, 0.0]] * 2, jnp.float32), jnp.asarray([[1.0, 0, 0, 0]] * 2, jnp.float32)
+    )
+    out["wall_cut_half_volume"] = Metric(float(half[0]), 2 / 3 * math.pi * r**3, 0.01)
     return out
 
 
 # ------------------------------------------------------------------ momentum balance
 
-@case("ibm-momentum-balance", "ibm", "Σ_i F_i = −ρ_f ΔV Σ f (the load the particles feel is minus the "
-      "force put into the gas), 155 overlapping cylinders in a random flow")
+
+@case(
+    "ibm-momentum-balance",
+    "ibm",
+    "Σ_i F_i = −ρ_f ΔV Σ f (the load the particles feel is minus the "
+    "force put into the gas), 155 overlapping cylinders in a random flow",
+)
 def _momentum_balance():
     h = 1.0 / 6
     grid = Grid((30, 12, 40), (h,) * 3)
@@ -106,18 +117,24 @@ def _momentum_balance():
     gas = -1.2 * grid.cell_volume * np.asarray(f.sum(axis=(1, 2, 3)))
     parts = np.asarray(F.sum(0))
     scale = np.abs(np.asarray(F)).sum(0)
-    alpha_max = max(float(jnp.max(solid_fraction(st, f32(pos), f32(q), o))) for o in
-                    [(1.0, .5, .5), (.5, 1.0, .5), (.5, .5, 1.0)])
+    alpha_max = max(
+        float(jnp.max(solid_fraction(st, f32(pos), f32(q), o)))
+        for o in [(1.0, 0.5, 0.5), (0.5, 1.0, 0.5), (0.5, 0.5, 1.0)]
+    )
     # where α is capped, u = û + Δt f must equal the α-weighted particle velocity
-    return {"force_balance_rel": bound(float(np.abs(parts - gas).max() / scale.max()), 1e-5),
-            "capped_alpha_max": bound(alpha_max - 1.0, 1e-6)}
+    return {
+        "force_balance_rel": bound(float(np.abs(parts - gas).max() / scale.max()), 1e-5),
+        "capped_alpha_max": bound(alpha_max - 1.0, 1e-6),
+    }
 
 
 # ------------------------------------------------------------------ drag
 
-SPHERE_DRAG = {20: dict(dp_over_dx=10, width=9.0, length=13.0, upstream=5.0, t_end=12.0),
-               100: dict(dp_over_dx=12, width=6.0, length=12.0, upstream=4.0, t_end=16.0),
-               300: dict(dp_over_dx=12, width=6.0, length=12.0, upstream=4.0, t_end=20.0)}
+SPHERE_DRAG = {
+    20: dict(dp_over_dx=10, width=9.0, length=13.0, upstream=5.0, t_end=12.0),
+    100: dict(dp_over_dx=12, width=6.0, length=12.0, upstream=4.0, t_end=16.0),
+    300: dict(dp_over_dx=12, width=6.0, length=12.0, upstream=4.0, t_end=20.0),
+}
 
 
 def sphere_drag(re: int, dp_over_dx=None, t_end=None):
@@ -138,30 +155,42 @@ def _drag_case(re: int, coarse: int = 8, coarse_tolerance: float = 0.10):
     ref = schiller_naumann(re)
     n = SPHERE_DRAG[re]["dp_over_dx"]
     out = {f"cd_dp{n}": Metric(cd, ref, 0.05), f"cd_dp{coarse}": Metric(c8, ref, coarse_tolerance)}
-    if re >= 100:   # the thin boundary layer: the error must fall with resolution
+    if re >= 100:  # the thin boundary layer: the error must fall with resolution
         out[f"error_ratio_dp{n}_over_dp{coarse}"] = bound(abs(cd - ref) / abs(c8 - ref), 1.0)
-    else:           # grid-converged: the remaining gap is confinement + the correlation's own scatter
+    else:  # grid-converged: the remaining gap is confinement + the correlation's own scatter
         out[f"grid_change_dp{coarse}_to_dp{n}"] = bound(abs(cd - c8) / abs(cd), 0.02)
     return out
 
 
-@case("ibm-sphere-drag-re20", "ibm", "Fixed sphere, Re = 20, d/Δ = 10, periodic 9D box: C_D vs "
-      "Schiller–Naumann (5 %); within 2 % of d/Δ = 8", tier="slow",
-      reason="≈ 3 min on 2 cores (two resolutions in a 9D box); the default set keeps Re = 300, the bed's")
+@case(
+    "ibm-sphere-drag-re20",
+    "ibm",
+    "Fixed sphere, Re = 20, d/Δ = 10, periodic 9D box: C_D vs Schiller–Naumann (5 %); within 2 % of d/Δ = 8",
+    tier="slow",
+    reason="≈ 3 min on 2 cores (two resolutions in a 9D box); the default set keeps Re = 300, the bed's",
+)
 def _drag20():
     return _drag_case(20)
 
 
-@case("ibm-sphere-drag-re100", "ibm", "Fixed sphere, Re = 100, d/Δ = 12, periodic 6D box: C_D vs "
-      "Schiller–Naumann (5 %); error smaller than at d/Δ = 8", tier="slow",
-      reason="≈ 2 min on 2 cores (two resolutions); the default set keeps Re = 300, the bed's")
+@case(
+    "ibm-sphere-drag-re100",
+    "ibm",
+    "Fixed sphere, Re = 100, d/Δ = 12, periodic 6D box: C_D vs Schiller–Naumann (5 %); error smaller than at d/Δ = 8",
+    tier="slow",
+    reason="≈ 2 min on 2 cores (two resolutions); the default set keeps Re = 300, the bed's",
+)
 def _drag100():
     return _drag_case(100)
 
 
-@case("ibm-sphere-drag-re300", "ibm", "Fixed sphere, Re = 300 (the bed's particle Re; unsteady wake), "
-      "d/Δ = 12, periodic 6D box: C_D vs Schiller–Naumann (5 %); error falls from d/Δ = 8 (≤ 25 %: the "
-      "boundary layer δ ≈ 0.06 D is half a cell there)")
+@case(
+    "ibm-sphere-drag-re300",
+    "ibm",
+    "Fixed sphere, Re = 300 (the bed's particle Re; unsteady wake), "
+    "d/Δ = 12, periodic 6D box: C_D vs Schiller–Naumann (5 %); error falls from d/Δ = 8 (≤ 25 %: the "
+    "boundary layer δ ≈ 0.06 D is half a cell there)",
+)
 def _drag300():
     return _drag_case(300, coarse_tolerance=0.25)
 
@@ -175,57 +204,74 @@ def packing_resistance(resolutions, energy_at: int | None = None) -> list[dict]:
     """−dp/dz through the 86-sphere random packing (φ ≈ 0.58 inside, Re = 10), one packing, at each
     d/Δ of ``resolutions``; the energy budget at ``energy_at``."""
     from ..ibm import sphere_packing as sp
+
     c = PACKING
     centres = sp.random_packing(c["n"], c["box"], c["slab"])
-    return [sp.resistance(centres, c["box"], c["slab"], n, c["re"], c["t_end"], energy=n == energy_at)
-            for n in resolutions]
+    return [
+        sp.resistance(centres, c["box"], c["slab"], n, c["re"], c["t_end"], energy=n == energy_at) for n in resolutions
+    ]
 
 
-@case("ibm-sphere-packing-re10", "ibm", "Random packing of 86 fixed spheres (φ ≈ 0.58, periodic, no walls), "
-      "Re = 10: −dp/dz vs Beetstra et al. 2007 / Carman–Kozeny; first-order extrapolation from d/Δ = 8, 12 "
-      "within 15 %, error falling, force = pressure slope (5 %), steady energy budget closes (2 %)", tier="slow",
-      reason="≈ 100 s on 2 cores (two resolutions of the packing), taken out of CI for time on 2026-12-17; the "
-             "default set keeps bed-ergun-viscous, a frozen packing against Ergun in the same viscous regime")
+@case(
+    "ibm-sphere-packing-re10",
+    "ibm",
+    "Random packing of 86 fixed spheres (φ ≈ 0.58, periodic, no walls), "
+    "Re = 10: −dp/dz vs Beetstra et al. 2007 / Carman–Kozeny; first-order extrapolation from d/Δ = 8, 12 "
+    "within 15 %, error falling, force = pressure slope (5 %), steady energy budget closes (2 %)",
+    tier="slow",
+    reason="≈ 100 s on 2 cores (two resolutions of the packing), taken out of CI for time on 2026-12-17; the "
+    "default set keeps bed-ergun-viscous, a frozen packing against Ergun in the same viscous regime",
+)
 def _packing10():
     a, b = PACKING["coarse"], PACKING["fine"]
     lo, hi = packing_resistance((a, b), energy_at=a)
     r_lo, r_hi = lo["force_over_beetstra"], hi["force_over_beetstra"]
-    extrapolated = (b * r_hi - a * r_lo) / (b - a)      # error ∝ Δ (diffuse interface)
-    return {"extrapolated_over_beetstra": Metric(extrapolated, 1.0, 0.15),
-            f"error_ratio_dp{b}_over_dp{a}": bound(abs(r_hi - 1) / abs(r_lo - 1), 1.0),
-            f"pressure_over_force_dp{b}": Metric(hi["gradient_pressure"] / hi["gradient_force"], 1.0, 0.05),
-            f"over_beetstra_dp{b}": Metric(r_hi, 1.0, 0.25),
-            # pressure work = forcing + viscous + advection (incl. KE flux) power in the steady state
-            f"energy_residual_dp{a}": bound(abs(lo["energy"]["residual"]), 0.02)}
+    extrapolated = (b * r_hi - a * r_lo) / (b - a)  # error ∝ Δ (diffuse interface)
+    return {
+        "extrapolated_over_beetstra": Metric(extrapolated, 1.0, 0.15),
+        f"error_ratio_dp{b}_over_dp{a}": bound(abs(r_hi - 1) / abs(r_lo - 1), 1.0),
+        f"pressure_over_force_dp{b}": Metric(hi["gradient_pressure"] / hi["gradient_force"], 1.0, 0.05),
+        f"over_beetstra_dp{b}": Metric(r_hi, 1.0, 0.25),
+        # pressure work = forcing + viscous + advection (incl. KE flux) power in the steady state
+        f"energy_residual_dp{a}": bound(abs(lo["energy"]["residual"]), 0.02),
+    }
 
 
 # ------------------------------------------------------------------ rotating sphere
+
 
 def rotating_sphere_torque(dp_over_dx: int = 16, box: float = 3.0, nu: float = 10.0, t_end: float = 0.15):
     """Torque on a sphere spinning at ω = 1 about z in a closed quiescent box (Re = ωa²/ν ≪ 1).
     Steady by t ≈ 0.09 (measured 2026-12-17: −4.29 % of the reference at 0.09, 0.12 and 0.15 and at
     the earlier default of 0.25; drift over the last fifth 4e-6), so 0.15 suffices."""
-    ch = Channel(dp_over_dx, 1.0 / nu, "sphere", width=box, length=box, upstream=box / 2,
-                 lateral="wall", inlet_velocity=0.0)
+    ch = Channel(
+        dp_over_dx, 1.0 / nu, "sphere", width=box, length=box, upstream=box / 2, lateral="wall", inlet_velocity=0.0
+    )
     static, params = ch.build()
     states = initial_states(ch, static, params, [(0.0, 0.0, 0.0)], angular_velocity=(0.0, 0.0, 1.0))
     _, t, _, torque, wall, steps = run_history(static, params, states, t_end)
     return t[0], torque[0, :, 2], wall, steps
 
 
-@case("ibm-rotating-sphere", "ibm", "Sphere rotating in quiescent fluid, Re = 0.025, d/Δ = 16: torque "
-      "vs 8πμa³ω/(1 − (a/b)³) (10 %)")
+@case(
+    "ibm-rotating-sphere",
+    "ibm",
+    "Sphere rotating in quiescent fluid, Re = 0.025, d/Δ = 16: torque vs 8πμa³ω/(1 − (a/b)³) (10 %)",
+)
 def _rotating():
     box, nu, a = 3.0, 10.0, 0.5
     t, tz, _, _ = rotating_sphere_torque(box=box, nu=nu)
     b = box * (3.0 / (4.0 * math.pi)) ** (1.0 / 3.0)
-    ref = -8.0 * math.pi * nu * a ** 3 / (1.0 - (a / b) ** 3)     # μ = ν (ρ_f = 1), ω = 1
+    ref = -8.0 * math.pi * nu * a**3 / (1.0 - (a / b) ** 3)  # μ = ν (ρ_f = 1), ω = 1
     late = tz[t >= 0.8 * t[-1]]
-    return {"torque": Metric(float(late.mean()), ref, 0.10),
-            "torque_steady_drift": bound(float(abs(late[-1] - late[0]) / abs(ref)), 0.01)}
+    return {
+        "torque": Metric(float(late.mean()), ref, 0.10),
+        "torque_steady_drift": bound(float(abs(late[-1] - late[0]) / abs(ref)), 0.01),
+    }
 
 
 # ------------------------------------------------------------------ settling
+
 
 def terminal_velocity_sn(density_ratio: float, g: float, nu: float) -> float:
     """U solving (r − 1) (π/6) g = ½ (π/4) U² C_D,SN(U D/ν) (D = 1, ρ_f = 1)."""
@@ -238,17 +284,18 @@ def terminal_velocity_sn(density_ratio: float, g: float, nu: float) -> float:
     return math.sqrt(lo * hi)
 
 
-def settling(density_ratio: float, re_t: float = 10.0, dp_over_dx: int = 8, width: float = 6.0,
-             t_end: float | None = None):
+def settling(
+    density_ratio: float, re_t: float = 10.0, dp_over_dx: int = 8, width: float = 6.0, t_end: float | None = None
+):
     """A free sphere released at rest relative to an upward stream of the Schiller–Naumann terminal
     velocity U_SN (the frame moving with a sphere settling in a laterally periodic column: the
     particle starts with the stream's velocity and decelerates to its terminal state); returns
     (t, v_z(t), U_SN, wall seconds). The settling velocity relative to the far field is U_SN − v_z."""
     nu = 1.0 / re_t
     cd = schiller_naumann(re_t)
-    g = 0.75 * cd / (density_ratio - 1.0)        # chosen so that U_SN = 1 (the inlet speed)
+    g = 0.75 * cd / (density_ratio - 1.0)  # chosen so that U_SN = 1 (the inlet speed)
     u_sn = terminal_velocity_sn(density_ratio, g, nu)
-    tau = (density_ratio + 0.5) * re_t / (18.0 * (1.0 + 0.15 * re_t ** 0.687))
+    tau = (density_ratio + 0.5) * re_t / (18.0 * (1.0 + 0.15 * re_t**0.687))
     t_end = t_end if t_end is not None else max(6.0 * tau, 8.0)
     ch = Channel(dp_over_dx, re_t, "sphere", width=width, length=10.0, upstream=4.0)
     static, params = ch.build()
@@ -261,7 +308,7 @@ def settling(density_ratio: float, re_t: float = 10.0, dp_over_dx: int = 8, widt
     # released at rest relative to the fluid: in this frame it starts with the stream's velocity
     bodies = dem_init_state(dem, dp, jnp.asarray(ch.centre()[None]), velocity=jnp.asarray([[0.0, 0.0, 1.0]]))
     u0 = np.zeros((3,) + static.fluid.grid.shape, np.float32)
-    u0[2] = 1.0                                  # the stream at U_SN
+    u0[2] = 1.0  # the stream at U_SN
     state = init_coupled_state(cs, params, init_state(static.fluid, u0), bodies)
     batch = jax.tree_util.tree_map(lambda a: a[None], state)
     _, (t, v), wall = run_batch(cs, params, batch, t_end, record=_record_vz, chunk=100)
@@ -276,28 +323,35 @@ def _settling_case(ratio: float):
     t, v, u_sn, _, tau = settling(ratio)
     late = t >= t[-1] - tau
     u_rel = u_sn - float(v[late].mean())
-    return {"terminal_velocity": Metric(u_rel, u_sn, 0.05),
-            "velocity_steady": bound(float(np.ptp(v[late])), 0.01)}
+    return {"terminal_velocity": Metric(u_rel, u_sn, 0.05), "velocity_steady": bound(float(np.ptp(v[late])), 0.01)}
 
 
-@case("ibm-settling-heavy", "ibm", "Free sphere ρ_p/ρ_f = 10, Re_t = 10, d/Δ = 8: terminal velocity vs "
-      "Schiller–Naumann balance (5 %)")
+@case(
+    "ibm-settling-heavy",
+    "ibm",
+    "Free sphere ρ_p/ρ_f = 10, Re_t = 10, d/Δ = 8: terminal velocity vs Schiller–Naumann balance (5 %)",
+)
 def _settle_heavy():
     return _settling_case(10.0)
 
 
-@case("ibm-settling-liquid", "ibm", "Free sphere ρ_p/ρ_f = 1.5 (liquid-like), Re_t = 10, d/Δ = 8: "
-      "terminal velocity vs Schiller–Naumann balance (5 %)")
+@case(
+    "ibm-settling-liquid",
+    "ibm",
+    "Free sphere ρ_p/ρ_f = 1.5 (liquid-like), Re_t = 10, d/Δ = 8: terminal velocity vs Schiller–Naumann balance (5 %)",
+)
 def _settle_liquid():
     return _settling_case(1.5)
 
 
 # ------------------------------------------------------------------ gradients
 
+
 def drag_after_steps(position_z, inlet_velocity, n_steps: int = 20):
     """F_z on a fixed sphere after ``n_steps`` fixed steps of a tiny channel (d/Δ = 5), as a pure
     function of the particle's axial position and the inlet velocity (for jax.grad)."""
     import dataclasses
+
     ch = Channel(5, 20.0, "sphere", width=3.0, length=5.0, upstream=2.0)
     static, params = ch.build()
     fluid = dataclasses.replace(static.fluid, fixed_dt=True)
@@ -307,6 +361,7 @@ def drag_after_steps(position_z, inlet_velocity, n_steps: int = 20):
     fp = fp._replace(inlet_velocity=inlet_velocity)
     pos = jnp.stack([jnp.asarray(1.5, dtype), jnp.asarray(1.5, dtype), position_z])[None]
     from ..coupling import Bodies
+
     b = Bodies(pos, jnp.asarray([[1.0, 0, 0, 0]], dtype), jnp.zeros((1, 3), dtype), jnp.zeros((1, 3), dtype))
     p = CoupledParams(fp, None)
     s = init_coupled_state(cs, p, init_state(fluid, dtype=dtype), b)
@@ -315,8 +370,11 @@ def drag_after_steps(position_z, inlet_velocity, n_steps: int = 20):
     return s.fluid_force[0, 2]
 
 
-@case("ibm-gradients", "ibm", "jax.grad of the drag w.r.t. particle position and inlet velocity vs "
-      "central differences (x64, 0.1 %)")
+@case(
+    "ibm-gradients",
+    "ibm",
+    "jax.grad of the drag w.r.t. particle position and inlet velocity vs central differences (x64, 0.1 %)",
+)
 def _gradients():
     with jax.enable_x64(True):
         z0, u0 = jnp.float64(2.03), jnp.float64(1.0)
@@ -325,5 +383,4 @@ def _gradients():
         eps = 1e-5
         fd_z = (f(z0 + eps, u0) - f(z0 - eps, u0)) / (2 * eps)
         fd_u = (f(z0, u0 + eps) - f(z0, u0 - eps)) / (2 * eps)
-        return {"dF_dz": Metric(float(gz), float(fd_z), 1e-3),
-                "dF_dU": Metric(float(gu), float(fd_u), 1e-3)}
+        return {"dF_dz": Metric(float(gz), float(fd_z), 1e-3), "dF_dU": Metric(float(gu), float(fd_u), 1e-3)}

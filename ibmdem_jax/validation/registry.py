@@ -4,6 +4,7 @@ A case is a function returning ``{metric_name: Metric}``; each metric compares a
 a published or analytic reference (see ``shared/VALIDATION.md``) at a stated tolerance. Tests call
 the same functions, so the CLI and CI check the same numbers.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -13,14 +14,20 @@ import time
 from typing import Callable
 
 # modules that register cases; imported lazily so `ibmdem --help` stays fast
-CASE_MODULES = ("ibmdem_jax.validation.dem", "ibmdem_jax.validation.gas", "ibmdem_jax.validation.ibm",
-                "ibmdem_jax.validation.bed", "ibmdem_jax.validation.meso")
+CASE_MODULES = (
+    "ibmdem_jax.validation.dem",
+    "ibmdem_jax.validation.gas",
+    "ibmdem_jax.validation.ibm",
+    "ibmdem_jax.validation.bed",
+    "ibmdem_jax.validation.meso",
+)
 
 
 @dataclasses.dataclass(frozen=True)
 class Metric:
     """A measured value against a reference at a tolerance. ``info`` metrics are printed beside the
     others (e.g. a published correlation that independent evidence contradicts) but never fail."""
+
     value: float
     reference: float
     tolerance: float
@@ -37,10 +44,13 @@ class Metric:
         return self.info or bool(self.error <= self.tolerance)
 
     def as_dict(self) -> dict:
-        out = {"value": float(self.value), "reference": float(self.reference),
-               "tolerance": float(self.tolerance),
-               "tolerance_kind": "relative" if self.relative else "absolute",
-               "passed": self.passed}
+        out = {
+            "value": float(self.value),
+            "reference": float(self.reference),
+            "tolerance": float(self.tolerance),
+            "tolerance_kind": "relative" if self.relative else "absolute",
+            "passed": self.passed,
+        }
         if self.info:
             out["info"] = True
             out["within_tolerance"] = bool(self.error <= self.tolerance)
@@ -62,7 +72,7 @@ TIERS = {
     "default": "run by `ibmdem validate` with no arguments; passes",
     "slow": "passes, but takes many minutes on 2 CPU cores: run it by name",
     "contradicted": "its published reference is contradicted by independent evidence (the reason says which); "
-                    "compared with that evidence, the correlation printed as information: run it by name",
+    "compared with that evidence, the correlation printed as information: run it by name",
     "not-met": "a known limitation of the model at the resolution it runs (the reason says which): run it by name",
 }
 
@@ -93,6 +103,7 @@ class Record:
     def __init__(self, path):
         import json
         import pathlib
+
         self.path = pathlib.Path(path)
         self.doc = json.loads(self.path.read_text()) if self.path.is_file() else {"cases": []}
 
@@ -102,11 +113,22 @@ class Record:
         import os
         import platform
         import subprocess
-        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                                cwd=os.path.dirname(os.path.abspath(__file__))).stdout.strip()
-        entry = {**res, "tier": c.tier, "group": c.group, "description": c.description,
-                 "date": datetime.date.today().isoformat(), "commit": commit,
-                 "machine": f"{platform.machine()}, {os.cpu_count()} CPU cores"}
+
+        commit = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"],
+            capture_output=True,
+            text=True,
+            cwd=os.path.dirname(os.path.abspath(__file__)),
+        ).stdout.strip()
+        entry = {
+            **res,
+            "tier": c.tier,
+            "group": c.group,
+            "description": c.description,
+            "date": datetime.date.today().isoformat(),
+            "commit": commit,
+            "machine": f"{platform.machine()}, {os.cpu_count()} CPU cores",
+        }
         self.doc["cases"] = [e for e in self.doc["cases"] if e["case"] != res["case"]] + [entry]
         tmp = self.path.with_suffix(".tmp")
         tmp.write_text(json.dumps(self.doc, indent=1, ensure_ascii=False) + "\n")
@@ -115,8 +137,12 @@ class Record:
 
 def _result(name: str, metrics: dict, runtime: float) -> dict:
     out = {k: m.as_dict() for k, m in metrics.items()}
-    return {"case": name, "passed": all(m["passed"] for m in out.values()), "runtime_s": round(runtime, 3),
-            "metrics": out}
+    return {
+        "case": name,
+        "passed": all(m["passed"] for m in out.values()),
+        "runtime_s": round(runtime, 3),
+        "metrics": out,
+    }
 
 
 def case(name: str, group: str, description: str, tier: str = "default", reason: str = ""):
@@ -136,6 +162,7 @@ def case(name: str, group: str, description: str, tier: str = "default", reason:
         @functools.wraps(fn)
         def recorded():
             import os
+
             t0 = time.perf_counter()
             metrics = fn()
             if os.environ.get(RECORD_ENV):
@@ -144,6 +171,7 @@ def case(name: str, group: str, description: str, tier: str = "default", reason:
 
         CASES[name] = Case(name, group, description, recorded, tier, reason)
         return recorded
+
     return deco
 
 

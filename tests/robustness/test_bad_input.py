@@ -2,6 +2,7 @@
 with the message it must produce on its first line) and property-based checks over generated scene
 tables (hypothesis): every invalid value is refused with one line naming the key, every valid
 generated scene builds."""
+
 import math
 import pathlib
 import re
@@ -20,7 +21,7 @@ BAD = sorted((pathlib.Path(__file__).resolve().parents[1] / "data" / "bad_scenes
 def _expected(path) -> str:
     first = path.read_text().splitlines()[0]
     assert first.startswith("# expect: "), path
-    return first[len("# expect: "):]
+    return first[len("# expect: ") :]
 
 
 def test_there_are_at_least_ten_bad_scenes():
@@ -34,13 +35,17 @@ def test_bad_scene_exits_2_with_one_line_naming_the_key(path, tmp_path, capsys):
     assert rc == 2
     assert len(err) == 1, err
     assert re.search(_expected(path), err[0]), err[0]
-    assert not (tmp_path / "out.h5").exists()             # refused before anything is written
+    assert not (tmp_path / "out.h5").exists()  # refused before anything is written
 
 
 def test_bad_scene_from_the_real_command_has_no_traceback(tmp_path):
     path = next(p for p in BAD if p.stem == "negative_density")
-    r = subprocess.run([sys.executable, "-m", "ibmdem_jax.cli", "run", str(path), "--out", str(tmp_path / "o.h5")],
-                       capture_output=True, text=True, timeout=120)
+    r = subprocess.run(
+        [sys.executable, "-m", "ibmdem_jax.cli", "run", str(path), "--out", str(tmp_path / "o.h5")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert r.returncode == 2
     assert "Traceback" not in r.stderr and r.stderr.count("\n") == 1
     assert "particles.density" in r.stderr
@@ -55,7 +60,8 @@ def test_output_errors_before_the_run(tmp_path, capsys):
     ro.chmod(0o500)
     try:
         import os
-        if os.access(ro, os.W_OK):            # running as root: permissions are not enforced
+
+        if os.access(ro, os.W_OK):  # running as root: permissions are not enforced
             pytest.skip("the file system ignores permissions for this user (root)")
         rc = cli.main(["run", str(scene), "--out", str(ro / "run.h5"), "--quiet"])
         assert rc == 2 and "not writable" in capsys.readouterr().err
@@ -64,20 +70,28 @@ def test_output_errors_before_the_run(tmp_path, capsys):
     rc = cli.main(["run", str(scene), "--out", str(tmp_path), "--quiet"])
     assert rc == 2 and "is a folder" in capsys.readouterr().err
     from ibmdem_jax import io
+
     with pytest.raises(OSError, match="not enough disk"):
-        io.check_output_path(tmp_path / "big.h5", estimate_bytes=10 ** 18)
+        io.check_output_path(tmp_path / "big.h5", estimate_bytes=10**18)
 
 
 # ---- property-based: generated scene tables --------------------------------------------------------
 
+
 def _base():
-    return {"domain": {"size": [0.05, 0.05, 0.1]},
-            "particles": {"shape": "sphere", "diameter": 0.01, "density": 900.0, "count": 4},
-            "time": {"end": 0.01}}
+    return {
+        "domain": {"size": [0.05, 0.05, 0.1]},
+        "particles": {"shape": "sphere", "diameter": 0.01, "density": 900.0, "count": 4},
+        "time": {"end": 0.01},
+    }
 
 
-NUMERIC = [(sec, k, spec) for sec, keys in schema.SCHEMA.items() for k, spec in keys.items()
-           if spec.kind in ("float", "int") and (spec.lo is not None or spec.hi is not None)]
+NUMERIC = [
+    (sec, k, spec)
+    for sec, keys in schema.SCHEMA.items()
+    for k, spec in keys.items()
+    if spec.kind in ("float", "int") and (spec.lo is not None or spec.hi is not None)
+]
 
 
 def _outside(spec):
@@ -86,9 +100,15 @@ def _outside(spec):
     if spec.lo is not None:
         lo = spec.lo
         bad.append(st.just(lo) if spec.lo_open else st.floats(lo - 1e6, lo, exclude_max=True, allow_nan=False))
-        bad.append(st.floats(-1e9, lo, exclude_max=not spec.lo_open, allow_nan=False).filter(lambda v: v < lo or (spec.lo_open and v <= lo)))
+        bad.append(
+            st.floats(-1e9, lo, exclude_max=not spec.lo_open, allow_nan=False).filter(
+                lambda v: v < lo or (spec.lo_open and v <= lo)
+            )
+        )
     if spec.hi is not None:
-        bad.append(st.floats(spec.hi, 1e3 * (spec.hi + 1.0), exclude_min=True, allow_nan=False).filter(lambda v: v > spec.hi))
+        bad.append(
+            st.floats(spec.hi, 1e3 * (spec.hi + 1.0), exclude_min=True, allow_nan=False).filter(lambda v: v > spec.hi)
+        )
     return st.one_of(bad)
 
 
@@ -118,9 +138,21 @@ def test_every_out_of_range_value_is_refused_naming_the_key(case):
 
 
 @settings(max_examples=60, deadline=None)
-@given(st.sampled_from([(s, k, spec) for s, keys in schema.SCHEMA.items() for k, spec in keys.items()
-                        if spec.kind in ("float", "int", "bool", "vec3", "choice")]),
-       st.one_of(st.text(max_size=5), st.lists(st.integers(), max_size=2), st.dictionaries(st.text(max_size=2), st.integers(), max_size=1)))
+@given(
+    st.sampled_from(
+        [
+            (s, k, spec)
+            for s, keys in schema.SCHEMA.items()
+            for k, spec in keys.items()
+            if spec.kind in ("float", "int", "bool", "vec3", "choice")
+        ]
+    ),
+    st.one_of(
+        st.text(max_size=5),
+        st.lists(st.integers(), max_size=2),
+        st.dictionaries(st.text(max_size=2), st.integers(), max_size=1),
+    ),
+)
 def test_wrong_types_are_refused_naming_the_key(spec_case, value):
     sec, key, spec = spec_case
     if spec.kind == "choice" and value in spec.choices:
@@ -148,8 +180,15 @@ def test_unknown_keys_are_refused(key, sec):
 
 
 @settings(max_examples=3, deadline=None)
-@given(density=st.floats(1.0, 1e4), e=st.floats(0.01, 1.0), mu=st.floats(0.0, 2.0), k_n=st.floats(10.0, 1e6),
-       count=st.integers(1, 12), diameter=st.floats(0.002, 0.012), shape=st.sampled_from(["sphere", "cylinder"]))
+@given(
+    density=st.floats(1.0, 1e4),
+    e=st.floats(0.01, 1.0),
+    mu=st.floats(0.0, 2.0),
+    k_n=st.floats(10.0, 1e6),
+    count=st.integers(1, 12),
+    diameter=st.floats(0.002, 0.012),
+    shape=st.sampled_from(["sphere", "cylinder"]),
+)
 def test_valid_generated_scenes_build(density, e, mu, k_n, count, diameter, shape):
     """Every valid generated DEM scene builds (pose, lists, loads, automatic step) without error and
     with a step that resolves its stiffest collision with >= 8 steps."""

@@ -1,5 +1,6 @@
 """Mid-run faults are detected between chunks, reported with the step, the time and the cause, and
 the last good state is kept in the checkpoint; nothing continues on garbage."""
+
 import pathlib
 
 import h5py
@@ -62,7 +63,7 @@ def test_non_finite_state_is_refused_not_continued(tmp_path):
     with pytest.raises(SimulationError, match=r"stopped at step 1 \(t = .*non-finite"):
         simulation.run(sc.static, sc.params, bad, 0.01, writer=w, output_interval=0.005, progress=False)
     with h5py.File(tmp_path / "nan.h5", "r") as f:
-        assert int(f["checkpoint/step"][()]) == 0                     # the last good state: the start
+        assert int(f["checkpoint/step"][()]) == 0  # the last good state: the start
 
 
 def test_unstable_fixed_gas_step_refused_before_the_run():

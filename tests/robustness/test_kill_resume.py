@@ -5,6 +5,7 @@ readable run file whose checkpoint resumes to the same final state as an uninter
 bit); SIGTERM (a batch scheduler's warning) writes a final checkpoint and exits with 143 and one
 line; a file with no checkpoint yet resumes from the scene's start; a kill inside a commit leaves
 the previous version of the file intact (io.atomic)."""
+
 import random
 import signal
 import subprocess
@@ -55,8 +56,11 @@ def reference(tmp_path_factory):
 def _final(path):
     with h5py.File(path, "r") as f:
         ck = f["checkpoint"]
-        return ({k: ck[k][()] for k in ("position", "velocity", "angular_velocity", "time", "step")},
-                f["time"][:], f["particles/position"][:])
+        return (
+            {k: ck[k][()] for k in ("position", "velocity", "angular_velocity", "time", "step")},
+            f["time"][:],
+            f["particles/position"][:],
+        )
 
 
 def _committed_time(path) -> float:
@@ -93,12 +97,12 @@ def test_sigkill_at_a_random_moment_then_resume_equals_uninterrupted(reference, 
     out = tmp_path / "run.h5"
     rng = random.Random(seed)
     proc = subprocess.Popen(_cmd(scene, "--out", out), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    _wait_for_progress(proc, out, rng.uniform(0.3, 2.0))     # the file's own progress (commits: 0.1 s apart)
+    _wait_for_progress(proc, out, rng.uniform(0.3, 2.0))  # the file's own progress (commits: 0.1 s apart)
     time.sleep(rng.uniform(0.0, 0.2))
     assert proc.poll() is None, "the run ended before the kill"
     proc.send_signal(signal.SIGKILL)
     proc.wait()
-    with h5py.File(out, "r") as f:           # readable, its frames complete
+    with h5py.File(out, "r") as f:  # readable, its frames complete
         n = f["time"].shape[0]
         assert f["particles/position"].shape[0] == n and np.all(np.isfinite(f["particles/position"][:]))
         assert float(f["time"][-1]) < 3.0 and "checkpoint" in f
@@ -160,6 +164,7 @@ def test_kill_inside_a_commit_leaves_the_previous_file(tmp_path):
 
 def test_failed_commit_keeps_the_previous_file(tmp_path):
     from ibmdem_jax import io
+
     path = tmp_path / "run.h5"
     with h5py.File(path, "w") as f:
         f["x"] = np.arange(3)
