@@ -94,10 +94,17 @@ def rollout(
             carry, _ = jax.lax.scan(remat(body), carry, None, length=rest)
         return carry
     ck = default_checkpoints(n_steps) if checkpoints is None else checkpoints
-    (s, acc), _ = eqxi.scan(
-        body, (state, zero), None, length=n_steps, kind="checkpointed", checkpoints=min(ck, max(n_steps, 1))
-    )
+    (s, acc), _ = treeverse_scan(body, (state, zero), n_steps, min(ck, max(n_steps, 1)))
     return s, acc
+
+
+def treeverse_scan(body: Callable, carry, length: int, checkpoints: int):
+    """``lax.scan(body, carry, None, length)`` with online treeverse checkpointing in reverse mode
+    (``checkpoints`` stored carries). The one adapter over ``equinox.internal.scan``, a private
+    equinox API (the engine of ``diffrax.RecursiveCheckpointAdjoint``; pinned in constraints.txt):
+    if it changes, only this function does. Reverse mode only (a ``custom_vjp``); forward mode
+    needs ``checkpoints="segment:S"`` or ``"all"`` in :func:`rollout`."""
+    return eqxi.scan(body, carry, None, length=length, kind="checkpointed", checkpoints=checkpoints)
 
 
 OBSERVABLES = {
