@@ -48,11 +48,13 @@ import numpy as np
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from ibmdem_jax import coupled_run, io, scenes  # noqa: E402
+from ibmdem_jax.run import coupled as coupled_run  # noqa: E402
+from ibmdem_jax.scene import runfile as io  # noqa: E402
+from ibmdem_jax.scene import build as scenes  # noqa: E402
 from ibmdem_jax.coupling import make_coupled_step  # noqa: E402
 from ibmdem_jax.dem.model import make_dem_step  # noqa: E402
 from ibmdem_jax.fluid import make_fluid_step  # noqa: E402
-from ibmdem_jax.packed_bed import ensure_packing  # noqa: E402
+from ibmdem_jax.studies.packed_bed import ensure_packing  # noqa: E402
 from benchmarks import report  # noqa: E402
 
 SCENE = ROOT / "experiments" / "bed_h50_cpu.toml"
@@ -175,7 +177,11 @@ PROBE = r"""
 import json, pathlib, sys, time
 tree, fluidized, n, warm, sim = sys.argv[1], sys.argv[2], int(sys.argv[3]), float(sys.argv[4]), float(sys.argv[5])
 sys.path.insert(0, tree)
-from ibmdem_jax import coupled_run, io, scenes
+try:                                    # this tree's layout, or a baseline's from before 2026-12-22
+    from ibmdem_jax.run import coupled as coupled_run
+    from ibmdem_jax.scene import build as scenes, runfile as io
+except ImportError:
+    from ibmdem_jax import coupled_run, io, scenes
 scene = scenes.load(pathlib.Path(tree) / "experiments" / "bed_h50_cpu.toml",
                     [f"fluid.cells_per_diameter={n}", "boundary.ramp_time=0", f"time.end={warm + sim}",
                      "output.fields_every=0"])

@@ -2,7 +2,7 @@
 
     python benchmarks/bed_resolution.py [--json] [--quick] [--resolutions 4,5,6,8,10] [--u 1.0]
 
-The frozen H0 = 50 mm packing (``ibmdem_jax.packed_bed.frozen_bed``: the poured cylinders held
+The frozen H0 = 50 mm packing (``ibmdem_jax.studies.packed_bed.frozen_bed``: the poured cylinders held
 fixed, gas at ``--u`` m/s through the bed box, 0.05 s simulated) at each d_p/Δ: the mean pressure
 drop, the wall time, and |Δp − Δp_ref| / Δp_ref with Δp_ref the finest point's value (and its
 Richardson extrapolation from the two finest points, order 1, reported alongside), and the interior
@@ -25,8 +25,8 @@ import time
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from ibmdem_jax import io  # noqa: E402
-from ibmdem_jax.packed_bed import ensure_packing, ergun_pressure_drop, frozen_bed  # noqa: E402
+from ibmdem_jax.scene import runfile as io  # noqa: E402
+from ibmdem_jax.studies.packed_bed import ensure_packing, ergun_pressure_drop, frozen_bed  # noqa: E402
 from benchmarks import report  # noqa: E402
 
 

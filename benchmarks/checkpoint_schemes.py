@@ -23,7 +23,9 @@ import jax
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from ibmdem_jax import gradients as G, scenes, simulation  # noqa: E402
+from ibmdem_jax.inverse import gradients as G  # noqa: E402
+from ibmdem_jax.scene import build as scenes  # noqa: E402
+from ibmdem_jax.run import dem as simulation  # noqa: E402
 from ibmdem_jax.dem.model import make_dem_step  # noqa: E402
 from benchmarks import report  # noqa: E402
 from benchmarks.bed import _median_time  # noqa: E402

@@ -25,7 +25,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ibmdem_jax import scenes, simulation
+from ibmdem_jax.scene import build as scenes
+from ibmdem_jax.run import dem as simulation
 from ibmdem_jax.dem.model import collision_time, init_state, make_params
 
 HERE = os.path.dirname(os.path.abspath(__file__))

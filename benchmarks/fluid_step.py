@@ -42,7 +42,7 @@ from ibmdem_jax.fluid import (
 )
 from ibmdem_jax.fluid.solver import advection_tendency, diffusion_tendency  # noqa: E402
 from ibmdem_jax.fluid.timestep import time_step  # noqa: E402
-from ibmdem_jax.grid import Grid  # noqa: E402
+from ibmdem_jax.fluid.grid import Grid  # noqa: E402
 from benchmarks import report  # noqa: E402
 
 PER = ("periodic", "periodic")

@@ -33,8 +33,9 @@ import jax
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from ibmdem_jax import gradients as G  # noqa: E402
-from ibmdem_jax import scenes, simulation  # noqa: E402
+from ibmdem_jax.inverse import gradients as G  # noqa: E402
+from ibmdem_jax.scene import build as scenes  # noqa: E402
+from ibmdem_jax.run import dem as simulation  # noqa: E402
 from benchmarks import report  # noqa: E402
 from benchmarks.bed import _median_time  # noqa: E402
 
@@ -102,7 +103,7 @@ def dem_case(quick: bool, log):
 def bed_case(quick: bool, log, checkpoints=BED_CHECKPOINTS):
     from benchmarks.bed import fluidized_coupled
     from ibmdem_jax.coupling import make_coupled_step
-    from ibmdem_jax.diagnostics import pressure_drop
+    from ibmdem_jax.dem.diagnostics import pressure_drop
 
     c, state = fluidized_coupled(0.005)
     step = make_coupled_step(c.static)

@@ -63,7 +63,7 @@ from ibmdem_jax.coupling import (
     make_coupled_step,
 )
 from ibmdem_jax.fluid import FluidStatic, init_state, make_fluid_step, make_params  # noqa: E402
-from ibmdem_jax.grid import Grid  # noqa: E402
+from ibmdem_jax.fluid.grid import Grid  # noqa: E402
 from ibmdem_jax.ibm import Geometry, IbmStatic  # noqa: E402
 from benchmarks import report  # noqa: E402
 

@@ -71,7 +71,7 @@ def meso_raw(k: int, pos, ori, height: float, workdir: pathlib.Path) -> dict:
 
 
 def time_run(c, warm: float, timed: float, state=None) -> dict:
-    from ibmdem_jax import coupled_run
+    from ibmdem_jax.run import coupled as coupled_run
 
     state, _ = coupled_run.run(
         c.static,
@@ -104,8 +104,9 @@ def main(argv=None) -> dict:
     args = ap.parse_args(argv)
     sizes = {int(v) for v in args.sizes.split(",")}
     t_start = time.perf_counter()
-    from ibmdem_jax import io, scenes
-    from ibmdem_jax.packed_bed import ensure_packing
+    from ibmdem_jax.scene import runfile as io
+    from ibmdem_jax.scene import build as scenes
+    from ibmdem_jax.studies.packed_bed import ensure_packing
 
     frame = io.read_final_frame(ensure_packing("pour_h50"))
     timed = 0.05 if args.quick else 0.1

@@ -41,8 +41,12 @@ import numpy as np
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from ibmdem_jax import coupled_run, io, scenes, simulation, sweep  # noqa: E402
-from ibmdem_jax.packed_bed import ensure_packing  # noqa: E402
+from ibmdem_jax.run import coupled as coupled_run  # noqa: E402
+from ibmdem_jax.scene import runfile as io  # noqa: E402
+from ibmdem_jax.scene import build as scenes  # noqa: E402
+from ibmdem_jax.run import dem as simulation  # noqa: E402
+from ibmdem_jax.run import sweep  # noqa: E402
+from ibmdem_jax.studies.packed_bed import ensure_packing  # noqa: E402
 from benchmarks import report  # noqa: E402
 
 POUR = ROOT / "experiments" / "pour_h50.toml"
@@ -107,7 +111,7 @@ def _replicate(state, B: int, jitter: float = 0.05):
 
 def bed_runs(Bs, sim: float) -> dict:
     """Wall of the compiled runs: single (median of 2) and each batch size."""
-    from ibmdem_jax import runner
+    from ibmdem_jax.run import loop as runner
 
     c, state = _bed_setup(sim)
     out = {}

@@ -21,7 +21,7 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from ibmdem_jax.fluid import FluidStatic, init_state, make_fluid_step, make_params, sample_velocity, simulate  # noqa: E402
-from ibmdem_jax.grid import Grid  # noqa: E402
+from ibmdem_jax.fluid.grid import Grid  # noqa: E402
 from ibmdem_jax.validation.gas import PER, fixed_dt_for  # noqa: E402
 from benchmarks import report  # noqa: E402
 

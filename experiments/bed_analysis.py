@@ -8,7 +8,7 @@
 tracked particles and their vertical frequency (Fig. 17), mean |ω| (Fig. 16, one run), snapshots
 (Figs. 9–10), particle velocity profiles (Fig. 15) and, with gas snapshots, gas vertical-velocity
 profiles (Fig. 13) and the mid-plane gas field (Fig. 12) — the definitions are in
-``ibmdem_jax/bed_report.py``; ``ibmdem plot`` makes the same figures. Writes
+``ibmdem_jax/report/bed.py``; ``ibmdem plot`` makes the same figures. Writes
 ``<name>_report.json`` and ``<name>_*.png``; prints the JSON (profiles left out).
 """
 
@@ -21,7 +21,7 @@ import sys
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from ibmdem_jax import bed_report  # noqa: E402
+from ibmdem_jax.report import bed as bed_report  # noqa: E402
 
 
 def main(argv=None):

@@ -33,7 +33,7 @@ import numpy as np
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from ibmdem_jax import bed_report  # noqa: E402
+from ibmdem_jax.report import bed as bed_report  # noqa: E402
 
 SCENE = ROOT / "experiments" / "bed_h50_cpu.toml"
 

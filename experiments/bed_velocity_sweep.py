@@ -153,8 +153,9 @@ def _sweep(scene, path, u, t_end, dp) -> float:
 def _frozen_batched(a) -> dict:
     """The frozen packing's rising branch as one sweep: Δp per member, the a u + b u² fit, U_mf."""
     import h5py
-    from ibmdem_jax import analysis, io
-    from ibmdem_jax.packed_bed import (
+    from ibmdem_jax.report import analysis
+    from ibmdem_jax.scene import runfile as io
+    from ibmdem_jax.studies.packed_bed import (
         D_V,
         MU,
         RHO,
@@ -203,7 +204,7 @@ def _frozen_batched(a) -> dict:
 def _batched(a, weight) -> list[dict]:
     """The free beds as one sweep through ``ibmdem run`` (the one host loop); Δp/W per member."""
     import h5py
-    from ibmdem_jax.packed_bed import ensure_packing
+    from ibmdem_jax.studies.packed_bed import ensure_packing
     from ibmdem_jax.validation.bed import BED_SCENE
 
     ensure_packing("pour_h50")

@@ -87,7 +87,7 @@ def gas_steps_per_s(path) -> np.ndarray:
 
 
 def report(t0: float) -> dict:
-    from ibmdem_jax import sweep_report
+    from ibmdem_jax.report import sweep as sweep_report
 
     cfl, obs = [], {k: [] for k in OBS + ("gas_steps_per_s",)}
     for h5 in sorted(OUT.glob("cfl_scatter*.h5")):

@@ -53,11 +53,11 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 
-from ibmdem_jax.ibm.fixed_particle import (
+from ibmdem_jax.studies.fixed_particle import (
     Channel,
     axis_orientation,
     drag_coefficient,
-    initial_states,  # noqa: E402
+    initial_states,
     projected_area,
     run_history,
 )

@@ -34,7 +34,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 import jax  # noqa: E402
 
-from ibmdem_jax.ibm.fixed_particle import Channel, drag_coefficient, initial_states, run_history  # noqa: E402
+from ibmdem_jax.studies.fixed_particle import Channel, drag_coefficient, initial_states, run_history  # noqa: E402
 
 # body z (cylinder axis) -> lab y: rotation by -90° about x
 AXIS_Y = np.array([math.cos(-math.pi / 4), math.sin(-math.pi / 4), 0.0, 0.0])

@@ -90,8 +90,8 @@ def main(argv=None) -> dict:
     args = ap.parse_args(argv)
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    from ibmdem_jax import bed_report
-    from ibmdem_jax.packed_bed import ensure_packing
+    from ibmdem_jax.report import bed as bed_report
+    from ibmdem_jax.studies.packed_bed import ensure_packing
 
     ensure_packing("pour_h50")
     paths = {m: run(m, s, out, args.end, args.resume) for m, s in MODELS.items()}

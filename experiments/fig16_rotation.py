@@ -25,7 +25,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from ibmdem_jax import analysis  # noqa: E402
+from ibmdem_jax.report import analysis  # noqa: E402
 
 
 def load(path):

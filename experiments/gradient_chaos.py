@@ -37,10 +37,12 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 OUT = ROOT / "experiments" / "out" / "gradient_chaos"
 
-from ibmdem_jax import ensemble, scenes, simulation  # noqa: E402
-from ibmdem_jax import gradients as G  # noqa: E402
+from ibmdem_jax.inverse import ensemble  # noqa: E402
+from ibmdem_jax.scene import build as scenes  # noqa: E402
+from ibmdem_jax.run import dem as simulation  # noqa: E402
+from ibmdem_jax.inverse import gradients as G  # noqa: E402
 from ibmdem_jax.dem.model import init_batch, make_dem_step  # noqa: E402
-from ibmdem_jax.runner import replay_on_overflow  # noqa: E402
+from ibmdem_jax.run.loop import replay_on_overflow  # noqa: E402
 
 POUR = ROOT / "experiments" / "pour_h50.toml"
 NAMES = ("friction_pp", "friction_pw", "restitution")
@@ -108,7 +110,7 @@ def chaos_pour():
 def chaos_bed():
     from benchmarks.bed import fluidized_coupled
     from ibmdem_jax.coupling import make_coupled_step
-    from ibmdem_jax.diagnostics import pressure_drop
+    from ibmdem_jax.dem.diagnostics import pressure_drop
 
     c, state = fluidized_coupled(0.01)
     step = make_coupled_step(c.static)

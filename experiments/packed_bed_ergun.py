@@ -31,8 +31,9 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from ibmdem_jax import analysis, io  # noqa: E402
-from ibmdem_jax.packed_bed import (
+from ibmdem_jax.report import analysis
+from ibmdem_jax.scene import runfile as io  # noqa: E402
+from ibmdem_jax.studies.packed_bed import (
     D_V,
     MU,
     PHI,
@@ -40,7 +41,7 @@ from ibmdem_jax.packed_bed import (
     RHO_P,
     bed_weight,
     crossing,
-    ergun_coefficients,  # noqa: E402
+    ergun_coefficients,
     fit_quadratic,
     frozen_bed,
     packing_voidage,

@@ -47,8 +47,9 @@ import numpy as np
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from ibmdem_jax import analysis, io  # noqa: E402
-from ibmdem_jax.packed_bed import (  # noqa: E402
+from ibmdem_jax.report import analysis  # noqa: E402
+from ibmdem_jax.scene import runfile as io  # noqa: E402
+from ibmdem_jax.studies.packed_bed import (  # noqa: E402
     BOX,
     D,
     D_V,
@@ -57,7 +58,7 @@ from ibmdem_jax.packed_bed import (  # noqa: E402
     PLENUM,
     RHO,
     bed_weight,
-    crossing,  # noqa: E402
+    crossing,
     ensure_packing,
     ergun_pressure_drop,
     fit_quadratic,

@@ -90,7 +90,7 @@ def run(scene: pathlib.Path, h5: pathlib.Path, resume: bool) -> None:
 
 def _line_numbers(table, obs, name):
     """Slope over one parameter's line (the members whose other parameters are nominal)."""
-    from ibmdem_jax import sweep_report
+    from ibmdem_jax.report import sweep as sweep_report
 
     X, names = table["values"], table["parameters"]
     j = names.index(name)
@@ -129,7 +129,7 @@ def _grid_numbers(table, obs, j):
     members (a + Σ b_k p_k: the partial slope, the other parameter held), the seed noise pooled over
     all points, and parameter j's point means averaged over the other parameter's values (standard
     error from the points' own)."""
-    from ibmdem_jax import sweep_report
+    from ibmdem_jax.report import sweep as sweep_report
 
     sens = sweep_report.sensitivity(table, obs)
     res = dict(sens[j]) if sens else {}
@@ -149,7 +149,7 @@ def _plot_lines(r: dict, path: pathlib.Path, part: str) -> None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from ibmdem_jax import sweep_report
+    from ibmdem_jax.report import sweep as sweep_report
 
     obs = list(r["observables"])
     params = list(next(iter(r["observables"].values())))
@@ -181,7 +181,7 @@ def _plot_lines(r: dict, path: pathlib.Path, part: str) -> None:
 
 
 def report(out: pathlib.Path, t0: float | None) -> dict:
-    from ibmdem_jax import sweep_report
+    from ibmdem_jax.report import sweep as sweep_report
 
     res = {}
     for part in ("pour", "bed"):

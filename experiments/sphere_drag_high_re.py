@@ -29,7 +29,7 @@ import time
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from ibmdem_jax.ibm.fixed_particle import Channel, mean_drag  # noqa: E402
+from ibmdem_jax.studies.fixed_particle import Channel, mean_drag  # noqa: E402
 from ibmdem_jax.validation.ibm import schiller_naumann  # noqa: E402
 
 

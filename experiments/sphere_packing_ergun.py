@@ -10,7 +10,7 @@ Why: the bed's frozen cylinder packing (two particles deep between walls) gives 
 bed), the cylinder shape and the DEM clumps, so it separates what the IBM does in a dense packing
 from what that packing does. Re = 666 is the bed's particle Reynolds number at 1 m/s.
 
-Set-up and measurement: ``ibmdem_jax.ibm.sphere_packing`` (86 spheres at φ = 0.56 in a 4 d × 4 d,
+Set-up and measurement: ``ibmdem_jax.studies.sphere_packing`` (86 spheres at φ = 0.56 in a 4 d × 4 d,
 5 d slab; −dp/dz over the slab interior from the spheres' force, checked by the pressure slope).
 ``--energy`` adds the steady state's kinetic-energy budget (``sphere_packing.energy_budget``: forcing,
 numerical advection, resolved viscous dissipation as fractions of the pressure work).
@@ -30,7 +30,7 @@ import time
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from ibmdem_jax.ibm import sphere_packing as sp  # noqa: E402
+from ibmdem_jax.studies import sphere_packing as sp  # noqa: E402
 
 
 def main(argv=None):

@@ -41,7 +41,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import errors as _errors
-from . import gradients, scenes
+from ibmdem_jax.inverse import gradients
+from ibmdem_jax.scene import build as scenes
 from .dem import model as dem_model
 
 Scene = scenes.Scene
@@ -77,7 +78,7 @@ def sized_state(scene: Scene, steps: int, margin: float = 1.5, static=None):
     state = scene.state
     if state.pairs is None:
         return state
-    from .simulation import advance
+    from ibmdem_jax.run.dem import advance
 
     end = advance(static, scene.params, state, steps)
     need = np.ceil(np.asarray(dem_model._capacities(end), float) * margin).astype(int)

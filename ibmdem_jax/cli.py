@@ -33,7 +33,7 @@ EPILOG = """examples:
 
 
 def _cmd_run(args) -> int:
-    from . import schema
+    from ibmdem_jax.scene import schema
 
     if args.keys:
         print(schema.describe())
@@ -41,7 +41,10 @@ def _cmd_run(args) -> int:
     if not args.scene:
         print("ibmdem run: a SCENE.toml is required (or --keys)", file=sys.stderr)
         return 2
-    from . import io, scenes, simulation, sweep
+    from ibmdem_jax.scene import runfile as io
+    from ibmdem_jax.scene import build as scenes
+    from ibmdem_jax.run import dem as simulation
+    from ibmdem_jax.run import sweep
     from .errors import SceneError, SimulationError
 
     try:
@@ -138,7 +141,7 @@ def estimate_bytes(cfg: dict, n_bodies: int, coupled=None, members: int = 1) -> 
 
 def _output_ok(out, estimate: int) -> bool:
     """The output check before a run (``io.check_output_path``), as a one-line error."""
-    from . import io
+    from ibmdem_jax.scene import runfile as io
 
     try:
         io.check_output_path(out, estimate)
@@ -151,7 +154,7 @@ def _output_ok(out, estimate: int) -> bool:
 def _run_sweep(raw, spec, text, args) -> int:
     """A scene with a sweep: every member in one batch (``sweep.run``); exit 0 when every member
     finished, 4 when some failed (they are reported and frozen), 3 when all failed."""
-    from . import sweep
+    from ibmdem_jax.run import sweep
     from .errors import SceneError
 
     scene_path = pathlib.Path(args.scene)
@@ -202,7 +205,7 @@ def _report(summary: dict, out, args, text: str) -> None:
 
 def _run_coupled(scene, out, args) -> int:
     """A scene with [fluid]: the coupled IBM-DEM host loop (``coupled_run``)."""
-    from . import coupled_run
+    from ibmdem_jax.run import coupled as coupled_run
     from .errors import SimulationError
 
     if args.resume and not out.is_file():
@@ -349,21 +352,21 @@ def _cmd_bench(args) -> int:
 
 
 def _cmd_plot(args) -> int:
-    from . import plots
+    from ibmdem_jax.report import plots
 
     files = plots.plot_run(args.run, args.out, t0=args.t0)
     for f in files:
         print(f)
     reports = [f for f in files if f.endswith("_report.json")]
     if reports:  # a bed: its headline numbers, each with its window
-        from .bed_report import summary_lines
+        from ibmdem_jax.report.bed import summary_lines
 
         with open(reports[0]) as fh:
             rep = json.load(fh)
         if "dp_over_weight" in rep:
             print("\n".join(["bed report:", *("  " + line for line in summary_lines(rep))]))
         elif rep.get("observables") and not rep.get("parameters"):  # a seed ensemble
-            from .sweep_report import ensemble_lines
+            from ibmdem_jax.report.sweep import ensemble_lines
 
             print("\n".join(["ensemble:", *("  " + line for line in ensemble_lines(rep))]))
     return 0
@@ -372,7 +375,7 @@ def _cmd_plot(args) -> int:
 def _cmd_calibrate(args) -> int:
     """``ibmdem calibrate``: the parameter trajectory on stdout (progress bar on stderr), the
     trajectory in calibration.h5 + a plot, and one JSON object as the last line of stdout."""
-    from . import calibration
+    from ibmdem_jax.inverse import calibration
     from .errors import SceneError, SimulationError
 
     try:

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from ibmdem_jax import analysis
+from ibmdem_jax.report import analysis
 
 
 def test_wen_yu_and_bed_weight_match_validation_numbers():
@@ -91,7 +91,7 @@ def test_block_standard_error_of_white_noise():
 
 
 def test_interior_gradient_of_a_linear_profile_with_loose_ends():
-    from ibmdem_jax import packed_bed as pb
+    from ibmdem_jax.studies import packed_bed as pb
 
     z = np.linspace(0.001, 0.079, 40)
     eps = np.where((z > 0.01) & (z < 0.04), 0.4, 0.9)  # loose bottom and top layers
@@ -124,7 +124,7 @@ def test_beetstra_limits():
 
 
 def test_random_sphere_packing_has_no_overlaps():
-    from ibmdem_jax.ibm.sphere_packing import UPSTREAM, random_packing
+    from ibmdem_jax.studies.sphere_packing import UPSTREAM, random_packing
 
     for depth, L, n in ((None, 4.0, 86), (2.0, 8.0, 79)):
         x = random_packing(n, L, 5.0, seed=1, depth=depth)
@@ -140,7 +140,7 @@ def test_random_sphere_packing_has_no_overlaps():
 def test_report_withholds_a_frequency_from_a_window_of_under_three_periods():
     """A 2.7 Hz slug signal: a 0.7 s window (1.9 periods, 1 s run) gives no frequency and says why; a 2 s window
     (5.4 periods) gives it, from Welch bins of 0.5 Hz, and the summary prints it with its window."""
-    from ibmdem_jax.bed_report import _window_numbers, default_t0, summary_lines
+    from ibmdem_jax.report.bed import _window_numbers, default_t0, summary_lines
 
     rng = np.random.default_rng(0)
     for t_end, expect in ((1.0, False), (2.5, True)):

@@ -13,7 +13,9 @@ import numpy as np
 import pytest
 
 import ibmdem_jax
-from ibmdem_jax import Scene, api, errors, gradients, simulate, simulation
+from ibmdem_jax import Scene, api, errors, simulate
+from ibmdem_jax.inverse import gradients
+from ibmdem_jax.run import dem as simulation
 from ibmdem_jax.dem import model
 
 DOC = pathlib.Path(__file__).resolve().parents[1] / "docs" / "api.md"

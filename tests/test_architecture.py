@@ -56,11 +56,11 @@ def test_import_graph_has_no_cycles():
 
 def test_a_dem_only_scene_loads_no_fluid_ibm_or_meso_module():
     code = (
-        "import sys; from ibmdem_jax import scenes; "
+        "import sys; from ibmdem_jax.scene import build as scenes; "
         "scenes.build({'domain': {'size': [0.05, 0.05, 0.1]}, 'particles': {'diameter': 0.01, 'density': 900.0, 'count': 4}, "
         "'time': {'end': 0.01}}); "
         "print(sorted(m for m in sys.modules if m.startswith(('ibmdem_jax.ibm', 'ibmdem_jax.meso', "
-        "'ibmdem_jax.coupling', 'ibmdem_jax.bed', 'ibmdem_jax.fluid'))))"
+        "'ibmdem_jax.coupling', 'ibmdem_jax.scene.coupled', 'ibmdem_jax.fluid'))))"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]", out
@@ -76,3 +76,26 @@ def test_every_module_is_in_the_api_reference():
     missing = sorted(m for m in modules if m not in listed)
     assert not missing, f"add to docs/api.md: {missing}"
     assert "show_if_no_docstring: true" in (ROOT.parent / "mkdocs.yml").read_text()
+
+
+PHYSICS = ("ibmdem_jax.dem", "ibmdem_jax.fluid", "ibmdem_jax.ibm", "ibmdem_jax.meso", "ibmdem_jax.coupling")
+DRIVERS = (
+    "ibmdem_jax.scene",
+    "ibmdem_jax.run",
+    "ibmdem_jax.inverse",
+    "ibmdem_jax.report",
+    "ibmdem_jax.studies",
+    "ibmdem_jax.validation",
+    "ibmdem_jax.api",
+    "ibmdem_jax.cli",
+)
+
+
+def test_physics_never_imports_the_drivers_and_the_root_is_small():
+    """The physics packages import only each other, ``errors``, ``native`` and the private helpers;
+    the package root holds at most 6 modules besides its subpackages (issue 36)."""
+    under = lambda m, roots: any(m == r or m.startswith(r + ".") for r in roots)
+    bad = sorted(f"{m} -> {d}" for m, deps in _graph().items() if under(m, PHYSICS) for d in deps if under(d, DRIVERS))
+    assert not bad, bad
+    root = sorted(p.stem for p in ROOT.glob("*.py") if p.name != "__init__.py")
+    assert len(root) <= 6, root

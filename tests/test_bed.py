@@ -7,7 +7,9 @@ import h5py
 import numpy as np
 import pytest
 
-from ibmdem_jax import coupled_run, schema, scenes
+from ibmdem_jax.run import coupled as coupled_run
+from ibmdem_jax.scene import schema
+from ibmdem_jax.scene import build as scenes
 from ibmdem_jax.coupling import CoupledParams, CoupledState, CoupledStatic
 from ibmdem_jax.errors import SceneError
 
@@ -198,7 +200,7 @@ def test_multirate_dem_against_one_dem_step_per_gas_step(tmp_path):
 
 
 def test_window_summary_and_wall_time_of_a_run(straight_run):
-    from ibmdem_jax.bed_report import window_summary
+    from ibmdem_jax.report.bed import window_summary
 
     path, summary = straight_run
     w = window_summary(path, 0.0)
@@ -209,7 +211,7 @@ def test_window_summary_and_wall_time_of_a_run(straight_run):
 
 
 def test_plot_of_a_coupled_run(straight_run, tmp_path):
-    from ibmdem_jax.plots import plot_run
+    from ibmdem_jax.report.plots import plot_run
 
     files = plot_run(straight_run[0], tmp_path)
     names = {pathlib.Path(f).name for f in files}

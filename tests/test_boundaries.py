@@ -79,7 +79,7 @@ def test_fixed_bodies_keep_their_pose_and_compile_no_contacts():
 
 # ---- [boundary.faces] and domain.periodic: validation (no compilation) ------------------------------
 
-from ibmdem_jax import schema  # noqa: E402
+from ibmdem_jax.scene import schema  # noqa: E402
 from ibmdem_jax.errors import SceneError  # noqa: E402
 
 
@@ -147,7 +147,7 @@ def test_bad_faces_refused_with_the_key(faces, periodic, walls, match):
 
 
 def test_fixed_needs_a_gas_and_no_translation():
-    from ibmdem_jax import scenes
+    from ibmdem_jax.scene import build as scenes
 
     raw = _raw(fluid=False)
     raw["particles"]["fixed"] = True
@@ -169,7 +169,8 @@ EXP = pathlib.Path(__file__).resolve().parents[1] / "experiments"
 
 
 def _run_scene(path, out, overrides=()):
-    from ibmdem_jax import coupled_run, scenes
+    from ibmdem_jax.run import coupled as coupled_run
+    from ibmdem_jax.scene import build as scenes
 
     scene = scenes.load(path, list(overrides))
     return coupled_run.run_scene(scene, out, progress=False)

@@ -8,7 +8,7 @@ import numpy as np
 import optax
 import pytest
 
-from ibmdem_jax import calibration as C
+from ibmdem_jax.inverse import calibration as C
 from ibmdem_jax import cli
 from ibmdem_jax.errors import SceneError
 
@@ -115,7 +115,7 @@ def test_noise_floor_is_the_loss_expected_at_the_truth():
     errors on both sides) 2.7e-4 (docs/calibration.md); a measured target contributes only σ_eval.
     Checked against sampled losses at the truth: residuals drawn with those errors average to it."""
     from types import SimpleNamespace
-    from ibmdem_jax.calibration import noise_floor
+    from ibmdem_jax.inverse.calibration import noise_floor
 
     targets = [
         {"name": "a", "value": 46.904e-3, "weight": 1.0, "twin_stderr": 0.469e-3},
@@ -202,7 +202,7 @@ def test_pour_target_refuses_average_from(tmp_path):
 def test_bed_target_equals_the_sweep_ensemble_and_calibrates(tmp_path, capsys):
     """A fluidized-bed target: its replicas' time means equal those of `ibmdem run --seeds` (the same
     replica recipe and window, to float round-off), and one finite-difference iteration runs end to end."""
-    from ibmdem_jax import sweep_report
+    from ibmdem_jax.report import sweep as sweep_report
 
     (tmp_path / "bed.toml").write_text(BED)
     cfg_path = tmp_path / "cal.toml"

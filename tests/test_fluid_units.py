@@ -23,7 +23,7 @@ from ibmdem_jax.fluid import (
     sample_velocity,
     simulate,
 )
-from ibmdem_jax.grid import Grid
+from ibmdem_jax.fluid.grid import Grid
 from ibmdem_jax.validation import gas
 
 PER = ("periodic", "periodic")

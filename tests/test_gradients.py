@@ -1,4 +1,4 @@
-"""Gradients through whole simulations (``ibmdem_jax.gradients``) against central finite differences,
+"""Gradients through whole simulations (``ibmdem_jax.inverse.gradients``) against central finite differences,
 in float64: a whole small DEM pour and 50 coupled IBM-DEM gas steps. (The gas alone:
 tests/test_fluid_validation.py::test_gradients_vs_finite_differences; single contacts and a
 fixed particle: the ``dem-gradients`` validation case and tests/test_ibm.py.)"""
@@ -7,8 +7,8 @@ import jax
 import jax.numpy as jnp
 import pytest
 
-from ibmdem_jax import gradients as G
-from ibmdem_jax import scenes
+from ibmdem_jax.inverse import gradients as G
+from ibmdem_jax.scene import build as scenes
 
 POUR4 = {
     "domain": {"size": [0.08, 0.02, 0.05], "walls": ["x-", "x+", "y-", "y+", "z-"]},
@@ -116,7 +116,7 @@ def test_coupled_steps_gradient_matches_finite_differences(x64):
     particles' mean vertical velocity with respect to the inlet velocity and the gas viscosity,
     against central differences (h = 1e-5 relative), 2 %."""
     from ibmdem_jax.coupling import make_coupled_step
-    from ibmdem_jax.diagnostics import pressure_drop
+    from ibmdem_jax.dem.diagnostics import pressure_drop
 
     sc = scenes.build(TINY)
     c = sc.coupled

@@ -7,9 +7,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from ibmdem_jax.grid import Grid
+from ibmdem_jax.fluid.grid import Grid
 from ibmdem_jax.ibm import Geometry, IbmStatic
-from ibmdem_jax.ibm.fixed_particle import Channel, initial_states, run_history
+from ibmdem_jax.studies.fixed_particle import Channel, initial_states, run_history
 from ibmdem_jax.validation import assert_passed, ibm
 
 

@@ -4,7 +4,8 @@ and the fluidized bed (``ibmdem validate meso-*`` cases, run here)."""
 import numpy as np
 import pytest
 
-from ibmdem_jax import schema, scenes
+from ibmdem_jax.scene import schema
+from ibmdem_jax.scene import build as scenes
 from ibmdem_jax.errors import SceneError
 from ibmdem_jax.meso import drag
 from ibmdem_jax.validation import assert_passed, meso
@@ -26,7 +27,7 @@ def test_gidaspow_is_ergun_below_0p8_and_closures_meet_the_stokes_limit():
     """The closures against their definitions: Gidaspow's packed-bed gradient is Ergun's (to
     round-off); at ε → 1 and Re → 0 every closure tends to Stokes drag 3π μ d (Di Felice's C_D =
     (0.63 + 4.8/√Re)² is 23/Re there: within 5 %)."""
-    from ibmdem_jax import analysis
+    from ibmdem_jax.report import analysis
 
     V = np.pi / 6 * 0.01**3
     for eps in (0.4, 0.476, 0.7):

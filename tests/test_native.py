@@ -14,8 +14,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from ibmdem_jax import native, scenes, simulation
-from ibmdem_jax import gradients as G
+from ibmdem_jax import native
+from ibmdem_jax.scene import build as scenes
+from ibmdem_jax.run import dem as simulation
+from ibmdem_jax.inverse import gradients as G
 from ibmdem_jax.dem import model, native_kernels
 from ibmdem_jax.dem.model import DemStatic, init_state, make_params
 from ibmdem_jax.dem.shapes import Shape
@@ -239,7 +241,7 @@ def test_ibm_stage_equals_the_reference(x64, shape, faces, relax):
     faces, with and without the time-consistent forcing: native against reference to 1e-12, and the
     gradient through it (the kernel's VJP is the reference's) equal too."""
     from ibmdem_jax.fluid import FluidStatic
-    from ibmdem_jax.grid import Grid
+    from ibmdem_jax.fluid.grid import Grid
     from ibmdem_jax.ibm import Geometry, IbmStatic
     from ibmdem_jax.ibm import native_forcing as nf
 

@@ -9,7 +9,10 @@ import jax
 import numpy as np
 import pytest
 
-from ibmdem_jax import cli, io, scenes, simulation
+from ibmdem_jax import cli
+from ibmdem_jax.scene import runfile as io
+from ibmdem_jax.scene import build as scenes
+from ibmdem_jax.run import dem as simulation
 from ibmdem_jax.errors import SceneError
 
 SMALL = {
@@ -117,7 +120,7 @@ def test_cli_run_plot_validate(tmp_path):
         assert f["time"][-1] == pytest.approx(0.02, abs=1.5e-4)  # whole steps of dt ≈ 99 µs
         assert "bed_height" in f["diagnostics"] and "time.end=0.02" in f.attrs["scene"]
         assert f["particles/position"].attrs["units"] == "m"
-    files = __import__("ibmdem_jax.plots", fromlist=["plot_run"]).plot_run(out, tmp_path / "fig")
+    files = __import__("ibmdem_jax.report.plots", fromlist=["plot_run"]).plot_run(out, tmp_path / "fig")
     assert all(pathlib.Path(p).stat().st_size > 10_000 for p in files)
     assert cli.main(["run", str(scene), "--out", str(out), "--resume", "--quiet"]) == 0
     with h5py.File(out) as f:

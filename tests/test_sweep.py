@@ -12,7 +12,11 @@ import h5py
 import numpy as np
 import pytest
 
-from ibmdem_jax import cli, io, scenes, simulation, sweep
+from ibmdem_jax import cli
+from ibmdem_jax.scene import runfile as io
+from ibmdem_jax.scene import build as scenes
+from ibmdem_jax.run import dem as simulation
+from ibmdem_jax.run import sweep
 from ibmdem_jax.errors import SceneError
 
 SMALL = {
@@ -142,7 +146,7 @@ def test_sweep_members_equal_single_runs(mu_sweep, tmp_path):
 
 
 def test_sweep_plot_draws_height_against_the_parameter(mu_sweep, tmp_path):
-    from ibmdem_jax.plots import plot_run
+    from ibmdem_jax.report.plots import plot_run
 
     files = plot_run(mu_sweep[1], tmp_path)
     assert any(f.endswith("sweep_observables.png") for f in files)
@@ -317,8 +321,8 @@ def test_ensemble_spectrum_averages_the_members_welch_spectra():
     noise (each member's own peak can be off by bins); the mean PSD is the bin-wise mean of the
     members' Welch spectra (the single-run segments), its standard error their spread / √4, and its
     peak the 2.5 Hz bin."""
-    from ibmdem_jax import analysis
-    from ibmdem_jax.sweep_report import ensemble_spectrum
+    from ibmdem_jax.report import analysis
+    from ibmdem_jax.report.sweep import ensemble_spectrum
 
     rng = np.random.default_rng(3)
     t = np.tile(np.arange(0.0, 4.0, 0.002), (4, 1))

@@ -4,8 +4,8 @@ A page asks for a generated block with a marker line ``<!-- generate: NAME -->``
 replaced by the markdown of ``GENERATORS[NAME]`` before the page is converted. An unknown name is a
 build error. The blocks:
 
-- ``scene-reference``: every section and key of the scene schema (``ibmdem_jax.schema.SCHEMA``, the
-  ``[boundary.faces]`` options and the ``[sweep]`` keys of ``ibmdem_jax.sweep``) with its type,
+- ``scene-reference``: every section and key of the scene schema (``ibmdem_jax.scene.schema.SCHEMA``, the
+  ``[boundary.faces]`` options and the ``[sweep]`` keys of ``ibmdem_jax.run.sweep``) with its type,
   allowed range or choices, default and meaning — the table ``ibmdem run --keys`` prints;
 - ``cli-reference``: ``ibmdem --help`` and every subcommand's ``--help`` from the argparse parser that
   ``ibmdem_jax.cli.main`` builds (captured without running a command);
@@ -115,7 +115,8 @@ def _key_rows(keys: dict, required) -> list[list[str]]:
 
 
 def scene_reference() -> str:
-    from ibmdem_jax import schema, sweep
+    from ibmdem_jax.scene import schema
+    from ibmdem_jax.run import sweep
 
     out = []
     header = ["key", "type and allowed values", "default", "meaning"]

@@ -15,7 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float, Int
 
-from ..grid import Grid
+from ibmdem_jax.fluid.grid import Grid
 
 PERIODIC, WALL, SLIP, INLET, OUTLET = "periodic", "wall", "slip", "inlet", "outlet"
 KINDS = (PERIODIC, WALL, SLIP, INLET, OUTLET)

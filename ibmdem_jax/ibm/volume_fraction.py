@@ -23,7 +23,7 @@ import jax.numpy as jnp
 
 from .._types import Array, Float, Int
 from ..dem import quaternion as quat
-from ..grid import Grid
+from ibmdem_jax.fluid.grid import Grid
 from .geometry import Geometry
 
 CENTRE = (0.5, 0.5, 0.5)

@@ -1,2 +1,2 @@
 """The unresolved (mesoscopic, point-source) CFD-DEM model: ``kernel`` (particle ↔ grid), ``drag``
-(closures), ``step`` (the coupled step), ``scene`` (scene files → containers)."""
+(closures), ``step`` (the coupled step); its scene builder is ``ibmdem_jax.scene.meso``."""

@@ -31,7 +31,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..grid import Grid
+from ibmdem_jax.fluid.grid import Grid
 
 
 @dataclasses.dataclass(frozen=True)

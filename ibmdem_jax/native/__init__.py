@@ -4,7 +4,7 @@ The library is built by ``setup.py`` (``pip install -e .``, which ``make`` runs)
 ctypes; its handlers are registered with XLA once, on first use. :func:`available` says whether the
 fast CPU path can run; when the library is missing (a platform without a C++ compiler, a source tree
 that was never installed) every kernel falls back to its pure-JAX reference, with one warning.
-The pure-JAX code stays the reference and the GPU path (:mod:`ibmdem_jax.dem.native_contact`).
+The pure-JAX code stays the reference and the GPU path (:mod:`ibmdem_jax.dem.native_kernels`, :mod:`ibmdem_jax.ibm.native_forcing`).
 """
 
 from __future__ import annotations

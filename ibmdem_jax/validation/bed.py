@@ -15,9 +15,10 @@ import tempfile
 import h5py
 import numpy as np
 
-from .. import analysis, io
-from ..bed_report import weight_and_head
-from ..packed_bed import (
+from ibmdem_jax.report import analysis
+from ibmdem_jax.scene import runfile as io
+from ibmdem_jax.report.bed import weight_and_head
+from ibmdem_jax.studies.packed_bed import (
     D_V,
     MU,
     RHO,
@@ -119,7 +120,8 @@ def _umf():
 
 def bed_run(t_end: float, overrides=(), out=None):
     """Run the CPU bed scene (d/Δ = 5, u_s = 2.8 m/s) to ``t_end`` into a run file; returns its path."""
-    from .. import coupled_run, scenes
+    from ibmdem_jax.run import coupled as coupled_run
+    from ibmdem_jax.scene import build as scenes
 
     ensure_packing("pour_h50")
     scene = scenes.load(str(BED_SCENE), [f"time.end={t_end}", "output.fields_every=0", *overrides])
@@ -159,7 +161,7 @@ def _weight_balance():
     # d/Δ = 4 since 2026-12-17 (d/Δ = 5 until then): 2.4× cheaper, so the suite stays near 40 min on
     # CI; the balance is a conservation statement that holds on any grid, and the resolution study
     # (docs/bed.md) has d/Δ = 4 within the run-to-run scatter of d/Δ = 5–8 (Δp/W 0.974 vs 0.93–0.95).
-    from ..bed_report import momentum_balance
+    from ibmdem_jax.report.bed import momentum_balance
 
     path = bed_run(2.0, ["fluid.cells_per_diameter=4"])
     mb = momentum_balance(path, 0.5)
@@ -175,7 +177,8 @@ def _weight_balance():
     "H0 = 50 mm bed, d/Δ = 5: 0.01 s resumed from a checkpoint at 0.005 s equals the straight run bit for bit",
 )
 def _resume():
-    from .. import coupled_run, scenes
+    from ibmdem_jax.run import coupled as coupled_run
+    from ibmdem_jax.scene import build as scenes
 
     ensure_packing("pour_h50")
     tmp = pathlib.Path(tempfile.mkdtemp(prefix="ibmdem_resume_"))
@@ -210,7 +213,7 @@ def _resume():
     reason="≈ 40 min on 2 cores (4 s of the coupled bed)",
 )
 def _spectrum():
-    from ..bed_report import analyse
+    from ibmdem_jax.report.bed import analyse
 
     path = bed_run(4.0, ["output.interval=0.002"])
     rep = analyse(path, path.parent, t0=0.5)

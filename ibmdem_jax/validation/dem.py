@@ -355,7 +355,7 @@ def gradients():
     "over many collisions",
 )
 def energy_box():
-    from ..scenes import build
+    from ibmdem_jax.scene.build import build
 
     raw = {
         "domain": {
@@ -368,7 +368,7 @@ def energy_box():
         "time": {"end": 0.5},
     }
     sc = build(raw)
-    from ..simulation import advance
+    from ibmdem_jax.run.dem import advance
 
     e_of = jax.jit(lambda s: sum(energies(sc.static, sc.params, s).values()))
     s = sc.state
@@ -396,9 +396,9 @@ def resting_bed():
     # still rocking at 0.6 s: rms 3 mm/s). Creep would grow with the window; measured 2026-12-17 on
     # seeds 5 / 1 / 2: at rest at 1.20 / 0.95 / 0.50 s, max displacement 2.3 / 0.44 / 0.21 µm over the
     # next 0.5 s and 3.2 / 0.48 / 0.30 µm over the next 1 s (bounded rocking, no creep).
-    from ..diagnostics import rms_velocity
-    from ..scenes import build
-    from ..simulation import advance
+    from ibmdem_jax.dem.diagnostics import rms_velocity
+    from ibmdem_jax.scene.build import build
+    from ibmdem_jax.run.dem import advance
 
     raw = {
         "domain": {"size": [0.06, 0.02, 0.2]},
@@ -430,7 +430,7 @@ def resting_bed():
 )
 def extreme():
     from ..errors import SimulationError
-    from ..simulation import advance
+    from ibmdem_jax.run.dem import advance
 
     out = {}
     wall = box_walls(BOX, faces=("z-",))

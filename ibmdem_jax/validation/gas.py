@@ -30,7 +30,7 @@ from ..fluid import (
     simulate_until,
 )
 from ..fluid.timestep import advective_rate, viscous_rate
-from ..grid import Grid
+from ibmdem_jax.fluid.grid import Grid
 from .registry import Metric, bound, case
 
 PER = ("periodic", "periodic")

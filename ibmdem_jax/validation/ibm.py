@@ -20,9 +20,9 @@ from ..coupling import CoupledParams, CoupledStatic, init_coupled_state, make_co
 from ..dem.model import DemStatic, init_state as dem_init_state, make_params as dem_make_params
 from ..dem.shapes import make_shape
 from ..fluid import FluidStatic, init_state, make_params
-from ..grid import Grid
+from ibmdem_jax.fluid.grid import Grid
 from ..ibm import Geometry, IbmStatic, component_boxes, direct_forcing, particle_volume, solid_fraction
-from ..ibm.fixed_particle import Channel, initial_states, mean_drag, run_batch, run_history
+from ibmdem_jax.studies.fixed_particle import Channel, initial_states, mean_drag, run_batch, run_history
 from .registry import Metric, bound, case
 
 
@@ -203,7 +203,7 @@ PACKING = {"n": 86, "box": 4.0, "slab": 5.0, "re": 10.0, "t_end": 3.0, "coarse":
 def packing_resistance(resolutions, energy_at: int | None = None) -> list[dict]:
     """−dp/dz through the 86-sphere random packing (φ ≈ 0.58 inside, Re = 10), one packing, at each
     d/Δ of ``resolutions``; the energy budget at ``energy_at``."""
-    from ..ibm import sphere_packing as sp
+    from ibmdem_jax.studies import sphere_packing as sp
 
     c = PACKING
     centres = sp.random_packing(c["n"], c["box"], c["slab"])

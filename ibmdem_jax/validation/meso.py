@@ -11,7 +11,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .. import analysis, scenes
+from ibmdem_jax.report import analysis
+from ibmdem_jax.scene import build as scenes
 from .registry import Metric, bound, case
 
 AIR = {"density": 1.205, "viscosity": 1.81e-5}
@@ -33,7 +34,7 @@ def _lattice_bed(nx=4, ny=4, nz=16, d=0.01, rho_p=2500.0, u_s=1.0, height=0.3, c
 
 
 def _run(raw, t_end=None):
-    from ..coupled_run import run
+    from ibmdem_jax.run.coupled import run
 
     sc = scenes.build(raw)
     c = sc.coupled
@@ -56,7 +57,7 @@ def packed_bed_gradients(velocities, closure: str = "gidaspow", end: float = 0.6
     folding at the distributor lower (docs/meso.md). One entry per superficial velocity; the
     velocities run as one vmapped sweep of ``boundary.inlet_velocity`` (one compile, one batch)."""
     from ..meso.step import gas_fraction
-    from .. import sweep
+    from ibmdem_jax.run import sweep
 
     raw = _lattice_bed(closure=closure, end=end)
     batch, final, _ = sweep.run_batch(raw, {"boundary.inlet_velocity": [float(u) for u in velocities], "mode": "zip"})
@@ -333,9 +334,9 @@ def _bed_weight():
     # Until 2026-12-17 (same day) the case bounded Δp/W alone over 0.3–1 s by 10 %: 0.923 in one run,
     # 0.886 in a fresh clone's (its own pour): a 0.7 s window of a slugging bed is a sample, and the
     # walls and floor of a bed two particles deep carry part of the weight — the resolved case's lesson.
-    from ..bed_report import momentum_balance
-    from ..packed_bed import ROOT, ensure_packing
-    from .. import coupled_run
+    from ibmdem_jax.report.bed import momentum_balance
+    from ibmdem_jax.studies.packed_bed import ROOT, ensure_packing
+    from ibmdem_jax.run import coupled as coupled_run
 
     packing = ensure_packing("pour_h50")
     raw, _ = scenes.read(ROOT / "experiments" / "bed_h50_meso.toml")
@@ -406,9 +407,9 @@ def umf_sweep(
     than Table 1, so its deepest contacts stay within the file-packing overlap). Also returned: the
     packing's mean voidage over its settled height 2⟨z⟩ and Ergun's U_mf there (the closure's own
     value for a bed deep enough to have no surface)."""
-    from .. import coupled_run
-    from ..packed_bed import ROOT, crossing, ensure_packing, fit_quadratic
-    from ..diagnostics import pressure_drop
+    from ibmdem_jax.run import coupled as coupled_run
+    from ibmdem_jax.studies.packed_bed import ROOT, crossing, ensure_packing, fit_quadratic
+    from ibmdem_jax.dem.diagnostics import pressure_drop
 
     path = ensure_packing(packing)
     raw, _ = scenes.read(ROOT / "experiments" / "bed_h50_meso.toml")

@@ -12,7 +12,9 @@ import sys
 import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
-from ibmdem_jax import cli, schema, scenes
+from ibmdem_jax import cli
+from ibmdem_jax.scene import schema
+from ibmdem_jax.scene import build as scenes
 from ibmdem_jax.errors import SceneError
 
 BAD = sorted((pathlib.Path(__file__).resolve().parents[1] / "data" / "bad_scenes").glob("*.toml"))
@@ -69,7 +71,7 @@ def test_output_errors_before_the_run(tmp_path, capsys):
         ro.chmod(0o700)
     rc = cli.main(["run", str(scene), "--out", str(tmp_path), "--quiet"])
     assert rc == 2 and "is a folder" in capsys.readouterr().err
-    from ibmdem_jax import io
+    from ibmdem_jax.scene import runfile as io
 
     with pytest.raises(OSError, match="not enough disk"):
         io.check_output_path(tmp_path / "big.h5", estimate_bytes=10**18)

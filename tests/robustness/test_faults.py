@@ -8,7 +8,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from ibmdem_jax import cli, io, scenes, simulation
+from ibmdem_jax import cli
+from ibmdem_jax.scene import runfile as io
+from ibmdem_jax.scene import build as scenes
+from ibmdem_jax.run import dem as simulation
 from ibmdem_jax.errors import SceneError, SimulationError
 
 FAST_IMPACT = """

@@ -146,7 +146,7 @@ def test_kill_inside_a_commit_leaves_the_previous_file(tmp_path):
     path = tmp_path / "run.h5"
     code = textwrap.dedent(f"""
         import os, signal, numpy as np, h5py
-        from ibmdem_jax import io
+        from ibmdem_jax.scene import runfile as io
         with h5py.File({str(path)!r}, "w") as f:
             f["time"] = np.arange(5.0)
         with io.atomic({str(path)!r}) as f:
@@ -163,7 +163,7 @@ def test_kill_inside_a_commit_leaves_the_previous_file(tmp_path):
 
 
 def test_failed_commit_keeps_the_previous_file(tmp_path):
-    from ibmdem_jax import io
+    from ibmdem_jax.scene import runfile as io
 
     path = tmp_path / "run.h5"
     with h5py.File(path, "w") as f:

@@ -8,7 +8,9 @@ import jax
 import numpy as np
 import pytest
 
-from ibmdem_jax import coupled_run, schema, scenes
+from ibmdem_jax.run import coupled as coupled_run
+from ibmdem_jax.scene import schema
+from ibmdem_jax.scene import build as scenes
 from ibmdem_jax.dem.model import make_dem_step
 from ibmdem_jax.errors import SceneError
 

@@ -9,7 +9,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ibmdem_jax import coupled_run, scenes
+from ibmdem_jax.run import coupled as coupled_run
+from ibmdem_jax.scene import build as scenes
 from ibmdem_jax.dem.model import energies, make_dem_step
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
@@ -80,7 +81,7 @@ def test_long_periodic_gas_run_stays_bounded():
     conserved to 1e-5 of Σ|u|."""
     from ibmdem_jax.fluid import FluidStatic, init_state, kinetic_energy, make_fluid_step, make_params
     from ibmdem_jax.fluid.solver import simulate
-    from ibmdem_jax.grid import Grid
+    from ibmdem_jax.fluid.grid import Grid
     from ibmdem_jax.validation.gas import random_solenoidal
 
     n = 16

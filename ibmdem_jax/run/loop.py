@@ -31,7 +31,7 @@ import jax
 import numpy as np
 from tqdm.auto import tqdm
 
-from . import errors
+from ibmdem_jax import errors
 
 HARD = ~int(errors.SOFT)
 
@@ -71,7 +71,7 @@ def replay_on_overflow(
     replayed whole when any member overflowed, with the capacity its most demanding member needs.
     After a reallocation ``stats["start"]`` holds the reallocated starting state, for callers that
     replay the same start again (calibration evaluations)."""
-    from .dem.model import reallocate
+    from ibmdem_jax.dem.model import reallocate
 
     for _ in range(max_reallocations + 1):
         new = run_chunk(state)

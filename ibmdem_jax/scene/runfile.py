@@ -10,7 +10,7 @@ Layout (SI units; a ``units`` attribute on every dataset)::
     root attributes: scene (the scene text), version, git_commit, created, dt, dt_auto, ...
 
 DEM-only scenes have no fluid, so they write no ``fluid_force``/``fluid_torque`` datasets. Coupled
-scenes (``ibmdem_jax.coupled_run``) pass ``extra_particles`` / ``extra_diagnostics`` to the writer:
+scenes (``ibmdem_jax.run.coupled``) pass ``extra_particles`` / ``extra_diagnostics`` to the writer:
 ``/particles/{fluid_force, fluid_torque}`` and ``/diagnostics/{pressure_drop, gas_dt, dem_dt, ...}``.
 
 Kill safety. HDF5 is not crash-safe: a process killed while it writes can leave the file
@@ -36,10 +36,10 @@ import h5py
 import jax.numpy as jnp
 import numpy as np
 
-from . import __version__
-from .dem.model import DemState
-from .dem.neighbours import PairList
-from .dem.vec3 import V3
+from ibmdem_jax import __version__
+from ibmdem_jax.dem.model import DemState
+from ibmdem_jax.dem.neighbours import PairList
+from ibmdem_jax.dem.vec3 import V3
 
 PARTICLE_FIELDS = {
     "position": ("position", "m"),
@@ -398,7 +398,7 @@ def read_checkpoint(path, static, template_state: DemState | None = None):
     kept for the callers' signature)."""
     with h5py.File(path, "r") as f:
         if "checkpoint" not in f:
-            from .errors import NoCheckpoint
+            from ibmdem_jax.errors import NoCheckpoint
 
             raise NoCheckpoint(f"{path} holds no checkpoint to resume from")
         g = f["checkpoint"]

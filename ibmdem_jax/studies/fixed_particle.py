@@ -19,11 +19,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..coupling import Bodies, CoupledParams, CoupledStatic, init_coupled_state, make_coupled_step
-from ..fluid import FluidStatic, check_state, init_state, make_params
-from ..grid import Grid
-from .geometry import Geometry
-from .volume_fraction import IbmStatic
+from ibmdem_jax.coupling import Bodies, CoupledParams, CoupledStatic, init_coupled_state, make_coupled_step
+from ibmdem_jax.fluid import FluidStatic, check_state, init_state, make_params
+from ibmdem_jax.fluid.grid import Grid
+from ibmdem_jax.ibm.geometry import Geometry
+from ibmdem_jax.ibm.volume_fraction import IbmStatic
 
 LATERAL = ("periodic", "slip", "wall")
 

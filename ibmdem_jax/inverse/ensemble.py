@@ -15,9 +15,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import gradients as G
-from .dem.model import DemParams, DemStatic, make_dem_step
-from .simulation import DemModel
+from ibmdem_jax.inverse import gradients as G
+from ibmdem_jax.dem.model import DemParams, DemStatic, make_dem_step
+from ibmdem_jax.run.dem import DemModel
 
 
 def tile(tree, n: int):
@@ -29,8 +29,8 @@ def forward_windows(static: DemStatic, params: DemParams, states, n_steps: int, 
     returns (final states, the states at every window start stacked (n_windows, B, ...)). All
     window starts share one list capacity: a list overflow restarts the pass from ``states`` with
     the capacity the overflowing build needed."""
-    from . import errors
-    from .dem.model import reallocate
+    from ibmdem_jax import errors
+    from ibmdem_jax.dem.model import reallocate
 
     model = DemModel(static, batched=True)
     B = int(np.asarray(states.step).shape[0])

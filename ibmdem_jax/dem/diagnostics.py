@@ -19,8 +19,8 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
-from .dem import rigid_body
-from .dem.model import DemParams, DemStatic, DemState, _mass_props
+from ibmdem_jax.dem import rigid_body
+from ibmdem_jax.dem.model import DemParams, DemStatic, DemState, _mass_props
 
 
 SURFACE_FRACTION = 0.2

@@ -51,12 +51,15 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import errors, io, runner, schema
-from .errors import SceneError
+from ibmdem_jax import errors
+from ibmdem_jax.scene import runfile as io
+from ibmdem_jax.run import loop as runner
+from ibmdem_jax.scene import schema
+from ibmdem_jax.errors import SceneError
 
 # the sweepable keys and the [sweep] section's own keys live in the schema (one scene schema)
-from .schema import RANGE_KEYS, REFUSED_WHY, SWEEPABLE  # noqa: F401  (re-exported)
-from .schema import SWEEP_SECTION_KEYS as SECTION_KEYS
+from ibmdem_jax.scene.schema import RANGE_KEYS, REFUSED_WHY, SWEEPABLE  # noqa: F401  (re-exported)
+from ibmdem_jax.scene.schema import SWEEP_SECTION_KEYS as SECTION_KEYS
 
 
 @dataclasses.dataclass
@@ -263,8 +266,8 @@ class Batch:
 
 def build(raw: dict, spec: SweepSpec, base_dir=".", text: str = "", name: str = "sweep") -> Batch:
     """The batched containers: members from ``spec``, padded to a multiple of the device count."""
-    from . import scenes
-    from .dem.model import init_batch
+    from ibmdem_jax.scene import build as scenes
+    from ibmdem_jax.dem.model import init_batch
 
     fill = spec.options["seed_mode"] == "fill"
     seed0 = int(schema.validate({k: v for k, v in raw.items() if k != "sweep"})["particles"]["seed"])
@@ -335,7 +338,7 @@ def build(raw: dict, spec: SweepSpec, base_dir=".", text: str = "", name: str = 
     active = np.arange(B) < M
     if not coupled:
         return Batch(base, spec, dstatic, dem_params, dem_state, active, dts)
-    from .coupling import CoupledParams
+    from ibmdem_jax.coupling import CoupledParams
 
     c = base.coupled
     fparams = _stack(
@@ -366,9 +369,9 @@ def build(raw: dict, spec: SweepSpec, base_dir=".", text: str = "", name: str = 
 @functools.lru_cache(maxsize=8)
 def _init_coupled_batch(static):
     if type(static).__name__ == "MesoStatic":
-        from .meso.step import init_meso_state as init
+        from ibmdem_jax.meso.step import init_meso_state as init
     else:
-        from .coupling import init_coupled_state as init
+        from ibmdem_jax.coupling import init_coupled_state as init
     return jax.jit(jax.vmap(lambda p, f, d: init(static, p, f, d)))
 
 
@@ -458,7 +461,7 @@ def read_members(path, n: int) -> runner.Members:
 
 def run(raw: dict, spec: SweepSpec, out, *, base_dir=".", text="", name="sweep", resume=False, progress=True) -> dict:
     """``ibmdem run`` of a scene with a sweep: build the batch, run it, write ``out``; the summary."""
-    from .coupled_run import EXTRA_DIAGNOSTICS, EXTRA_PARTICLES
+    from ibmdem_jax.run.coupled import EXTRA_DIAGNOSTICS, EXTRA_PARTICLES
     import time as _time
 
     t_build = _time.perf_counter()
@@ -583,10 +586,10 @@ def run_batch(raw: dict, table: dict, *, base_dir=".", t_end: float | None = Non
 def _model(batch: Batch):
     """The batched model of :func:`runner.run` for the batch's scene (coupled or DEM-only)."""
     if batch.scene.coupled is not None:
-        from .coupled_run import CoupledModel
+        from ibmdem_jax.run.coupled import CoupledModel
 
         return CoupledModel(batch.static, batch.scene.config["output"]["pressure_tap_height"], batched=True)
-    from .simulation import DemModel
+    from ibmdem_jax.run.dem import DemModel
 
     return DemModel(batch.static, batched=True)
 
@@ -600,7 +603,7 @@ def _count_from(model, state, coupled: bool) -> None:
 
 def _read_checkpoint(path, batch: Batch, coupled: bool):
     if coupled:
-        from .coupled_run import read_checkpoint
+        from ibmdem_jax.run.coupled import read_checkpoint
 
         return read_checkpoint(path, batch.static, batch.state)
     st, _ = io.read_checkpoint(path, batch.static)

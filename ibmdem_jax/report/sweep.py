@@ -25,7 +25,8 @@ import pathlib
 import h5py
 import numpy as np
 
-from . import analysis, bed_report
+from ibmdem_jax.report import analysis
+from ibmdem_jax.report import bed as bed_report
 
 
 def finite(x):

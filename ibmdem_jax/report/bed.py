@@ -32,7 +32,7 @@ import tomllib
 import h5py
 import numpy as np
 
-from . import analysis
+from ibmdem_jax.report import analysis
 
 TRACKED = ((0.065, 0.010, 0.005), (0.005, 0.010, 0.005), (0.065, 0.010, 0.025))
 PARTICLE_LEVELS = (0.015, 0.035, 0.055)
@@ -273,7 +273,7 @@ def snapshot_figure(plt, t, x, q, v, sel, scene: dict, title: str, n: int = 6):
     """Figs. 9-10: ``n`` frames of the window ``sel`` in x–z, particles coloured by v_z (m/s); the
     height shown is 160 mm or 1.3 × the highest particle of the window, whichever is more (within
     the domain). Returns (figure, frame indices)."""
-    from .packing_view import plot_packing
+    from ibmdem_jax.report.packing_view import plot_packing
 
     par, dom = scene.get("particles", {}), scene.get("domain", {})
     D = par.get("diameter", 0.01)

@@ -27,15 +27,15 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import analysis
-from .bed import expected_gas_step
-from .coupling import CoupledParams, CoupledStatic
-from .diagnostics import layer_pressure_drop
-from .fluid import FluidStatic, init_state, make_params
-from .grid import Grid
-from .ibm import Geometry, IbmStatic
-from .ibm.fixed_particle import fixed_bodies_batch, run_batch
-from .ibm.volume_fraction import solid_fraction
+from ibmdem_jax.report import analysis
+from ibmdem_jax.scene.coupled import expected_gas_step
+from ibmdem_jax.coupling import CoupledParams, CoupledStatic
+from ibmdem_jax.dem.diagnostics import layer_pressure_drop
+from ibmdem_jax.fluid import FluidStatic, init_state, make_params
+from ibmdem_jax.fluid.grid import Grid
+from ibmdem_jax.ibm import Geometry, IbmStatic
+from ibmdem_jax.studies.fixed_particle import fixed_bodies_batch, run_batch
+from ibmdem_jax.ibm.volume_fraction import solid_fraction
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 BOX = (0.150, 0.020, 0.300)

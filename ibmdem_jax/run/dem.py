@@ -16,10 +16,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import errors, runner
-from .diagnostics import frame_diagnostics
-from .dem.model import DemParams, DemStatic, DemState, make_dem_step
-from .runner import replay_on_overflow  # noqa: F401  (re-exported: the coupled loop and tests use it)
+from ibmdem_jax import errors
+from ibmdem_jax.run import loop as runner
+from ibmdem_jax.dem.diagnostics import frame_diagnostics
+from ibmdem_jax.dem.model import DemParams, DemStatic, DemState, make_dem_step
+from ibmdem_jax.run.loop import replay_on_overflow  # noqa: F401  (re-exported: the coupled loop and tests use it)
 
 
 @functools.lru_cache(maxsize=16)

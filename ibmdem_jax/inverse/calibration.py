@@ -84,11 +84,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import ensemble, runner, schema, scenes
-from .errors import SceneError
-from .gradients import dem_observable, with_params
-from .runner import replay_on_overflow
-from .simulation import DemModel
+from ibmdem_jax.inverse import ensemble
+from ibmdem_jax.run import loop as runner
+from ibmdem_jax.scene import schema
+from ibmdem_jax.scene import build as scenes
+from ibmdem_jax.errors import SceneError
+from ibmdem_jax.inverse.gradients import dem_observable, with_params
+from ibmdem_jax.run.loop import replay_on_overflow
+from ibmdem_jax.run.dem import DemModel
 
 CALIBRATABLE = {
     "contact.restitution": "restitution",
@@ -229,7 +232,7 @@ def load_config(path, target_overrides: list[str] | None = None) -> Config:
             )
         if d["coupled"]:
             if d["average_from"] is None:
-                from .bed_report import default_t0
+                from ibmdem_jax.report.bed import default_t0
 
                 d["average_from"] = default_t0(d["horizon"])
             if not d["average_from"] < d["horizon"]:
@@ -337,7 +340,7 @@ class Evaluator:
             else v
             for s in range(seeds)
         ]
-        from .dem.model import init_batch
+        from ibmdem_jax.dem.model import init_batch
 
         tile = lambda a: np.stack([np.asarray(a)] * seeds)
         self.states = init_batch(
@@ -428,7 +431,7 @@ class CoupledEvaluator:
         seed_offset: int = 0,
         progress: bool = False,
     ):
-        from . import sweep
+        from ibmdem_jax.run import sweep
 
         raw, text = scenes.read(scene_path, [f"time.end={horizon}", "output.fields_every=0"])
         spec = sweep.parse({"seeds": seeds, "seed_mode": "velocity", "seed_velocity": jitter}, schema.validate(raw))
@@ -446,8 +449,8 @@ class CoupledEvaluator:
 
     def frames(self, p: dict) -> _Frames:
         """The replicas' frames at p (one batched run from the scene's initial state)."""
-        from . import sweep
-        from .errors import SimulationError
+        from ibmdem_jax.run import sweep
+        from ibmdem_jax.errors import SimulationError
 
         b, cfg = self.batch, self.batch.scene.config
         model = sweep._model(b)
@@ -473,7 +476,7 @@ class CoupledEvaluator:
         return rec
 
     def observations(self, p: dict, names) -> dict:
-        from .bed_report import _window
+        from ibmdem_jax.report.bed import _window
 
         rec = self.frames(p)
         t, H, dp, w = (np.stack(x, axis=1)[: self.seeds] for x in (rec.t, rec.H, rec.dp, rec.w))  # (seeds, frames)

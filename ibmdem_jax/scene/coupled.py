@@ -60,11 +60,11 @@ import math
 import jax
 import numpy as np
 
-from .coupling import CoupledParams, CoupledState, CoupledStatic, init_coupled_state
-from .errors import SceneError, SimulationError
-from .fluid import FluidStatic, check_time_step, init_state, make_params
-from .grid import Grid
-from .ibm import Geometry, IbmStatic
+from ibmdem_jax.coupling import CoupledParams, CoupledState, CoupledStatic, init_coupled_state
+from ibmdem_jax.errors import SceneError, SimulationError
+from ibmdem_jax.fluid import FluidStatic, check_time_step, init_state, make_params
+from ibmdem_jax.fluid.grid import Grid
+from ibmdem_jax.ibm import Geometry, IbmStatic
 
 BC = (("wall", "wall"), ("wall", "wall"), ("inlet", "outlet"))  # the seed's bed (default boundary.faces)
 VISCOUS_NUMBER = 0.2
@@ -172,7 +172,7 @@ def initial_gas(cfg: dict, fstatic: FluidStatic, fparams, gb: GasBoundaries):
 
 def build_coupled(cfg: dict, dem_static, dem_params, dem_state, dt_info: dict) -> Coupled:
     """The resolved model's coupled containers of a validated scene ``cfg`` with ``[fluid]`` (see the
-    module doc); ``scenes.build`` calls ``meso.scene.build_meso`` instead for ``fluid.model =
+    module doc); ``scenes.build`` calls ``scene.meso.build_meso`` instead for ``fluid.model =
     "unresolved"``."""
     flu, bnd, par, dom = cfg["fluid"], cfg["boundary"], cfg["particles"], cfg["domain"]
     D = par["diameter"]

@@ -18,11 +18,11 @@ import numpy as np
 
 import jax
 
-from ..bed import MAX_SUBSTEPS, VISCOUS_NUMBER, Coupled, gas_boundaries, gas_static, initial_gas
-from ..errors import SceneError
-from ..fluid import make_params
-from ..grid import Grid
-from .step import MesoParams, MesoStatic, init_meso_state
+from ibmdem_jax.scene.coupled import MAX_SUBSTEPS, VISCOUS_NUMBER, Coupled, gas_boundaries, gas_static, initial_gas
+from ibmdem_jax.errors import SceneError
+from ibmdem_jax.fluid import make_params
+from ibmdem_jax.fluid.grid import Grid
+from ibmdem_jax.meso.step import MesoParams, MesoStatic, init_meso_state
 
 EPS_BED = 0.45
 

@@ -38,7 +38,7 @@ import equinox.internal as eqxi
 import jax
 import jax.numpy as jnp
 
-from .diagnostics import bed_height, surface_height
+from ibmdem_jax.dem.diagnostics import bed_height, surface_height
 
 DIFFERENTIABLE_DEM = ("restitution", "friction_pp", "friction_pw", "k_n", "k_t", "density")
 

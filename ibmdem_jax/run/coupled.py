@@ -32,12 +32,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import errors, io, runner
-from .coupling import CoupledParams, CoupledState, CoupledStatic, make_coupled_step, make_dem_flush
-from .diagnostics import frame_diagnostics, pressure_drop, pressure_tap_weights
-from .fluid import FluidState
-from .fluid.timestep import stability_numbers
-from .ibm.volume_fraction import solid_fraction
+from ibmdem_jax import errors
+from ibmdem_jax.scene import runfile as io
+from ibmdem_jax.run import loop as runner
+from ibmdem_jax.coupling import CoupledParams, CoupledState, CoupledStatic, make_coupled_step, make_dem_flush
+from ibmdem_jax.dem.diagnostics import frame_diagnostics, pressure_drop, pressure_tap_weights
+from ibmdem_jax.fluid import FluidState
+from ibmdem_jax.fluid.timestep import stability_numbers
+from ibmdem_jax.ibm.volume_fraction import solid_fraction
 
 EXTRA_PARTICLES = {"fluid_force": "N", "fluid_torque": "N m"}
 EXTRA_DIAGNOSTICS = {"pressure_drop": "Pa", "gas_dt": "s", "dem_dt": "s", "gas_cfl": "1"}
@@ -52,7 +54,7 @@ def step_builders(static):
     """(step, flush) of the scene's gas-particle model: the resolved IBM-DEM step (``coupling``), or
     the unresolved point-source one (``meso.step``, no IBM compiled; its DEM is never multirate)."""
     if _is_meso(static):
-        from .meso.step import make_meso_step
+        from ibmdem_jax.meso.step import make_meso_step
 
         return make_meso_step(static), (lambda state, params: state)
     return make_coupled_step(static), make_dem_flush(static)
@@ -172,7 +174,7 @@ def read_checkpoint(path, static: CoupledStatic, template: CoupledState) -> Coup
 @functools.lru_cache(maxsize=8)
 def _solid_fraction_fn(static: CoupledStatic, batched: bool = False):
     if _is_meso(static):
-        from .meso.step import gas_fraction
+        from ibmdem_jax.meso.step import gas_fraction
 
         f = lambda b: 1.0 - gas_fraction(static, b.position)
     else:

@@ -28,17 +28,17 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .. import analysis
-from ..bed import expected_gas_step
-from ..coupling import CoupledParams, CoupledStatic
-from ..fluid import FluidStatic, init_state, make_params
-from ..grid import Grid
-from ..fluid.projection import gradient_centre_to_face
-from ..fluid.solver import advection_tendency, diffusion_tendency, make_fluid_stages
-from .fixed_particle import fixed_bodies_batch, run_batch
-from .forcing import direct_forcing
-from .geometry import Geometry
-from .volume_fraction import IbmStatic, component_boxes, solid_fraction
+from ibmdem_jax.report import analysis
+from ibmdem_jax.scene.coupled import expected_gas_step
+from ibmdem_jax.coupling import CoupledParams, CoupledStatic
+from ibmdem_jax.fluid import FluidStatic, init_state, make_params
+from ibmdem_jax.fluid.grid import Grid
+from ibmdem_jax.fluid.projection import gradient_centre_to_face
+from ibmdem_jax.fluid.solver import advection_tendency, diffusion_tendency, make_fluid_stages
+from ibmdem_jax.studies.fixed_particle import fixed_bodies_batch, run_batch
+from ibmdem_jax.ibm.forcing import direct_forcing
+from ibmdem_jax.ibm.geometry import Geometry
+from ibmdem_jax.ibm.volume_fraction import IbmStatic, component_boxes, solid_fraction
 
 UPSTREAM, DOWNSTREAM = 2.0, 3.0
 

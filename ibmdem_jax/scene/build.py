@@ -2,7 +2,7 @@
 
 Only what the scene uses is built: a scene without a fluid has no grid, a scene of ≤ 4 bodies
 uses the fixed all-pairs list instead of a neighbour list. A scene with ``[fluid]`` is a coupled
-IBM-DEM scene: ``Scene.coupled`` then holds the coupled containers (:mod:`ibmdem_jax.bed`); for a
+IBM-DEM scene: ``Scene.coupled`` then holds the coupled containers (:mod:`ibmdem_jax.scene.coupled`); for a
 DEM-only scene it is None and no gas solver is imported or compiled.
 """
 
@@ -15,9 +15,9 @@ import tomllib
 import jax.numpy as jnp
 import numpy as np
 
-from . import schema
-from .dem import quaternion as quat
-from .dem.model import (
+from ibmdem_jax.scene import schema
+from ibmdem_jax.dem import quaternion as quat
+from ibmdem_jax.dem.model import (
     FLOAT,
     MIN_STEPS_STIFFEST,
     DemParams,
@@ -27,9 +27,9 @@ from .dem.model import (
     init_state,
     make_params,
 )
-from .dem.shapes import Shape, make_shape
-from .dem.walls import box_walls
-from .errors import SceneError
+from ibmdem_jax.dem.shapes import Shape, make_shape
+from ibmdem_jax.dem.walls import box_walls
+from ibmdem_jax.errors import SceneError
 
 
 FILE_OVERLAP = 0.25
@@ -144,7 +144,7 @@ def lattice_positions(
 
 
 def _bodies_from_file(path: pathlib.Path):
-    from .io import read_final_frame
+    from ibmdem_jax.scene.runfile import read_final_frame
 
     if not path.is_file():
         raise SceneError(f"particles.packing: file not found: {path}")
@@ -324,8 +324,8 @@ def build(raw: dict, base_dir=".", text: str = "", name: str = "scene") -> Scene
     coupled = None
     if cfg["fluid"] is not None:  # the static model choice: only the chosen model is imported
         if cfg["fluid"]["model"] == "unresolved":
-            from .meso.scene import build_meso as build_coupled
+            from ibmdem_jax.scene.meso import build_meso as build_coupled
         else:
-            from .bed import build_coupled
+            from ibmdem_jax.scene.coupled import build_coupled
         coupled = build_coupled(cfg, static, params, state, dt_info)
     return Scene(cfg, text, static, params, state, dt_info, name, coupled)

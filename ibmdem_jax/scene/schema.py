@@ -12,7 +12,7 @@ import math
 import tomllib
 from typing import Any
 
-from .errors import SceneError
+from ibmdem_jax.errors import SceneError
 
 REQUIRED = object()
 
@@ -402,7 +402,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
     },
 }
 OPTIONAL_SECTIONS = ("fluid", "boundary")
-# sections validated by their own modules: [sweep] (ibmdem_jax.sweep: keys are parameter names)
+# sections validated by their own modules: [sweep] (ibmdem_jax.run.sweep: keys are parameter names)
 EXTRA_SECTIONS = ("sweep",)
 
 

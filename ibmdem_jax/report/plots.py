@@ -8,14 +8,14 @@ import pathlib
 import h5py
 import numpy as np
 
-from .packing_view import cylinder_outline, plot_packing  # noqa: F401  (re-exported)
+from ibmdem_jax.report.packing_view import cylinder_outline, plot_packing  # noqa: F401  (re-exported)
 
 
 def plot_run(path, out_dir="figures", t0: float | None = None) -> list[str]:
     """Packing views and the history of a run; for a coupled (bed) run also the bed report
-    (:mod:`ibmdem_jax.bed_report`, averaging after ``t0``: default :func:`bed_report.default_t0`, 0.5 s for runs of 1.5 s and longer). A sweep
+    (:mod:`ibmdem_jax.report.bed`, averaging after ``t0``: default :func:`bed_report.default_t0`, 0.5 s for runs of 1.5 s and longer). A sweep
     file (member axis) gets the sweep figures instead (:func:`sweep_report.plot`)."""
-    from . import sweep_report
+    from ibmdem_jax.report import sweep as sweep_report
 
     if sweep_report.is_sweep(path):
         return sweep_report.plot(path, out_dir, t0)
@@ -82,7 +82,7 @@ def plot_run(path, out_dir="figures", t0: float | None = None) -> list[str]:
     plt.close(fig)
     files.append(str(fn))
     if coupled:
-        from .bed_report import analyse, default_t0
+        from ibmdem_jax.report.bed import analyse, default_t0
 
         rep = analyse(path, out, t0=default_t0(float(t[-1])) if t0 is None else t0, name=stem)
         files += rep["figures"] + [str(out / f"{stem}_report.json")]

@@ -1,0 +1,1 @@
+"""Inverse problems: gradients through rollouts, seed-replica ensembles and calibration."""

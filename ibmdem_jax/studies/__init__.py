@@ -1,0 +1,1 @@
+"""Drivers of the validation studies (fixed particles, sphere packings, the packed bed); they sit above the physics and import it, never the other way."""
