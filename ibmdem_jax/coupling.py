@@ -39,7 +39,7 @@ particle, the drag study); no contact model or neighbour list is compiled.
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, NamedTuple
+from typing import Any, ClassVar, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -61,6 +61,7 @@ class Bodies(NamedTuple):
 
 @dataclasses.dataclass(frozen=True)
 class CoupledStatic:
+    MODEL: ClassVar[str] = "resolved"  # fluid.model of the scene (the host loop branches on it)
     fluid: FluidStatic
     ibm: IbmStatic
     dem: DemStatic | None = None

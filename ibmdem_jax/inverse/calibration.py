@@ -334,12 +334,7 @@ class Evaluator:
         st = self.scene.state
         base = int(self.scene.config["particles"]["seed"])
         v = np.asarray(st.velocity, np.float64)
-        vel = [
-            v + np.random.default_rng([base, seed_offset + s]).uniform(-1, 1, v.shape) * jitter
-            if seed_offset + s
-            else v
-            for s in range(seeds)
-        ]
+        vel = [scenes.replica(None, v, base, seed_offset + s, "velocity", jitter)[1] for s in range(seeds)]
         from ibmdem_jax.dem.model import init_batch
 
         tile = lambda a: np.stack([np.asarray(a)] * seeds)
@@ -454,7 +449,6 @@ class CoupledEvaluator:
 
         b, cfg = self.batch, self.batch.scene.config
         model = sweep._model(b)
-        sweep._count_from(model, b.state, True)
         rec = _Frames()
         _, _, members = runner.run(
             model,

@@ -29,26 +29,25 @@ def forward_windows(static: DemStatic, params: DemParams, states, n_steps: int, 
     returns (final states, the states at every window start stacked (n_windows, B, ...)). All
     window starts share one list capacity: a list overflow restarts the pass from ``states`` with
     the capacity the overflowing build needed."""
-    from ibmdem_jax import errors
-    from ibmdem_jax.dem.model import reallocate
+    from ibmdem_jax.run.loop import overflowed, replay_on_overflow
 
     model = DemModel(static, batched=True)
     B = int(np.asarray(states.step).shape[0])
     pb = tile(params, B)
     step0 = np.asarray(states.step)
-    for _ in range(8):
-        starts, s, overflow = [], states, None
+
+    def whole_pass(states):  # stops at the first window whose list overflowed
+        starts, s = [], states
         for k in range(0, n_steps, window):
             starts.append(s)
-            target = (step0 + min(k + window, n_steps)).astype(np.int32)
-            s = model.chunk(s, pb, target, np.ones(B, bool), 10**9)
-            if s.pairs is not None and np.any(np.asarray(s.error) & errors.Flag.NEIGHBOUR_OVERFLOW):
-                overflow = np.asarray(s.pairs.needed).reshape(-1, 3).max(0)
+            s = model.chunk(s, pb, (step0 + min(k + window, n_steps)).astype(np.int32), np.ones(B, bool), 10**9)
+            if overflowed(s):
                 break
-        if overflow is None:
-            return s, jax.tree_util.tree_map(lambda *a: jnp.stack(a), *starts)
-        states = reallocate(static, states, needed=overflow)
-    raise RuntimeError("the neighbour list kept overflowing")
+        return s, starts
+
+    dem_of = lambda r: r[0] if isinstance(r, tuple) else r
+    s, starts = replay_on_overflow(static, whole_pass, states, {"reallocations": 0}, dem_of=dem_of)
+    return s, jax.tree_util.tree_map(lambda *a: jnp.stack(a), *starts)
 
 
 @functools.lru_cache(maxsize=16)

@@ -43,7 +43,7 @@ through one cell (the seed's Fig. 14 point).
 from __future__ import annotations
 
 import dataclasses
-from typing import NamedTuple
+from typing import ClassVar, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -65,6 +65,7 @@ PARTICLE_RESPONSE = 0.2
 
 @dataclasses.dataclass(frozen=True)
 class MesoStatic:
+    MODEL: ClassVar[str] = "unresolved"  # fluid.model of the scene (the host loop branches on it)
     fluid: FluidStatic
     dem: DemStatic
     closure: str = "gidaspow"

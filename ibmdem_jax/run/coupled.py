@@ -47,7 +47,7 @@ _HARD = ~int(errors.SOFT)
 
 
 def _is_meso(static) -> bool:
-    return type(static).__name__ == "MesoStatic"
+    return getattr(static, "MODEL", None) == "unresolved"
 
 
 def step_builders(static):
@@ -182,7 +182,7 @@ def _solid_fraction_fn(static: CoupledStatic, batched: bool = False):
     return jax.jit(jax.vmap(f) if batched else f)
 
 
-class CoupledModel:
+class CoupledModel(runner.ModelBase):
     """The coupled model of :func:`runner.run` (``batched``: leading member axis)."""
 
     def __init__(self, static: CoupledStatic, z_tap: float = 0.2, batched: bool = False):
@@ -190,7 +190,7 @@ class CoupledModel:
         self.dem_static = static.dem
 
     def chunk(self, state, params, target, active, max_steps):
-        act = np.asarray(active, bool) if self.batched else bool(np.asarray(active).reshape(-1)[0])
+        act = self.active_flags(active)
         return _chunk_fn(self.static, self.batched)(state, params, jnp.asarray(target), act, jnp.int32(max_steps))
 
     def schedule(self, params, state, t_end, interval):
@@ -222,11 +222,6 @@ class CoupledModel:
         return f"DEM stopped at gas step {int(s.fluid.step)} (t = {float(s.fluid.t):.6g} s): " + "; ".join(
             errors.describe(dbits)
         )
-
-    def outside(self, state, b):
-        x = np.asarray(state.bodies.position)
-        x = x[b] if self.batched else x
-        return np.nonzero(np.any((x < 0) | (x > np.asarray(self.static.dem.domain)), axis=-1))[0]
 
     def diagnostics(self, params, state, last):
         dem_dt = None
@@ -260,7 +255,8 @@ class CoupledModel:
 
     def summary(self, params, state, stats, wall, members):
         diag = coupled_diagnostics(self.static, params, state, self.z_tap, None, self.batched)
-        steps = np.asarray(state.fluid.step) - self._step0
+        first = stats["initial"]
+        steps = np.asarray(state.fluid.step) - np.asarray(first.fluid.step)
         common = {
             "substeps": self.static.substeps,
             "dem_multirate": self.static.dem_dt_cap > 0,
@@ -274,7 +270,7 @@ class CoupledModel:
                 "status": list(members.status),
                 **common,
                 "gas_steps": steps.tolist(),
-                "dem_steps": (np.asarray(state.bodies.step) - self._dem0).tolist(),
+                "dem_steps": (np.asarray(state.bodies.step) - np.asarray(first.bodies.step)).tolist(),
                 "sim_time_s": self.time(state).tolist(),
                 "wall_per_gas_step_s": wall / max(int(np.max(steps)), 1),
                 "bodies_outside_domain": [self.outside(state, b).tolist() for b in range(len(members.status))],
@@ -283,7 +279,7 @@ class CoupledModel:
             }
         return {
             "gas_steps": int(steps),
-            "dem_steps": int(state.bodies.step) - int(self._dem0),
+            "dem_steps": int(state.bodies.step) - int(first.bodies.step),
             **common,
             "sim_time_s": float(state.fluid.t),
             "wall_per_gas_step_s": wall / max(int(steps), 1),
@@ -311,7 +307,6 @@ def run(
     ``writer``, every output frame is appended, and every ``fields_every``-th frame (counting from
     t = 0) also writes a gas snapshot."""
     model = CoupledModel(static, z_tap)
-    model._step0, model._dem0 = np.asarray(state.fluid.step), np.asarray(state.bodies.step)
     state, summary, _ = runner.run(
         model,
         params,

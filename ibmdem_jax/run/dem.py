@@ -84,7 +84,7 @@ class _Steps:
         return bool(np.all(np.asarray(state.step) == 0))
 
 
-class DemModel:
+class DemModel(runner.ModelBase):
     """The DEM-only model of :func:`runner.run` (``batched``: leading member axis)."""
 
     def __init__(self, static: DemStatic, batched: bool = False):
@@ -92,7 +92,7 @@ class DemModel:
         self.dem_static = static
 
     def chunk(self, state, params, target, active, max_steps):
-        act = np.asarray(active, bool) if self.batched else bool(np.asarray(active).reshape(-1)[0])
+        act = self.active_flags(active)
         tgt = np.asarray(target, np.int32) if self.batched else np.int32(np.asarray(target).reshape(-1)[0])
         return _chunk(self.static, self.batched)(state, params, tgt, act, jnp.int32(max_steps))
 
@@ -122,11 +122,6 @@ class DemModel:
         return f"stopped at step {int(s.step)} (t = {float(s.time):.6g} s): " + "; ".join(
             errors.describe(bits & runner.HARD)
         )
-
-    def outside(self, state, b):
-        x = np.asarray(state.position)
-        x = x[b] if self.batched else x
-        return np.nonzero(np.any((x < 0) | (x > np.asarray(self.static.domain)), axis=-1))[0]
 
     def diagnostics(self, params, state, last):
         return {k: np.asarray(v) for k, v in _diag_fn(self.static, self.batched)(params, state).items()}
@@ -164,7 +159,7 @@ class DemModel:
                 **{k: v.tolist() for k, v in diag.items()},
             }
         return {
-            "steps": int(state.step) - self._step0,
+            "steps": int(state.step) - int(stats["initial"].step),
             "sim_time_s": float(state.time),
             "wall_s": wall,
             "dt": float(params.dt),
@@ -223,7 +218,6 @@ def run(
 ) -> tuple[DemState, dict]:
     """Run from ``state`` to ``t_end``; returns the final state and a summary (``runner.run``)."""
     model = DemModel(static)
-    model._step0 = int(state.step)
     state, summary, _ = runner.run(
         model,
         params,

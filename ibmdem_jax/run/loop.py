@@ -26,6 +26,7 @@ import threading
 import time
 import warnings
 from dataclasses import dataclass, field
+from typing import Any, Protocol
 
 import jax
 import numpy as np
@@ -60,6 +61,61 @@ class Members:
         )
 
 
+class Model(Protocol):
+    """What :func:`run` needs of a model (:class:`ibmdem_jax.run.dem.DemModel`,
+    :class:`ibmdem_jax.run.coupled.CoupledModel`); ``batched``: every leaf has a member axis."""
+
+    batched: bool
+    dem_static: Any  # the DemStatic (lists are reallocated against it)
+
+    def chunk(self, state, params, target, active, max_steps): ...
+    def schedule(self, params, state, t_end: float, interval: float): ...
+    def dem_of(self, state): ...
+    def with_dem(self, state, dem): ...
+    def clock(self, state): ...
+    def time(self, state) -> np.ndarray: ...
+    def step(self, state): ...
+    def error_bits(self, state): ...
+    def frame_marker(self, state): ...
+    def describe_error(self, state, b: int, bits: int) -> str: ...
+    def outside(self, state, b: int) -> np.ndarray: ...
+    def diagnostics(self, params, state, last) -> dict: ...
+    def write_frame(self, writer, state, diag) -> None: ...
+    def write_fields(self, writer, state) -> None: ...
+    def write_checkpoint(self, writer, state, params) -> None: ...
+    def postfix(self, diag, members: Members) -> dict: ...
+    def summary(self, params, state, stats: dict, wall: float, members: Members) -> dict: ...
+
+
+class ModelBase:
+    """What the two models share: the member flags a chunk takes and the bodies outside the box."""
+
+    batched: bool
+    dem_static: Any
+
+    def active_flags(self, active):
+        """The chunk's ``active`` argument: (B,) bools for a batch, one bool for a single run."""
+        return np.asarray(active, bool) if self.batched else bool(np.asarray(active).reshape(-1)[0])
+
+    def outside(self, state, b):
+        """Indices of member b's bodies whose centre is outside the domain box."""
+        x = np.asarray(self.dem_of(state).position)
+        x = x[b] if self.batched else x
+        return np.nonzero(np.any((x < 0) | (x > np.asarray(self.dem_static.domain)), axis=-1))[0]
+
+    def dem_of(self, state):
+        raise NotImplementedError
+
+
+def overflowed(dem) -> bool:
+    """Host side: whether a DEM state (single or batched) flags a neighbour-list overflow."""
+    return (
+        dem is not None
+        and dem.pairs is not None
+        and bool(np.any(np.asarray(dem.error) & errors.Flag.NEIGHBOUR_OVERFLOW))
+    )
+
+
 def replay_on_overflow(
     dem_static, run_chunk, state, stats: dict, dem_of=lambda s: s, with_dem=lambda s, d: d, max_reallocations: int = 8
 ):
@@ -76,7 +132,7 @@ def replay_on_overflow(
     for _ in range(max_reallocations + 1):
         new = run_chunk(state)
         dem = dem_of(new)
-        if dem is not None and dem.pairs is not None and np.any(np.asarray(dem.error) & errors.Flag.NEIGHBOUR_OVERFLOW):
+        if overflowed(dem):
             needed = np.asarray(dem.pairs.needed).reshape(-1, 3).max(axis=0)
             state = with_dem(state, reallocate(dem_static, dem_of(state), needed=needed))
             stats["reallocations"] += 1
@@ -92,7 +148,7 @@ def _members(x, batched: bool) -> np.ndarray:
 
 
 def run(
-    model,
+    model: Model,
     params,
     state,
     t_end: float,
@@ -120,7 +176,7 @@ def run(
     sched = model.schedule(params, state, t_end, output_interval or t_end)
     B = int(np.asarray(model.clock(state)).reshape(-1).shape[0])
     members = members or Members.fresh(B)
-    stats = {"reallocations": 0}
+    stats = {"reallocations": 0, "initial": state}  # summaries count steps from the run's start
     k = sched.first_frame(state)
     next_ckpt = (
         (math.floor(sched.time(k - 1) / checkpoint_interval + 1e-6) + 1) * checkpoint_interval

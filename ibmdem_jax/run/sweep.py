@@ -242,13 +242,13 @@ def _stack(trees):
 
 def _perturb(spec: SweepSpec, b: int, base_seed: int, pos, vel, scene_static):
     """Initial bodies of member b: seed 0 unchanged, else velocity or position noise."""
-    s = int(spec.seeds[b])
-    if s == 0 or spec.options["seed_mode"] == "fill":
+    from ibmdem_jax.scene import build as scenes
+
+    mode = spec.options["seed_mode"]
+    if mode == "fill":  # the member's own lattice (particles.seed + s), built with its scene
         return pos, vel
-    rng = np.random.default_rng([base_seed, s])
-    if spec.options["seed_mode"] == "velocity":
-        return pos, vel + rng.uniform(-1, 1, vel.shape) * spec.options["seed_velocity"]
-    return pos + rng.uniform(-1, 1, pos.shape) * spec.options["seed_position"], vel
+    amplitude = spec.options["seed_velocity" if mode == "velocity" else "seed_position"]
+    return scenes.replica(pos, vel, base_seed, int(spec.seeds[b]), mode, amplitude)
 
 
 @dataclasses.dataclass
@@ -368,7 +368,7 @@ def build(raw: dict, spec: SweepSpec, base_dir=".", text: str = "", name: str = 
 
 @functools.lru_cache(maxsize=8)
 def _init_coupled_batch(static):
-    if type(static).__name__ == "MesoStatic":
+    if getattr(static, "MODEL", None) == "unresolved":
         from ibmdem_jax.meso.step import init_meso_state as init
     else:
         from ibmdem_jax.coupling import init_coupled_state as init
@@ -389,10 +389,11 @@ def shard(tree):
 
 
 class _Sliced:
-    """The run file sees the first M members only (the padding is never written)."""
+    """The run file sees the first M members only (the padding is never written); every
+    checkpoint carries the member table (``before_checkpoint``) with it."""
 
-    def __init__(self, writer: io.RunWriter, m: int):
-        self.w, self.m = writer, m
+    def __init__(self, writer: io.RunWriter, m: int, before_checkpoint=lambda: None):
+        self.w, self.m, self.before_checkpoint = writer, m, before_checkpoint
         self.path = writer.path
 
     def _cut(self, tree):
@@ -405,9 +406,11 @@ class _Sliced:
         self.w.append_fields(*self._cut((step, time)), grid, *self._cut((velocity, pressure, solid_fraction)))
 
     def checkpoint(self, state, params):
+        self.before_checkpoint()
         self.w.checkpoint(state, params)
 
     def mark_checkpoint(self, **attrs):
+        self.before_checkpoint()
         self.w.mark_checkpoint(**attrs)
 
     def edit(self, fn):
@@ -514,17 +517,9 @@ def run(raw: dict, spec: SweepSpec, out, *, base_dir=".", text="", name="sweep",
         writer.flush()
     build_s = _time.perf_counter() - t_build
     state, params = shard(state), shard(params)
-    _count_from(model, state, coupled)
-    sliced = _Sliced(writer, M)
+    sliced = _Sliced(writer, M, before_checkpoint=table)  # checkpoints: the whole (padded) batch
 
     tim = cfg["time"]
-    write_checkpoint = model.write_checkpoint
-
-    def checkpoint(_sliced, s, p):  # the whole (padded) batch, and the member table with it
-        table()
-        write_checkpoint(writer, s, p)
-
-    model.write_checkpoint = checkpoint
     state, summary, members = runner.run(
         model,
         params,
@@ -569,7 +564,6 @@ def run_batch(raw: dict, table: dict, *, base_dir=".", t_end: float | None = Non
     batch = build(raw, spec, base_dir=base_dir)
     cfg = batch.scene.config
     model = _model(batch)
-    _count_from(model, batch.state, batch.scene.coupled is not None)
     state, summary, _ = runner.run(
         model,
         shard(batch.params),
@@ -592,13 +586,6 @@ def _model(batch: Batch):
     from ibmdem_jax.run.dem import DemModel
 
     return DemModel(batch.static, batched=True)
-
-
-def _count_from(model, state, coupled: bool) -> None:
-    """The summary's step counts start at ``state`` (a fresh or a resumed batch)."""
-    model._step0 = np.asarray(model.step(state))
-    if coupled:
-        model._dem0 = np.asarray(state.bodies.step)
 
 
 def _read_checkpoint(path, batch: Batch, coupled: bool):

@@ -151,6 +151,23 @@ def _bodies_from_file(path: pathlib.Path):
     return read_final_frame(path)
 
 
+def replica(position, velocity, base_seed: int, index: int, mode: str = "velocity", amplitude: float = 0.05):
+    """Member ``index`` of a scene's seed ensemble, as (position, velocity): replica 0 is the scene
+    itself; replica s > 0 adds uniform noise in ±``amplitude`` per component to the velocities
+    (``mode="velocity"``, m/s) or the positions (``"position"``, m), drawn from numpy's generator
+    seeded ``[base_seed, s]`` (``base_seed``: the scene's ``particles.seed``). The one recipe that
+    sweeps (``[sweep] seeds``) and calibration (``seeds``, ``gradient_seeds``) share: common random
+    numbers across their evaluations need the two to agree."""
+    if index == 0:
+        return position, velocity
+    noise = np.random.default_rng([int(base_seed), int(index)]).uniform(-1, 1, np.shape(velocity)) * amplitude
+    if mode == "velocity":
+        return position, velocity + noise
+    if mode == "position":
+        return position + noise, velocity
+    raise ValueError(f"replica: mode = {mode!r}; one of 'velocity', 'position'")
+
+
 def check_overlaps(static: DemStatic, position, orientation, tol: float = 1e-9):
     """Raise SceneError when two bodies' spheres, or a sphere and a wall, overlap at t = 0
     (across periodic faces too)."""
