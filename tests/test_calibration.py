@@ -326,3 +326,16 @@ def test_parameter_uncertainty_is_the_spread_of_redrawn_least_squares_solutions(
     np.testing.assert_allclose([unc["sigma"][k] for k in names], dp.std(axis=1), rtol=0.03)
     assert unc["correlation"][0][1] == pytest.approx(np.corrcoef(dp)[0, 1], abs=0.02)
     assert unc["relative"][names[0]] == pytest.approx(unc["sigma"][names[0]] / 0.59)
+
+
+def test_a_config_from_python_equals_the_file():
+    """``config_from_dict`` (calibration from Python objects) validates exactly as the file does."""
+    import pathlib
+    import tomllib
+
+    path = pathlib.Path(__file__).resolve().parents[1] / "experiments" / "calibrate_twin_pour.toml"
+    raw = tomllib.loads(path.read_text())
+    assert C.config_from_dict(raw, path.parent) == C.load_config(path)
+    raw["calibration"]["seeds"] = 0
+    with pytest.raises(SceneError, match="calibration.seeds"):
+        C.config_from_dict(raw, path.parent)

@@ -170,7 +170,7 @@ def _table(name, v):
 
 
 def load_config(path, target_overrides: list[str] | None = None) -> Config:
-    """Validate a calibration config; errors name the key."""
+    """Validate a calibration config file; errors name the key (:func:`config_from_dict`)."""
     path = pathlib.Path(path)
     if not path.is_file():
         raise SceneError(f"calibration config not found: {path}")
@@ -178,6 +178,14 @@ def load_config(path, target_overrides: list[str] | None = None) -> Config:
         raw = tomllib.loads(path.read_text())
     except tomllib.TOMLDecodeError as exc:
         raise SceneError(f"{path}: not valid TOML: {exc}") from None
+    return config_from_dict(raw, path.parent, target_overrides)
+
+
+def config_from_dict(raw: dict, base_dir=".", target_overrides: list[str] | None = None) -> Config:
+    """A calibration config from a table with a config file's sections (``{"calibration": {...},
+    "targets": [{...}], "twin": {...}}``), validated as a file is; target scenes are files relative
+    to ``base_dir``. ``run(config_from_dict(...), out)`` calibrates from Python."""
+    base_dir = pathlib.Path(base_dir)
     for sec in raw:
         if sec not in ("calibration", "targets", "twin"):
             raise SceneError(f"unknown section [{sec}]; allowed: [calibration], [[targets]], [twin]")
@@ -216,12 +224,12 @@ def load_config(path, target_overrides: list[str] | None = None) -> Config:
         if not isinstance(t, dict):
             raise SceneError(f"targets[{i}] must be a table")
         d = schema.check_table(f"targets[{i}]", TARGET_KEYS, t)
-        if not (path.parent / d["scene"]).is_file():
-            raise SceneError(f"targets[{i}].scene: file not found: {path.parent / d['scene']}")
+        if not (base_dir / d["scene"]).is_file():
+            raise SceneError(f"targets[{i}].scene: file not found: {base_dir / d['scene']}")
         d["name"] = d["name"] or f"{pathlib.Path(d['scene']).stem}:{d['observable']}"
         d["horizon"] = d["horizon"] or opts["horizon"]
         d["seeds"] = d["seeds"] or opts["seeds"]
-        raw_scene, _ = scenes.read(path.parent / d["scene"])
+        raw_scene, _ = scenes.read(base_dir / d["scene"])
         d["coupled"] = raw_scene.get("fluid") is not None
         allowed = BED_OBSERVABLES if d["coupled"] else DEM_OBSERVABLES
         kind = "a fluidized-bed (coupled)" if d["coupled"] else "a DEM-only"
@@ -290,7 +298,7 @@ def load_config(path, target_overrides: list[str] | None = None) -> Config:
         bounds,
         tg,
         twin,
-        path.parent,
+        base_dir,
     )
 
 
