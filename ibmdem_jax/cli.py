@@ -2,6 +2,9 @@
 
 Run ``ibmdem <command> --help`` for each command's options; ``ibmdem run --keys`` lists every
 scene-file key with its default and allowed range.
+
+Over 500 lines on purpose: every verb's argparse definition, with the examples its ``--help``
+teaches, lives here so the whole command line reads in one file; the work is in the packages.
 """
 
 from __future__ import annotations

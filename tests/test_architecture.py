@@ -99,3 +99,13 @@ def test_physics_never_imports_the_drivers_and_the_root_is_small():
     assert not bad, bad
     root = sorted(p.stem for p in ROOT.glob("*.py") if p.name != "__init__.py")
     assert len(root) <= 6, root
+
+
+def test_no_module_over_500_lines_without_a_reason():
+    long = []
+    for p in ROOT.rglob("*.py"):
+        text = p.read_text()
+        doc = ast.get_docstring(ast.parse(text)) or ""
+        if text.count("\n") > 500 and "Over 500 lines on purpose" not in doc:
+            long.append(f"{p.relative_to(ROOT)}: {text.count(chr(10))} lines")
+    assert not long, long

@@ -4,6 +4,9 @@ One step (Δt from ``params.dt``) is kick–drift–kick (see :mod:`rigid_body`)
 loads of the previous step, drift (translation, DLM free rotation), neighbour update with history
 remap, contact loads at the new pose with the half-step velocities, half kick. Loads are
 gravity + contacts (+ optional external loads, the hook for the fluid coupling).
+
+Over 500 lines on purpose: the DEM's containers, its contact loads, list updates and step share
+private helpers (the sphere frame, mass properties) that the native kernels mirror one-to-one.
 """
 
 from __future__ import annotations

@@ -35,6 +35,9 @@ statics agree (always for DEM-only sweeps, whose DEM step is a per-member parame
 relaxation reference step is each member's own (``CoupledParams.ibm_relax_dt``) where the members'
 differ (sweeps over the viscosity, the inlet velocity or the CFL number). A sweep over ``fluid.cfl``
 is refused where the members' gas steps would need different DEM sub-step counts (static).
+
+Over 500 lines on purpose: parsing a ``[sweep]``, stacking the members, sharding and the batch's
+run file are one pipeline whose parts share the member table's layout.
 """
 
 from __future__ import annotations

@@ -3,6 +3,9 @@
 Validation is strict: an unknown section or key, a wrong type or a value outside its range raises
 :class:`~ibmdem_jax.errors.SceneError` naming ``section.key`` and what is allowed. ``ibmdem run
 --help`` prints this table (``describe()``).
+
+Over 500 lines on purpose: most of it is the key table itself (type, default, range, meaning of
+every scene key), which the docs' scene reference is generated from.
 """
 
 from __future__ import annotations

@@ -3,6 +3,9 @@
 Every case builds a tiny system through the public API (shapes → DemStatic → params → state →
 ``make_dem_step``), runs it in a jitted ``lax.scan`` and compares with a closed-form result. Sweeps
 over restitution run as one ``vmap`` (one compile per geometry).
+
+Over 500 lines on purpose: one small, self-contained function per registered case (a reader
+checks a case against its reference in one place); splitting them would scatter the registry.
 """
 
 from __future__ import annotations
