@@ -37,7 +37,7 @@ from ibmdem_jax.ibm import Geometry, IbmStatic
 from ibmdem_jax.studies.fixed_particle import fixed_bodies_batch, run_batch
 from ibmdem_jax.ibm.volume_fraction import solid_fraction
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
+ROOT = pathlib.Path(__file__).resolve().parents[2]
 BOX = (0.150, 0.020, 0.300)
 D, RHO, MU, PLENUM = 0.010, 1.205, 1.81e-5, 0.010
 RHO_P = 900.0
