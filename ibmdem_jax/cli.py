@@ -47,6 +47,7 @@ def _cmd_run(args) -> int:
     from ibmdem_jax.scene import runfile as io
     from ibmdem_jax.scene import build as scenes
     from ibmdem_jax.run import dem as simulation
+    from ibmdem_jax.run.loop import run_options
     from ibmdem_jax.run import sweep
     from .errors import SceneError, SimulationError
 
@@ -106,12 +107,7 @@ def _cmd_run(args) -> int:
             state,
             tim["end"],
             writer=writer,
-            output_interval=cfg["output"]["interval"],
-            checkpoint_interval=cfg["output"]["checkpoint_interval"],
-            chunk_steps=tim["chunk_steps"],
-            stop_at_rest=tim["stop_at_rest"],
-            rest_velocity=tim["rest_velocity"],
-            rest_min_time=tim["rest_min_time"],
+            **run_options(cfg),
             progress=not args.quiet,
             label=scene.name,
         )

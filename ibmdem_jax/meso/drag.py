@@ -41,9 +41,31 @@ def _re(eps, slip, d, rho, mu):
     return jnp.maximum(eps * rho * slip * d / mu, 1e-12)
 
 
+def ergun_coefficients(eps, d_e, rho, mu):
+    """(A, B) of Ergun's −dp/dz = A u + B u² (Pa/m, superficial u) for voidage ε and the effective
+    diameter d_e = ψ d_v (works on numpy and JAX arrays; the one copy of Ergun's 150 and 1.75)."""
+    return 150.0 * mu * (1 - eps) ** 2 / (eps**3 * d_e * d_e), 1.75 * rho * (1 - eps) / (eps**3 * d_e)
+
+
+def beetstra_f(eps, re):
+    """Beetstra, van der Hoef & Kuipers (2007)'s F(ε, Re): the drag per Stokes drag 3πμ d u without
+    the mean-pressure-gradient part (Re = ρ u d/μ on the superficial u; numpy or JAX arrays)."""
+    phi = 1.0 - eps
+    return (
+        10.0 * phi / eps**2
+        + eps**2 * (1.0 + 1.5 * phi**0.5)
+        + 0.413
+        * re
+        / (24.0 * eps**2)
+        * (1.0 / eps + 3.0 * phi * eps + 8.4 * re**-0.343)
+        / (1.0 + 10.0 ** (3.0 * phi) * re ** (-(1.0 + 4.0 * phi) / 2.0))
+    )
+
+
 def gidaspow(eps, slip, d_v, psi, rho, mu, volume):
-    d_e = psi * d_v
-    beta_ergun = 150.0 * (1 - eps) ** 2 * mu / (eps * d_e**2) + 1.75 * (1 - eps) * rho * slip / d_e
+    a, b = ergun_coefficients(eps, psi * d_v, rho, mu)
+    # Ergun at the superficial slip ε|u−v|: 150 (1−ε)² μ/(ε d_e²) + 1.75 (1−ε) ρ |u−v| / d_e
+    beta_ergun = eps**2 * (a + b * eps * slip)
     re = _re(eps, slip, d_v, rho, mu)
     cd = jnp.where(re < 1000.0, 24.0 / re * (1.0 + 0.15 * re**0.687), 0.44)
     beta_wy = 0.75 * cd * rho * eps * (1 - eps) * slip / d_v * eps**-2.65
@@ -60,17 +82,7 @@ def di_felice(eps, slip, d_v, psi, rho, mu, volume):
 
 
 def beetstra(eps, slip, d_v, psi, rho, mu, volume):
-    phi = 1.0 - eps
-    re = _re(eps, slip, d_v, rho, mu)
-    F = (
-        10.0 * phi / eps**2
-        + eps**2 * (1.0 + 1.5 * jnp.sqrt(phi))
-        + 0.413
-        * re
-        / (24.0 * eps**2)
-        * (1.0 / eps + 3.0 * phi * eps + 8.4 * re**-0.343)
-        / (1.0 + 10.0 ** (3.0 * phi) * re ** (-(1.0 + 4.0 * phi) / 2.0))
-    )
+    F = beetstra_f(eps, _re(eps, slip, d_v, rho, mu))
     return 3.0 * jnp.pi * mu * d_v * eps * F / eps
 
 

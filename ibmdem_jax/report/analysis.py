@@ -16,9 +16,9 @@ from scipy import signal
 
 def ergun_coefficients(voidage, d_v, sphericity, rho_f, mu):
     """(A, B) of Ergun's −dp/dz = A u + B u² (Pa/m) for a packing of voidage ε."""
-    d = sphericity * d_v
-    e = np.asarray(voidage, float)
-    return 150.0 * mu * (1 - e) ** 2 / (e**3 * d * d), 1.75 * rho_f * (1 - e) / (e**3 * d)
+    from ibmdem_jax.meso.drag import ergun_coefficients as ergun
+
+    return ergun(np.asarray(voidage, float), sphericity * d_v, rho_f, mu)
 
 
 def ergun_gradient(u, voidage, d_v, sphericity, rho_f, mu):
@@ -41,19 +41,11 @@ def beetstra_gradient(u, voidage, d, rho_f, mu):
     without the mean-pressure-gradient part per Stokes drag 3πμdu,
     F = 10φ/ε² + ε²(1 + 1.5√φ) + 0.413 Re/(24 ε²) (1/ε + 3φε + 8.4 Re^−0.343)/(1 + 10^(3φ) Re^−(1+4φ)/2).
     Its Stokes limit is Carman–Kozeny's 180 μ u φ²/(ε³ d²)."""
+    from ibmdem_jax.meso.drag import beetstra_f
+
     e = np.asarray(voidage, float)
-    phi = 1.0 - e
-    re = rho_f * u * d / mu
-    F = (
-        10 * phi / e**2
-        + e**2 * (1 + 1.5 * np.sqrt(phi))
-        + 0.413
-        * re
-        / (24 * e**2)
-        * (1 / e + 3 * phi * e + 8.4 * re**-0.343)
-        / (1 + 10 ** (3 * phi) * re ** (-(1 + 4 * phi) / 2))
-    )
-    return 18.0 * phi * mu * u * F / (e * d * d)
+    F = beetstra_f(e, rho_f * u * d / mu)
+    return 18.0 * (1.0 - e) * mu * u * F / (e * d * d)
 
 
 def wen_yu_umf(d_v, rho_p, rho_f, mu, g=9.81):

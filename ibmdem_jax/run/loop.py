@@ -107,6 +107,22 @@ class ModelBase:
         raise NotImplementedError
 
 
+def run_options(cfg: dict, rest: bool = True) -> dict:
+    """The keyword arguments of :func:`run` that a validated scene's ``[output]`` and ``[time]``
+    set (``rest=False``: without the at-rest stop, which coupled runs do not take)."""
+    out, tim = cfg["output"], cfg["time"]
+    opts = {
+        "output_interval": out["interval"],
+        "checkpoint_interval": out["checkpoint_interval"],
+        "chunk_steps": tim["chunk_steps"],
+    }
+    if rest:
+        opts.update(
+            stop_at_rest=tim["stop_at_rest"], rest_velocity=tim["rest_velocity"], rest_min_time=tim["rest_min_time"]
+        )
+    return opts
+
+
 def overflowed(dem) -> bool:
     """Host side: whether a DEM state (single or batched) flags a neighbour-list overflow."""
     return (
