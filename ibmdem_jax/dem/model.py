@@ -102,13 +102,9 @@ class DemStatic:
     @property
     def native(self) -> bool:
         """Whether the contact loads run on the native CPU kernel (``kernels``; "auto": when it is built)."""
-        if self.kernels == "reference":
-            return False
         from .. import native
 
-        if self.kernels == "native" and not native.available():
-            raise RuntimeError("kernels = 'native' but the native kernels are not built (`pip install -e .`)")
-        return native.available()
+        return native.chosen(self.kernels)
 
     @property
     def skin_length(self) -> float:
@@ -210,6 +206,15 @@ def _sphere_frame(static: DemStatic, position, orientation):
     return centre + arms, arms
 
 
+def _sharing(static: DemStatic, segment, active):
+    """Per slot: how many active slots of the same body pair (or body–wall pair) share its damping
+    (``shared_damping``), else 1."""
+    if not static.shared_damping:
+        return jnp.ones(segment.shape, FLOAT())
+    counts = jnp.zeros(segment.shape, FLOAT()).at[segment].add(active.astype(FLOAT()))
+    return counts[segment]
+
+
 def _loads(
     static: DemStatic,
     params: DemParams,
@@ -279,11 +284,7 @@ def _loads(
     def contact_velocity(v, w):
         return (v.take(bi) + w.take(bi).cross(lever_i)) - (v.take(bj) + w.take(bj).cross(lever_j))
 
-    if static.shared_damping:
-        counts = jnp.zeros(pair_segment.shape, FLOAT()).at[pair_segment].add(active.astype(FLOAT()))
-        n_share = counts[pair_segment]
-    else:
-        n_share = jnp.ones_like(overlap)
+    n_share = _sharing(static, pair_segment, active)
     coef = ContactCoefficients(params.k_n, params.k_t, gamma, params.friction_pp)
     f_pair, pair_shear = spring_dashpot(
         overlap,
@@ -326,11 +327,7 @@ def _loads(
         act = valid_w & (ov > 0)
         n_c = -N_w  # sphere → wall
         lever = arms.take(swc) + n_c * (r_w - 0.5 * ov)
-        if static.shared_damping:
-            cnt = jnp.zeros(wall_segment.shape, FLOAT()).at[wall_segment].add(act.astype(FLOAT()))
-            n_share_w = cnt[wall_segment]
-        else:
-            n_share_w = jnp.ones_like(ov)
+        n_share_w = _sharing(static, wall_segment, act)
         coef_w = ContactCoefficients(params.k_n, params.k_t, gamma, params.friction_pw)
         f_w, wall_shear = spring_dashpot(
             ov,

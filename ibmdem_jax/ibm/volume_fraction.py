@@ -81,13 +81,9 @@ class IbmStatic:
     @property
     def native(self) -> bool:
         """Whether the direct forcing runs on the native CPU kernel (``kernels``; "auto": when built)."""
-        if self.kernels == "reference":
-            return False
         from .. import native
 
-        if self.kernels == "native" and not native.available():
-            raise RuntimeError("kernels = 'native' but the native kernels are not built (`pip install -e .`)")
-        return native.available()
+        return native.chosen(self.kernels)
 
     @property
     def h(self) -> float:

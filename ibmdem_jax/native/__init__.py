@@ -54,6 +54,16 @@ def available() -> bool:
     return _load()
 
 
+def chosen(kernels: str) -> bool:
+    """Whether a static's ``kernels`` choice ("auto" | "native" | "reference") runs the native
+    kernels: "auto" when they are built; "native" raises in one line when they are not."""
+    if kernels == "reference":
+        return False
+    if kernels == "native" and not available():
+        raise RuntimeError("kernels = 'native' but the native kernels are not built (`pip install -e .`)")
+    return available()
+
+
 def require() -> None:
     """Register the kernels, or say in one line why they cannot run (called by every wrapper)."""
     if not _load():
