@@ -93,3 +93,17 @@ void parallel_members(ffi::ThreadPool& pool, int64_t B, F&& fn) {
 }
 
 }  // namespace ibmdem
+
+// The FFI binding every DEM kernel shares: XLA's thread pool, the buffers, and the clump shape,
+// the walls and the periodic box as attributes (ibmdem_jax/dem/native_kernels.py, _attributes).
+#define IBMDEM_SHAPE_BINDING                        \
+  ffi::Ffi::Bind()                                  \
+      .Ctx<ffi::ThreadPool>()                       \
+      .RemainingArgs()                              \
+      .RemainingRets()                              \
+      .Attr<int64_t>("spheres")                     \
+      .Attr<ffi::Span<const double>>("offsets")     \
+      .Attr<ffi::Span<const double>>("radii")       \
+      .Attr<ffi::Span<const double>>("wall_points") \
+      .Attr<ffi::Span<const double>>("wall_normals") \
+      .Attr<ffi::Span<const double>>("period")

@@ -700,20 +700,8 @@ ffi::Error ContactBackward(ffi::ThreadPool pool, ffi::RemainingArgs args, ffi::R
 
 }  // namespace
 
-#define CONTACT_BINDING                                                                                   \
-  ffi::Ffi::Bind()                                                                                        \
-      .Ctx<ffi::ThreadPool>()                                                                             \
-      .RemainingArgs()                                                                                    \
-      .RemainingRets()                                                                                    \
-      .Attr<int64_t>("spheres")                                                                           \
-      .Attr<ffi::Span<const double>>("offsets")                                                          \
-      .Attr<ffi::Span<const double>>("radii")                                                            \
-      .Attr<ffi::Span<const double>>("wall_points")                                                      \
-      .Attr<ffi::Span<const double>>("wall_normals")                                                     \
-      .Attr<ffi::Span<const double>>("period")                                                           \
-      .Attr<int64_t>("flags")                                                                             \
-      .Attr<double>("max_overlap")                                                                        \
-      .Attr<double>("volume")
+#define CONTACT_BINDING                                                     \
+  IBMDEM_SHAPE_BINDING.Attr<int64_t>("flags").Attr<double>("max_overlap").Attr<double>("volume")
 
 XLA_FFI_DEFINE_HANDLER_SYMBOL(IbmdemDemContactFwd, ContactForward, CONTACT_BINDING);
 XLA_FFI_DEFINE_HANDLER_SYMBOL(IbmdemDemContactBwd, ContactBackward, CONTACT_BINDING);

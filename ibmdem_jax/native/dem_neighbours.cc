@@ -458,20 +458,8 @@ ffi::Error NeighboursBackward(ffi::ThreadPool pool, ffi::RemainingArgs args, ffi
 
 }  // namespace
 
-#define NEIGHBOUR_BINDING                            \
-  ffi::Ffi::Bind()                                   \
-      .Ctx<ffi::ThreadPool>()                        \
-      .RemainingArgs()                               \
-      .RemainingRets()                               \
-      .Attr<int64_t>("spheres")                      \
-      .Attr<ffi::Span<const double>>("offsets")     \
-      .Attr<ffi::Span<const double>>("radii")       \
-      .Attr<ffi::Span<const double>>("wall_points") \
-      .Attr<ffi::Span<const double>>("wall_normals")\
-      .Attr<ffi::Span<const double>>("period")      \
-      .Attr<double>("bounding")                      \
-      .Attr<double>("skin")                          \
-      .Attr<double>("fraction")
+#define NEIGHBOUR_BINDING \
+  IBMDEM_SHAPE_BINDING.Attr<double>("bounding").Attr<double>("skin").Attr<double>("fraction")
 
 XLA_FFI_DEFINE_HANDLER_SYMBOL(IbmdemDemNeighboursFwd, NeighboursForward, NEIGHBOUR_BINDING);
 XLA_FFI_DEFINE_HANDLER_SYMBOL(IbmdemDemNeighboursBwd, NeighboursBackward, NEIGHBOUR_BINDING);
