@@ -68,14 +68,13 @@ def _steps(scene: Scene, steps: int | None, t_end: float | None) -> int:
     return int(steps)
 
 
-def sized_state(scene: Scene, steps: int, margin: float = 1.5, static=None):
+def sized_state(scene: Scene, steps: int, margin: float = 1.5):
     """The scene's starting state with neighbour lists for ``steps`` steps: a forward probe at the
     scene's parameters (host replay on overflow), then ``margin`` × the slots it needed (module doc).
     A scene in all-pairs mode (≤ 4 bodies) has fixed lists and is returned unchanged."""
     if not margin >= 1.0:
         raise ValueError(f"simulate: margin = {margin!r} must be >= 1 (1.5 = 50 % headroom over the probe)")
-    static = static or scene.static
-    state = scene.state
+    static, state = scene.static, scene.state
     if state.pairs is None:
         return state
     from ibmdem_jax.run.dem import advance
@@ -147,7 +146,7 @@ def simulate(
     n = _steps(scene, steps, t_end)
     static = scene.static if kernels is None else dataclasses.replace(scene.static, kernels=kernels)
     obs = _observable(observable)
-    state0 = sized_state(scene, n, margin, static)
+    state0 = sized_state(scene, n, margin)  # the probe on the scene's own kernels: the same lists
     step = dem_model.make_dem_step(static)
     base = scene.params
     if checkpoints is None:  # remat segments: flat memory and, unlike treeverse, forward mode too

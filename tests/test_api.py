@@ -42,7 +42,7 @@ def test_the_user_script_of_docs_api_runs_and_recovers_its_twin():
     h = np.asarray(ns["heights"])
     assert h.shape == (4,) and np.all((h > 0.009) & (h < 0.03)), h
     # apex ≈ r + e² (z0 - r): d/de = 2 e (z0 - r) = 0.053 m at e = 0.59, z0 = 50 mm, r = 5 mm
-    assert 0.8 * 0.053 < float(ns["slope"]) < 1.2 * 0.053, ns["slope"]
+    assert 0.8 * 0.053 < float(ns["slope"]["restitution"]) < 1.2 * 0.053, ns["slope"]
     assert abs(float(ns["theta"]["restitution"]) - 0.59) < 2e-3, ns["theta"]
 
 
@@ -72,7 +72,7 @@ def test_a_20_sphere_pour_through_simulate_gets_the_host_loop_height(pour):
 
 def test_an_overflow_raises_outside_jit_and_inside_or_is_a_flag(pour, monkeypatch):
     """Lists too small for the horizon (the probe bypassed): the value is never returned silently."""
-    monkeypatch.setattr(api, "sized_state", lambda scene, steps, margin, static: scene.state)
+    monkeypatch.setattr(api, "sized_state", lambda scene, steps, margin: scene.state)
     f = simulate(pour, "bed_height", steps=1500)
     with pytest.raises(errors.SimulationError, match="neighbour-list capacity"):
         f({})
@@ -93,8 +93,8 @@ def test_bad_arguments_are_one_line_errors(pour):
 
 def test_jvp_agrees_with_grad_on_the_pour(pour):
     """Forward mode (``kernels="reference"``) and reverse mode give one derivative of the pour's
-    height after 300 steps, to float32 round-off."""
-    f = simulate(pour, "bed_height", steps=300, kernels="reference")
+    height after 300 steps, to float32 round-off (a plain scan: the smallest program to compile)."""
+    f = simulate(pour, "bed_height", steps=300, kernels="reference", checkpoints="all")
     g = lambda mu: f({"friction_pp": mu, "restitution": 0.5 + mu / 4})
     mu = jnp.float32(0.6)
     rev = float(jax.grad(g)(mu))

@@ -289,37 +289,15 @@ class CoupledModel(runner.ModelBase):
 
 
 def run(
-    static: CoupledStatic,
-    params: CoupledParams,
-    state: CoupledState,
-    t_end: float,
-    *,
-    writer=None,
-    output_interval: float | None = None,
-    checkpoint_interval: float = 0.0,
-    chunk_steps: int = 500,
-    z_tap: float = 0.2,
-    progress: bool = True,
-    label: str = "bed",
-    fields_every: int = 0,
+    static: CoupledStatic, params: CoupledParams, state: CoupledState, t_end: float, *, z_tap: float = 0.2, **options
 ) -> tuple[CoupledState, dict]:
-    """Run from ``state`` to gas time ``t_end``; returns the final state and a summary. With a
-    ``writer``, every output frame is appended, and every ``fields_every``-th frame (counting from
-    t = 0) also writes a gas snapshot."""
-    model = CoupledModel(static, z_tap)
-    state, summary, _ = runner.run(
-        model,
-        params,
-        state,
-        t_end,
-        writer=writer,
-        output_interval=output_interval,
-        checkpoint_interval=checkpoint_interval,
-        chunk_steps=chunk_steps,
-        progress=progress,
-        label=label,
-        fields_every=fields_every,
-    )
+    """Run from ``state`` to gas time ``t_end``; returns the final state and a summary. ``options``:
+    those of :func:`ibmdem_jax.run.loop.run` (``writer``, ``output_interval``, ``checkpoint_interval``,
+    ``chunk_steps`` — 500 here —, ``progress``, ``label`` — "bed" —, ``fields_every``: with a writer,
+    every output frame is appended, and every ``fields_every``-th frame, counting from t = 0, also
+    writes a gas snapshot)."""
+    options = {"chunk_steps": 500, "label": "bed", **options}
+    state, summary, _ = runner.run(CoupledModel(static, z_tap), params, state, t_end, **options)
     return state, summary
 
 

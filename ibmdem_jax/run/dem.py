@@ -200,37 +200,9 @@ def advance(
     return new
 
 
-def run(
-    static: DemStatic,
-    params: DemParams,
-    state: DemState,
-    t_end: float,
-    *,
-    writer=None,
-    output_interval: float | None = None,
-    checkpoint_interval: float = 0.0,
-    chunk_steps: int = 2000,
-    stop_at_rest: bool = False,
-    rest_velocity: float = 0.01,
-    rest_min_time: float = 0.0,
-    progress: bool = True,
-    label: str = "run",
-) -> tuple[DemState, dict]:
-    """Run from ``state`` to ``t_end``; returns the final state and a summary (``runner.run``)."""
-    model = DemModel(static)
-    state, summary, _ = runner.run(
-        model,
-        params,
-        state,
-        t_end,
-        writer=writer,
-        output_interval=output_interval,
-        checkpoint_interval=checkpoint_interval,
-        chunk_steps=chunk_steps,
-        stop_at_rest=stop_at_rest,
-        rest_velocity=rest_velocity,
-        rest_min_time=rest_min_time,
-        progress=progress,
-        label=label,
-    )
+def run(static: DemStatic, params: DemParams, state: DemState, t_end: float, **options) -> tuple[DemState, dict]:
+    """Run from ``state`` to ``t_end``; returns the final state and a summary. ``options``: those of
+    :func:`ibmdem_jax.run.loop.run` (``writer``, ``output_interval``, ``checkpoint_interval``,
+    ``chunk_steps``, ``stop_at_rest``, ``rest_velocity``, ``rest_min_time``, ``progress``, ``label``)."""
+    state, summary, _ = runner.run(DemModel(static), params, state, t_end, **options)
     return state, summary
