@@ -62,7 +62,9 @@ def _steps(scene: Scene, steps: int | None, t_end: float | None) -> int:
     if steps is None:
         if not t_end > 0:
             raise ValueError(f"simulate: t_end = {t_end!r} s must be > 0")
-        steps = math.ceil(round(float(t_end) / float(scene.params.dt), 6))
+        from ibmdem_jax.run.dem import steps_for
+
+        steps = int(steps_for(float(t_end), float(scene.params.dt)))
     if int(steps) < 1:
         raise ValueError(f"simulate: steps = {steps!r} must be >= 1")
     return int(steps)
@@ -114,7 +116,8 @@ def simulate(
     (``"bed_height"`` = 2⟨z⟩, ``"surface_height"``), a function of a ``DemState``, or None for the
     state itself. ``steps`` or ``t_end``: the horizon (``t_end`` in seconds at the scene's Δt).
     ``trajectory=True``: the value holds the observable every ``every`` steps (leading axis
-    ``steps // every``) instead of at the end only. ``margin``: neighbour-list headroom over the
+    ``steps // every``) instead of at the end only; the horizon is then cut to whole frames
+    (``f.steps`` says how many steps run). ``margin``: neighbour-list headroom over the
     probe run. ``errors``: ``"raise"`` or ``"flag"`` (then ``f`` returns ``(value, error_bits)``).
     ``kernels``: ``"native"``, ``"reference"`` (needed for ``jax.jvp``) or None (the scene's
     ``contact.kernels``). ``checkpoints``: as :func:`gradients.rollout`; default
@@ -144,6 +147,10 @@ def simulate(
     if int(every) < 1:
         raise ValueError(f"simulate: every = {every!r} must be >= 1")
     n = _steps(scene, steps, t_end)
+    if trajectory:  # whole frames only: the steps past the last multiple of `every` would be unseen
+        if n < every:
+            raise ValueError(f"simulate: every = {every} is longer than the horizon ({n} steps)")
+        n -= n % every
     static = scene.static if kernels is None else dataclasses.replace(scene.static, kernels=kernels)
     obs = _observable(observable)
     state0 = sized_state(scene, n, margin)  # the probe on the scene's own kernels: the same lists
@@ -162,7 +169,7 @@ def simulate(
                 s, _ = gradients.rollout(step, s, p, every, checkpoints=checkpoints)
                 return s, look(s)
 
-            end, values = jax.lax.scan(frame, state0, None, length=n // every)
+            end, values = jax.lax.scan(frame, state0, None, length=n // every)  # n: whole frames
         else:
             end, _ = gradients.rollout(step, state0, p, n, checkpoints=checkpoints)
             values = look(end)

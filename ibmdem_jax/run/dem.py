@@ -48,6 +48,12 @@ def _diag_fn(static: DemStatic, batched: bool):
     return jax.jit(jax.vmap(f) if batched else f)
 
 
+def steps_for(t_end, dt):
+    """The DEM steps that reach ``t_end`` at step ``dt``: ceil(t_end / dt), with the quotient rounded
+    to 6 decimals first so that t_end = k·dt is k steps despite round-off (arrays: per member)."""
+    return np.ceil(np.round(np.asarray(t_end, np.float64) / np.asarray(dt, np.float64), 6)).astype(np.int64)
+
+
 class _Steps:
     """Frame schedule in steps: frame k at the first step at or after k · interval (per member:
     ceil(k · interval / dt)), the last frame (k = ceil(t_end / interval)) at the end, ceil(t_end / dt)
@@ -56,7 +62,7 @@ class _Steps:
     def __init__(self, dt, t_end: float, interval: float):
         self.dt = np.atleast_1d(np.asarray(dt, np.float64))
         self.interval = interval
-        self.total = np.ceil(np.round(t_end / self.dt, 6)).astype(np.int64)
+        self.total = steps_for(t_end, self.dt)
         self.n_frames = max(1, int(np.ceil(t_end / interval - 1e-6)))
 
     def _steps(self, k: int):

@@ -92,6 +92,7 @@ class ModelBase:
 
     batched: bool
     dem_static: Any
+    dem_of: Any  # state -> its DemState (a staticmethod of each model)
 
     def active_flags(self, active):
         """The chunk's ``active`` argument: (B,) bools for a batch, one bool for a single run."""
@@ -102,9 +103,6 @@ class ModelBase:
         x = np.asarray(self.dem_of(state).position)
         x = x[b] if self.batched else x
         return np.nonzero(np.any((x < 0) | (x > np.asarray(self.dem_static.domain)), axis=-1))[0]
-
-    def dem_of(self, state):
-        raise NotImplementedError
 
 
 def run_options(cfg: dict, rest: bool = True) -> dict:

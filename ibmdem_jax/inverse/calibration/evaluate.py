@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import math
 import pathlib
 import time
 
@@ -17,7 +16,7 @@ from ibmdem_jax.scene import build as scenes
 from ibmdem_jax.errors import SceneError
 from ibmdem_jax.inverse.gradients import dem_observable, with_params
 from ibmdem_jax.run.loop import replay_on_overflow
-from ibmdem_jax.run.dem import DemModel
+from ibmdem_jax.run.dem import DemModel, steps_for
 from ibmdem_jax.inverse.calibration.config import CALIBRATABLE, Config
 
 
@@ -29,7 +28,7 @@ class Evaluator:
         if self.scene.coupled is not None:
             raise SceneError(f"{scene_path}: a coupled (IBM-DEM) scene: use CoupledEvaluator (make_evaluator)")
         self.static = self.scene.static
-        self.n_steps = int(math.ceil(round(horizon / float(self.scene.params.dt), 6)))
+        self.n_steps = int(steps_for(horizon, float(self.scene.params.dt)))
         self.seeds = seeds
         st = self.scene.state
         base = int(self.scene.config["particles"]["seed"])
