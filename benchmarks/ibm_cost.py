@@ -35,7 +35,9 @@ Metrics per resolution N and particle count P (1, 155): ``gas_ms_dpN``, ``ibm_ms
 (coupled − gas) / gas with moving particles (``..._reference_``, ``..._fixed_`` likewise), compile
 times. ``coupled_overhead_fraction_155`` is that at d_p/Δ = 6 (the CPU bed default): what the IBM
 adds to the gas step; ``ibm_isolated_fraction_155`` the IBM stage timed alone / gas. The goal of
-issue 31 is ≤ 0.30 (``goal_met_155``: 1 or 0).
+issue 31 is ≤ 0.30 (``goal_met_155``: 1 or 0). ``coupled_<forcing>_over_kajishima_155``: the moving
+coupled step with another forcing (``--forcings``, default ``sharpened``) over Kajishima's, at d_p/Δ = 6
+(issue 32's goal: ≤ 1.20).
 """
 
 from __future__ import annotations
@@ -65,6 +67,7 @@ from ibmdem_jax.coupling import (
 from ibmdem_jax.fluid import FluidStatic, init_state, make_fluid_step, make_params  # noqa: E402
 from ibmdem_jax.fluid.grid import Grid  # noqa: E402
 from ibmdem_jax.ibm import Geometry, IbmStatic  # noqa: E402
+from ibmdem_jax.ibm.volume_fraction import FORCINGS  # noqa: E402
 from benchmarks import report  # noqa: E402
 
 BOX = (0.150, 0.020, 0.300)
@@ -129,7 +132,7 @@ def compile_once(fn, *args):
     return time.perf_counter() - t0, out
 
 
-def bench_resolution(n_res: int, counts, inner: int, reps: int, kernels: str = "auto") -> dict:
+def bench_resolution(n_res: int, counts, inner: int, reps: int, kernels: str = "auto", forcings=()) -> dict:
     """Compile everything first, then time every kind interleaved rep by rep (so a busy machine
     slows them alike), median per kind."""
     fs, fp, fluid0 = bed(n_res)
@@ -189,6 +192,16 @@ def bench_resolution(n_res: int, counts, inner: int, reps: int, kernels: str = "
                 out[n_p][f"coupled{kind}{tag}_compile_s"] = c_cpl
             out[n_p][f"ibm{tag}_compile_s"] = c_ibm
             out[n_p]["box"] = ibm.box
+        for forcing in forcings:  # the same moving coupled step with another forcing, on the scene's path
+            ibm = IbmStatic(fs.grid, (False, False, False), geom, n_p, kernels=kernels, **FORCINGS[forcing])
+            cs = CoupledStatic(fs, ibm, enclosed_fluid=False)
+            step = make_coupled_step(cs)
+            state = init_coupled_state(cs, cp, fluid1, Bodies(pos_j, q_j, zero, zero))
+            run_c = jax.jit(
+                lambda s, p, step=step: jax.lax.scan(lambda c, _: (step(drift(c), p), None), s, None, length=inner)[0]
+            )
+            out[n_p][f"coupled_{forcing}_compile_s"], _ = compile_once(run_c, state, cp)
+            calls[f"coupled_{forcing}_{n_p}"] = (run_c, (state, cp))
     times = {k: [] for k in calls}
     for _ in range(reps):
         for k, (fn, args) in calls.items():
@@ -208,10 +221,12 @@ def bench_resolution(n_res: int, counts, inner: int, reps: int, kernels: str = "
                 "ibm_fraction": t_ibm / med["gas"],
             }
         )
-        for kind in ("coupled", "coupled_fixed", "coupled_reference"):
+        for kind in ("coupled", "coupled_fixed", "coupled_reference") + tuple(f"coupled_{f}" for f in forcings):
             t = med[f"{kind}_{n_p}"]
             out[n_p][f"{kind}_ms"] = 1e3 * t
             out[n_p][f"{kind}_fraction"] = (t - med["gas"]) / med["gas"]
+        for f in forcings:  # the other forcing's coupled step over the default (Kajishima's) one
+            out[n_p][f"coupled_{f}_over_kajishima"] = med[f"coupled_{f}_{n_p}"] / med[f"coupled_{n_p}"]
     return out
 
 
@@ -228,7 +243,14 @@ def main(argv=None):
         choices=("auto", "native", "reference"),
         help="the IBM path timed as 'ibm' and 'coupled' (the reference is always timed beside it)",
     )
+    ap.add_argument(
+        "--forcings",
+        default="sharpened",
+        help="other IBM forcings (ibm.volume_fraction.FORCINGS) whose moving coupled step is timed beside "
+        "Kajishima's: coupled_<name>_over_kajishima ('' for none)",
+    )
     a = ap.parse_args(argv)
+    forcings = tuple(f for f in a.forcings.split(",") if f and f != "kajishima")
     res = [int(r) for r in (a.resolutions or ("5,6,8" if a.quick else "5,6,8,10,15")).split(",")]
     t_start = time.perf_counter()
     metrics = {}
@@ -236,7 +258,7 @@ def main(argv=None):
     rows = {}
     for n in res:
         inner = a.inner if n <= 10 else max(2, a.inner // 2)
-        r = rows[n] = bench_resolution(n, (1, 155), inner, a.reps, a.kernels)
+        r = rows[n] = bench_resolution(n, (1, 155), inner, a.reps, a.kernels, forcings)
         m(f"gas_ms_dp{n}", r["gas_ms"], "ms")
         m(f"gas_compile_s_dp{n}", r["gas_compile_s"], "s")
         m(f"gas_ms_min_dp{n}", r["gas_ms_spread"][0], "ms")
@@ -249,7 +271,9 @@ def main(argv=None):
             m(f"ibm_reference_ms_dp{n}_{n_p}", s["ibm_reference_ms"], "ms")
             m(f"us_per_particle_step{suf}", s["us_per_particle_step"], "us")
             m(f"ibm_overhead_fraction_{n_p}_dp{n}", s["ibm_fraction"], "fraction")
-            for kind in ("coupled", "coupled_fixed", "coupled_reference"):
+            for f in forcings:
+                m(f"coupled_{f}_over_kajishima_dp{n}_{n_p}", s[f"coupled_{f}_over_kajishima"], "x")
+            for kind in ("coupled", "coupled_fixed", "coupled_reference") + tuple(f"coupled_{f}" for f in forcings):
                 m(f"{kind}_ms_dp{n}_{n_p}", s[f"{kind}_ms"], "ms")
                 m(f"{kind}_overhead_fraction_{n_p}_dp{n}", s[f"{kind}_fraction"], "fraction")
             for k, v in s.items():
@@ -272,11 +296,15 @@ def main(argv=None):
         m("ibm_isolated_fraction_155", rows[6][155]["ibm_fraction"], "fraction")
         m("ibm_speedup_vs_reference_155", rows[6][155]["ibm_reference_ms"] / rows[6][155]["ibm_ms"], "x")
         m("goal_met_155", float(frac <= GOAL), "bool")
+        for f in forcings:  # issue 32: a new forcing adds at most 20 % to the coupled step at d_p/Δ = 6
+            m(f"coupled_{f}_over_kajishima_155", rows[6][155][f"coupled_{f}_over_kajishima"], "x")
     result = report.result("ibm-cost", metrics, t_start)
     if a.json:
         print(json.dumps(result))
     else:
-        for k in ("coupled_overhead_fraction_155", "coupled_reference_overhead_fraction_155", "goal_met_155"):
+        for k in ("coupled_overhead_fraction_155", "coupled_reference_overhead_fraction_155", "goal_met_155") + tuple(
+            f"coupled_{f}_over_kajishima_155" for f in forcings
+        ):
             if k in metrics:
                 print(f"  {k:<34} {metrics[k]['value']:.4g}")
 

@@ -209,14 +209,17 @@ def test_periodic_sphere_array_drag_against_zick_homsy(tmp_path):
 
 def test_settling_sphere_in_closed_box_against_ten_cate(tmp_path):
     """experiments/settling_sphere_tencate.toml (ten Cate et al. 2002, E4: ρ_p/ρ_f = 1.17, closed
-    100 × 100 × 160 mm box): the peak settling velocity at d/Δ = 6 against the experiment's
-    u_∞ = 0.128 m/s (Re = 31.9; measured 2026-12-17: 0.1278 at t = 0.88 s); tolerance 6 %. The
-    sphere is still falling at 0.9 s (it lands at 1.1 s) and has kept to the box's axis."""
+    100 × 100 × 160 mm box): the peak settling velocity at d/Δ = 6 against the peak measured in that
+    box, 0.1222 m/s (ten Cate et al.'s data as tabulated by waLBerla's SettlingSphere test; Lethe's
+    digitisation of Fig. 5b gives 0.1232), not the unbounded-medium u_∞ = 0.128 m/s the paper lists
+    beside it (Re = 31.9; measured 2026-12-17: 0.1278 at t = 0.88 s, +4.6 % of the measured peak;
+    0.1247 at d/Δ = 12, +2.0 %); tolerance 6 %. The sphere is still falling at 0.9 s (it lands at
+    1.1 s) and has kept to the box's axis."""
     out = tmp_path / "tencate.h5"
     _run_scene(EXP / "settling_sphere_tencate.toml", out, ["time.end=0.9", "output.interval=0.02"])
     with h5py.File(out) as f:
         v = f["particles/velocity"][:, 0, :]
         x = f["particles/position"][:, 0, :]
-    assert np.max(-v[:, 2]) == pytest.approx(0.128, rel=0.06)
+    assert np.max(-v[:, 2]) == pytest.approx(0.1222, rel=0.06)
     assert np.all(np.abs(x[:, :2] - 0.05) < 1e-3)
     assert x[-1, 2] > 0.0075 + 0.01

@@ -33,6 +33,14 @@ def test_bad_ibm_settings_name_the_setting():
         IbmStatic(Grid((8, 8, 8), (0.1, 0.1, 0.2)), (False,) * 3, Geometry("sphere", 0.5), 1)
     with pytest.raises(ValueError, match="shape"):
         Geometry("cube", 1.0)
+    with pytest.raises(ValueError, match="sharpness"):
+        IbmStatic(grid, (False,) * 3, Geometry("sphere", 0.5), 1, sharpness=2.5)
+    with pytest.raises(ValueError, match="retraction"):
+        IbmStatic(grid, (False,) * 3, Geometry("sphere", 0.5), 1, retraction=-0.1)
+    from ibmdem_jax.scene import schema
+
+    with pytest.raises(schema.SceneError, match="fluid.ibm: 'bogus' is not allowed; one of 'kajishima', 'sharpened'"):
+        schema.check_value("fluid.ibm", schema.SCHEMA["fluid"]["ibm"], "bogus")
 
 
 def test_no_fluid_torque_switch_drops_torque_statically():
@@ -111,3 +119,7 @@ def test_time_consistent_forcing_reduces_to_kajishima_at_the_reference_step():
     beta = np.asarray(share_factor(relax, A, 2.5e-4) * A)
     np.testing.assert_allclose(beta[1:4], 1 - (1 - np.asarray(A[1:4])) ** 0.25, rtol=1e-5)
     np.testing.assert_allclose(beta[4:], 1.0, rtol=1e-6)
+
+
+def test_stokes_arrays_sharpened_forcing():
+    assert_passed(ibm._stokes_arrays())

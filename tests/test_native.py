@@ -230,25 +230,28 @@ def test_rollout_gradient_equals_the_reference(x64):
 
 
 @pytest.mark.parametrize(
-    "shape,faces,relax",
+    "shape,faces,relax,forcing",
     [
-        ("cylinder", (("wall", "wall"), ("wall", "wall"), ("inlet", "outlet")), 0.0),
-        ("sphere", (("periodic", "periodic"), ("slip", "slip"), ("periodic", "periodic")), 3e-5),
+        ("cylinder", (("wall", "wall"), ("wall", "wall"), ("inlet", "outlet")), 0.0, "kajishima"),
+        ("sphere", (("periodic", "periodic"), ("slip", "slip"), ("periodic", "periodic")), 3e-5, "kajishima"),
+        ("cylinder", (("periodic", "periodic"), ("wall", "wall"), ("inlet", "outlet")), 3e-5, "sharpened"),
     ],
 )
-def test_ibm_stage_equals_the_reference(x64, shape, faces, relax):
+def test_ibm_stage_equals_the_reference(x64, shape, faces, relax, forcing):
     """The IBM stage (u* + Δt f, F, T) for overlapping particles that reach the walls and the periodic
-    faces, with and without the time-consistent forcing: native against reference to 1e-12, and the
-    gradient through it (the kernel's VJP is the reference's) equal too."""
+    faces, with and without the time-consistent forcing, Kajishima's and the sharpened forcing:
+    native against reference to 1e-12, and the gradient through it (the kernel's VJP is the
+    reference's) equal too."""
     from ibmdem_jax.fluid import FluidStatic
     from ibmdem_jax.fluid.grid import Grid
     from ibmdem_jax.ibm import Geometry, IbmStatic
     from ibmdem_jax.ibm import native_forcing as nf
+    from ibmdem_jax.ibm.volume_fraction import FORCINGS
 
     D, h = 0.01, 0.002
     grid = Grid((20, 10, 24), (h, h, h))
     fluid = FluidStatic(grid, faces)
-    ibm = IbmStatic.for_fluid(fluid, Geometry(shape, D, D), 5, relax_dt=relax)
+    ibm = IbmStatic.for_fluid(fluid, Geometry(shape, D, D), 5, relax_dt=relax, **FORCINGS[forcing])
     rng = np.random.default_rng(4)
     pos = jnp.asarray(
         [[0.004, 0.005, 0.01], [0.012, 0.01, 0.012], [0.021, 0.012, 0.02], [0.037, 0.008, 0.045], [0.03, 0.015, 0.003]]

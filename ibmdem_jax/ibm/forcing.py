@@ -79,6 +79,8 @@ def direct_forcing(static: IbmStatic, boxes, u_hat, velocity, omega, dt, rho_f, 
     n = static.grid.n_cells
     f_points, f_field = [], []
     for d, box in enumerate(boxes):
+        if static.sharpness != 1.0:
+            box = box._replace(alpha=1.0 - (1.0 - box.alpha) ** static.sharpness)
         up = rigid_velocity(box, d, velocity, omega)
         idx = box.index.reshape(-1)
         AB = (

@@ -43,10 +43,11 @@ def _attributes(ibm, fluid) -> tuple:
         ("radius", 0.5 * float(geo.diameter)),
         ("half_length", 0.5 * float(geo.length)),
         ("width", float(width)),
-        ("shift", float(geo.ramp_shift(width))),
+        ("shift", float(geo.ramp_shift(width) + ibm.retraction * ibm.h)),
         ("reach", float(ibm.reach)),
         ("box", int(ibm.box)),
         ("relax", int(ibm.relax_dt > 0)),
+        ("sharpness", int(ibm.sharpness)),
     )
 
 

@@ -27,6 +27,12 @@ from ibmdem_jax.fluid.grid import Grid
 from .geometry import Geometry
 
 CENTRE = (0.5, 0.5, 0.5)
+# the forcings a scene chooses by name (``fluid.ibm``): IbmStatic's (sharpness, retraction) knobs.
+# "kajishima": the seed's scheme as published; "sharpened": the per-step forcing weight
+# 1 − (1 − α)^8 (a partial cell is penalised about 8× as strongly, so where the effective no-slip
+# surface sits no longer depends on whether the step is viscous- or advection-limited) with the
+# ramp retracted by 0.05 Δ, chosen on Zick & Homsy's c = 0.064 array (docs/ibm.md)
+FORCINGS = {"kajishima": {"sharpness": 1, "retraction": 0.0}, "sharpened": {"sharpness": 8, "retraction": 0.05}}
 
 
 def component_offsets(d: int) -> tuple[float, float, float]:
@@ -46,7 +52,9 @@ class IbmStatic:
     as Δt shrinks), or a reference step Δt_ref > 0: the per-step fraction becomes
     β = 1 − (1 − α)^(Δt/Δt_ref), the same relaxation per unit time at any Δt (β = α at Δt = Δt_ref,
     1 where α = 1; see docs/ibm.md); fluid_torque: False drops the fluid torque on the particles (seed
-    Fig. 16).
+    Fig. 16); sharpness m: the forcing weight is 1 − (1 − α)^m instead of α (1: Kajishima's); retraction:
+    the forcing's surface moved inward by this many cells (``FORCINGS`` names the validated pairs; the
+    volume, ``solid_fraction`` and ``particle_volume`` keep the true surface).
     """
 
     grid: Grid
@@ -57,6 +65,8 @@ class IbmStatic:
     fluid_torque: bool = True
     fixed_high: tuple = (False, False, False)
     relax_dt: float = 0.0
+    retraction: float = 0.0
+    sharpness: int = 1
     kernels: str = "auto"  # the forcing: "native" (C++ custom call on CPU), "reference", "auto" (native when built)
 
     @classmethod
@@ -74,6 +84,11 @@ class IbmStatic:
             raise ValueError(f"the immersed boundary needs a uniform spacing, got {self.grid.spacing}")
         if self.kernels not in ("auto", "native", "reference"):
             raise ValueError(f"ibm kernels must be 'auto', 'native' or 'reference', got {self.kernels!r}")
+        if not 0.0 <= self.retraction <= 1.0:
+            raise ValueError(f"ibm retraction {self.retraction} cells outside [0, 1]")
+        if int(self.sharpness) != self.sharpness or not 1 <= self.sharpness <= 64:
+            raise ValueError(f"ibm sharpness {self.sharpness} must be an integer in [1, 64]")
+        object.__setattr__(self, "sharpness", int(self.sharpness))
         if not 0.25 <= self.ramp <= 4.0:
             raise ValueError(f"ibm ramp width {self.ramp} cells outside [0.25, 4]")
         object.__setattr__(self, "periodic", tuple(bool(p) for p in self.periodic))
@@ -116,7 +131,7 @@ class Box(NamedTuple):
 
 
 def local_box(
-    static: IbmStatic, position: Float[Array, "n 3"], orientation: Float[Array, "n 4"], offsets=CENTRE
+    static: IbmStatic, position: Float[Array, "n 3"], orientation: Float[Array, "n 4"], offsets=CENTRE, retract=0.0
 ) -> Box:
     """α_i in the local box of every particle, at the points with index offsets ``offsets``."""
     g, b, h = static.grid, static.box, static.h
@@ -145,14 +160,15 @@ def local_box(
         for j in range(3)
     ]  # Rᵀ r
     width = static.ramp * h
-    phi = static.geometry.signed_distance(*body) + static.geometry.ramp_shift(width)
+    phi = static.geometry.signed_distance(*body) + static.geometry.ramp_shift(width) + retract * h
     alpha = jnp.where(ok, jnp.clip(0.5 - phi / width, 0.0, 1.0), 0.0)  # no fluid outside the box
     return Box(flat, (rx, ry, rz), alpha)
 
 
 def component_boxes(static: IbmStatic, position, orientation) -> tuple[Box, Box, Box]:
     """The local boxes at the points of the three velocity components."""
-    return tuple(local_box(static, position, orientation, component_offsets(d)) for d in range(3))
+    r = static.retraction
+    return tuple(local_box(static, position, orientation, component_offsets(d), r) for d in range(3))
 
 
 def scatter(static: IbmStatic, box: Box, values) -> Float[Array, "nx ny nz"]:

@@ -44,6 +44,7 @@ struct Config {
   double radius, half_length, width, shift, reach;
   int64_t box;
   bool relax;
+  int sharpness;   // the forcing weight is 1 - (1 - alpha)^sharpness (1: Kajishima's alpha)
   int ghost[3];          // the pressure's high-side ghost per axis: 0 Neumann (copy), 1 periodic, 2 p = 0 face
 };
 
@@ -77,6 +78,18 @@ void row_alpha(int64_t n, T ax, T ay, T az, const T* __restrict R, const T* __re
       T phi = signed_distance<CYL>(radius, half_length, bx, by, bz) + shift;
       out[k] = std::min(std::max(T(0.5) - phi / width, T(0)), T(1));
     }
+  }
+}
+
+// the forcing weight 1 - (1 - alpha)^m of the sharpened forcing (forcing.direct_forcing), in place
+template <typename T>
+void sharpen(int64_t n, int m, T* __restrict out) {
+  if (m <= 1) return;
+  for (int64_t k = 0; k < n; ++k) {
+    const T q = T(1) - out[k];
+    T p = q;
+    for (int j = 1; j < m; ++j) p *= q;
+    out[k] = T(1) - p;
   }
 }
 
@@ -234,6 +247,7 @@ void particle_rows(const Config& c, int d, const T* X, const T* Q, const T* V, c
       for (int64_t m = n; m < ((n + 7) / 8) * 8; ++m) z[m] = T(0);
       if (c.cylinder) row_alpha<true>(n, ax, ay, az, R, z, radius, half, shift, width, al + lanes);
       else row_alpha<false>(n, ax, ay, az, R, z, radius, half, shift, width, al + lanes);
+      sharpen(n, c.sharpness, al + lanes);
       T* __restrict u = bx.up.data() + lanes;
       if (d == 0) for (int64_t m = 0; m < n; ++m) u[m] = V[0] + (W[1] * z[m] - W[2] * ry);
       else if (d == 1) for (int64_t m = 0; m < n; ++m) u[m] = V[1] + (W[2] * rx - W[0] * z[m]);
@@ -477,7 +491,8 @@ ffi::Error IbmForward(ffi::ThreadPool pool, ffi::RemainingArgs args, ffi::Remain
                       ffi::Span<const int64_t> shape, ffi::Span<const double> origin, double h,
                       ffi::Span<const int64_t> periodic, ffi::Span<const int64_t> fixed_high,
                       ffi::Span<const int64_t> ghost, int64_t cylinder, double radius, double half_length,
-                      double width, double shift, double reach, int64_t box, int64_t relax) {
+                      double width, double shift, double reach, int64_t box, int64_t relax,
+                      int64_t sharpness) {
   Config c;
   for (int a = 0; a < 3; ++a) {
     c.shape[a] = shape[a];
@@ -495,6 +510,7 @@ ffi::Error IbmForward(ffi::ThreadPool pool, ffi::RemainingArgs args, ffi::Remain
   c.reach = reach;
   c.box = box;
   c.relax = relax != 0;
+  c.sharpness = int(sharpness);
   if (box > 64) return ffi::Error::InvalidArgument("ibm_forcing: local box above 64 points per axis");
   auto dtype = args.get<ffi::AnyBuffer>(2).value().element_type();
   if (dtype == ffi::DataType::F32) return forward_typed<float>(pool, c, args, rets);
@@ -522,4 +538,5 @@ XLA_FFI_DEFINE_HANDLER_SYMBOL(IbmdemIbmForcingFwd, IbmForward,
                                   .Attr<double>("shift")
                                   .Attr<double>("reach")
                                   .Attr<int64_t>("box")
-                                  .Attr<int64_t>("relax"));
+                                  .Attr<int64_t>("relax")
+                                  .Attr<int64_t>("sharpness"));

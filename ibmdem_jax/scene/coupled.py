@@ -14,8 +14,8 @@ What is built (the fluidized bed of DESIGN §2):
   upper half of the gas space above the pressure tap, 50 mm for the seed's box; and
   ``sponge_rate``: see ``FluidStatic``; without it erupting slugs drive gas back in through the open
   top at > 100 m/s); ν = μ_f / ρ_f; gravity shared with the DEM (``domain.gravity``);
-- IBM: ``IbmStatic.for_fluid`` with the true particle shape (cylinder or sphere), ``fluid.ramp`` and
-  ``fluid.fluid_torque``;
+- IBM: ``IbmStatic.for_fluid`` with the true particle shape (cylinder or sphere), ``fluid.ramp``,
+  ``fluid.fluid_torque`` and the forcing ``fluid.ibm`` (``FORCINGS``);
 - DEM: the scene's own DEM containers (walls as in ``domain.walls``: the pour scenes are open-top);
 - a box without an inlet (closed, periodic) has no inflow (u_s = 0) and no plenum; the outlet
   sponge ('auto') exists only under an outlet at z+;
@@ -65,6 +65,7 @@ from ibmdem_jax.errors import SceneError, SimulationError
 from ibmdem_jax.fluid import FluidStatic, check_time_step, init_state, make_params
 from ibmdem_jax.fluid.grid import Grid
 from ibmdem_jax.ibm import Geometry, IbmStatic
+from ibmdem_jax.ibm.volume_fraction import FORCINGS
 
 BC = (("wall", "wall"), ("wall", "wall"), ("inlet", "outlet"))  # the seed's bed (default boundary.faces)
 VISCOUS_NUMBER = 0.2
@@ -208,6 +209,7 @@ def build_coupled(cfg: dict, dem_static, dem_params, dem_state, dt_info: dict) -
         fluid_torque=flu["fluid_torque"],
         relax_dt=relax,
         kernels=flu["kernels"],
+        **FORCINGS[flu["ibm"]],
     )
     max_dt = substeps * dem_dt
     fparams = make_params(

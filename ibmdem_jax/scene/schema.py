@@ -330,6 +330,15 @@ SCHEMA: dict[str, dict[str, Key]] = {
         ),
         "fluid_torque": Key("bool", True, doc="apply the fluid torque to the particles (false: seed Fig. 16)"),
         "ramp": Key("float", 0.75, 0.25, 4.0, doc="IBM solid-fraction ramp width, cells"),
+        "ibm": Key(
+            "choice",
+            "kajishima",
+            choices=("kajishima", "sharpened"),
+            doc="IBM forcing: 'kajishima' (the seed's volume-weighted forcing as published) or 'sharpened' "
+            "(forcing weight 1 − (1 − α)^8, surface retracted 0.05 Δ: Stokes-array drag within 4 % at "
+            "d_p/Δ = 6 where Kajishima's is 9–41 % low, but 2–3× the pressure drop of a dense packing at "
+            "1 m/s; docs/ibm.md)",
+        ),
         "time_consistent_forcing": Key(
             "bool",
             True,

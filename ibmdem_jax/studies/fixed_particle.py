@@ -23,7 +23,7 @@ from ibmdem_jax.coupling import Bodies, CoupledParams, CoupledStatic, init_coupl
 from ibmdem_jax.fluid import FluidStatic, check_state, init_state, make_params
 from ibmdem_jax.fluid.grid import Grid
 from ibmdem_jax.ibm.geometry import Geometry
-from ibmdem_jax.ibm.volume_fraction import IbmStatic
+from ibmdem_jax.ibm.volume_fraction import FORCINGS, IbmStatic
 
 LATERAL = ("periodic", "slip", "wall")
 
@@ -41,8 +41,11 @@ class Channel:
     lateral: str = "periodic"
     inlet_velocity: float = 1.0  # 0 for a quiescent box (rotating-particle case)
     cfl: float = 0.4
+    forcing: str = "kajishima"  # the IBM forcing (ibm.volume_fraction.FORCINGS)
 
     def __post_init__(self):
+        if self.forcing not in FORCINGS:
+            raise ValueError(f"ibm forcing {self.forcing!r}; allowed: {tuple(FORCINGS)}")
         if self.lateral not in LATERAL:
             raise ValueError(f"lateral boundary {self.lateral!r}; allowed: {LATERAL}")
 
@@ -62,7 +65,7 @@ class Channel:
         axial = ("inlet", "outlet") if self.inlet_velocity != 0 else ("wall", "wall")
         fluid = FluidStatic(grid, (lat, lat, axial))
         geom = Geometry(self.shape, 1.0, 1.0 if self.shape == "cylinder" else 0.0)
-        ibm = IbmStatic.for_fluid(fluid, geom, 1)
+        ibm = IbmStatic.for_fluid(fluid, geom, 1, **FORCINGS[self.forcing])
         fp = make_params(
             fluid, nu=1.0 / self.reynolds, rho=1.0, inlet_velocity=self.inlet_velocity, cfl=self.cfl, viscous_number=0.2
         )

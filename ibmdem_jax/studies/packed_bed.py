@@ -35,7 +35,7 @@ from ibmdem_jax.fluid import FluidStatic, init_state, make_params
 from ibmdem_jax.fluid.grid import Grid
 from ibmdem_jax.ibm import Geometry, IbmStatic
 from ibmdem_jax.studies.fixed_particle import fixed_bodies_batch, run_batch
-from ibmdem_jax.ibm.volume_fraction import solid_fraction
+from ibmdem_jax.ibm.volume_fraction import FORCINGS, solid_fraction
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 BOX = (0.150, 0.020, 0.300)
@@ -98,19 +98,23 @@ def frozen_bed(
     inlet_ramp: float = 0.01,
     alpha_ramp: float = 0.75,
     relax_scale: float = 1.0,
+    forcing: str = "kajishima",
 ) -> dict:
     """Run the gas through the frozen ``packing`` (``io.read_final_frame``) at d_p/Δ and u_s; returns
     the mean Δp (Pa), its history, Ergun's Δp over the grid's own layer voidage, the interior gradient
     and Ergun's at the interior voidage (module doc), step counts, wall s. ``relax_scale`` multiplies
     the time-consistent forcing's Δt_ref (1: the bed scenes; 0: the per-step form; other values are
-    a sensitivity knob: how much the partial cells' relaxation rate still matters at this d_p/Δ)."""
+    a sensitivity knob: how much the partial cells' relaxation rate still matters at this d_p/Δ);
+    ``forcing``: the IBM forcing (``ibm.volume_fraction.FORCINGS``)."""
     t_end = settle_time(u_s) if t_end is None else t_end
     h = D / dp_over_dx
     grid = Grid((round(BOX[0] / h), round(BOX[1] / h), round((BOX[2] + PLENUM) / h)), (h,) * 3, (0.0, 0.0, -PLENUM))
     fs = FluidStatic(grid, (("wall", "wall"), ("wall", "wall"), ("inlet", "outlet")))
     pos, q = packing["position"], packing["orientation"]
     relax_dt = relax_scale * expected_gas_step(h, u_s, MU / RHO, 0.4)
-    ibm = IbmStatic.for_fluid(fs, Geometry("cylinder", D, D), len(pos), ramp=alpha_ramp, relax_dt=relax_dt)
+    ibm = IbmStatic.for_fluid(
+        fs, Geometry("cylinder", D, D), len(pos), ramp=alpha_ramp, relax_dt=relax_dt, **FORCINGS[forcing]
+    )
     cs = CoupledStatic(fs, ibm, None, enclosed_fluid=False, inlet_ramp=inlet_ramp)
     # max_dt: a gas at rest has only the viscous limit (18 ms at d/Δ = 5), which would step over the ramp
     fp = make_params(

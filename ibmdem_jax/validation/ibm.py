@@ -10,6 +10,8 @@ differences for the gradients. Set-ups are nondimensional (D = 1, ρ_f = 1, U = 
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 import math
 
 import jax
@@ -22,6 +24,7 @@ from ..dem.shapes import make_shape
 from ..fluid import FluidStatic, init_state, make_params
 from ibmdem_jax.fluid.grid import Grid
 from ..ibm import Geometry, IbmStatic, component_boxes, direct_forcing, particle_volume, solid_fraction
+from ..ibm.volume_fraction import FORCINGS
 from ibmdem_jax.studies.fixed_particle import Channel, initial_states, mean_drag, run_batch, run_history
 from .registry import Metric, bound, case
 
@@ -97,7 +100,7 @@ def _volume():
     "ibm-momentum-balance",
     "ibm",
     "Σ_i F_i = −ρ_f ΔV Σ f (the load the particles feel is minus the "
-    "force put into the gas), 155 overlapping cylinders in a random flow",
+    "force put into the gas), 155 overlapping cylinders in a random flow, every forcing",
 )
 def _momentum_balance():
     h = 1.0 / 6
@@ -112,18 +115,20 @@ def _momentum_balance():
     v = jnp.asarray(rng.normal(size=(155, 3)), jnp.float32)
     w = jnp.asarray(rng.normal(size=(155, 3)), jnp.float32)
     f32 = lambda a: jnp.asarray(a, jnp.float32)
-    boxes = component_boxes(st, f32(pos), f32(q))
-    f, F, T = direct_forcing(st, boxes, u_hat, v, w, 0.01, 1.2)
-    gas = -1.2 * grid.cell_volume * np.asarray(f.sum(axis=(1, 2, 3)))
-    parts = np.asarray(F.sum(0))
-    scale = np.abs(np.asarray(F)).sum(0)
+    balance = []
+    for forcing in FORCINGS:  # every forcing exchanges momentum exactly
+        sf = dataclasses.replace(st, **FORCINGS[forcing])
+        f, F, T = direct_forcing(sf, component_boxes(sf, f32(pos), f32(q)), u_hat, v, w, 0.01, 1.2)
+        gas = -1.2 * grid.cell_volume * np.asarray(f.sum(axis=(1, 2, 3)))
+        parts = np.asarray(F.sum(0))
+        balance.append(float(np.abs(parts - gas).max() / np.abs(np.asarray(F)).sum(0).max()))
     alpha_max = max(
         float(jnp.max(solid_fraction(st, f32(pos), f32(q), o)))
         for o in [(1.0, 0.5, 0.5), (0.5, 1.0, 0.5), (0.5, 0.5, 1.0)]
     )
     # where α is capped, u = û + Δt f must equal the α-weighted particle velocity
     return {
-        "force_balance_rel": bound(float(np.abs(parts - gas).max() / scale.max()), 1e-5),
+        "force_balance_rel": bound(max(balance), 1e-5),
         "capped_alpha_max": bound(alpha_max - 1.0, 1e-6),
     }
 
@@ -137,8 +142,9 @@ SPHERE_DRAG = {
 }
 
 
-def sphere_drag(re: int, dp_over_dx=None, t_end=None):
-    cfg = dict(SPHERE_DRAG[re])
+def sphere_drag(re: int, dp_over_dx=None, t_end=None, forcing: str = "kajishima"):
+    """C_D of the fixed sphere at ``re`` in the validation's periodic box (``SPHERE_DRAG``), and run info."""
+    cfg = dict(SPHERE_DRAG[re], forcing=forcing)
     t = cfg.pop("t_end") if t_end is None else t_end
     cfg.pop("t_end", None)
     if dp_over_dx is not None:
@@ -195,6 +201,32 @@ def _drag300():
     return _drag_case(300, coarse_tolerance=0.25)
 
 
+# ------------------------------------------------------------------ Stokes arrays
+
+ARRAYS = {"c": (0.064, 0.216), "dp_over_dx": 6}
+
+
+@case(
+    "ibm-stokes-arrays",
+    "ibm",
+    "Stokes flow through simple cubic sphere arrays (Zick & Homsy 1982, c = 0.064 and 0.216), d_p/Δ = 6, "
+    "the sharpened forcing: K within 5 %; its error under half of Kajishima's at c = 0.064",
+)
+def _stokes_arrays():
+    from ..studies.stokes_array import array_drag
+
+    n = ARRAYS["dp_over_dx"]
+    out = {}
+    for c in ARRAYS["c"]:
+        r = array_drag(c, n, "sharpened")
+        out[f"K_c{c:g}_dp{n}"] = Metric(r["K"], r["K_ref"], 0.05)
+    k = array_drag(ARRAYS["c"][0], n, "kajishima")
+    out[f"kajishima_K_c{ARRAYS['c'][0]:g}_dp{n}"] = Metric(k["K"], k["K_ref"], 0.05, info=True)
+    sharp = abs(out[f"K_c{ARRAYS['c'][0]:g}_dp{n}"].error)
+    out["error_ratio_sharpened_over_kajishima"] = bound(sharp / abs(k["error"]), 0.5)
+    return out
+
+
 # ------------------------------------------------------------------ dense packing
 
 PACKING = {"n": 86, "box": 4.0, "slab": 5.0, "re": 10.0, "t_end": 3.0, "coarse": 8, "fine": 12}
@@ -240,17 +272,34 @@ def _packing10():
 # ------------------------------------------------------------------ rotating sphere
 
 
-def rotating_sphere_torque(dp_over_dx: int = 16, box: float = 3.0, nu: float = 10.0, t_end: float = 0.15):
+def rotating_sphere_torque(
+    dp_over_dx: int = 16, box: float = 3.0, nu: float = 10.0, t_end: float = 0.15, forcing: str = "kajishima"
+):
     """Torque on a sphere spinning at ω = 1 about z in a closed quiescent box (Re = ωa²/ν ≪ 1).
     Steady by t ≈ 0.09 (measured 2026-12-17: −4.29 % of the reference at 0.09, 0.12 and 0.15 and at
     the earlier default of 0.25; drift over the last fifth 4e-6), so 0.15 suffices."""
     ch = Channel(
-        dp_over_dx, 1.0 / nu, "sphere", width=box, length=box, upstream=box / 2, lateral="wall", inlet_velocity=0.0
+        dp_over_dx,
+        1.0 / nu,
+        "sphere",
+        width=box,
+        length=box,
+        upstream=box / 2,
+        lateral="wall",
+        inlet_velocity=0.0,
+        forcing=forcing,
     )
     static, params = ch.build()
     states = initial_states(ch, static, params, [(0.0, 0.0, 0.0)], angular_velocity=(0.0, 0.0, 1.0))
     _, t, _, torque, wall, steps = run_history(static, params, states, t_end)
     return t[0], torque[0, :, 2], wall, steps
+
+
+def rotating_reference(box: float = 3.0, nu: float = 10.0) -> float:
+    """Stokes torque on a unit sphere spinning at ω = 1 in a closed cube of side ``box`` (μ = ν, ρ_f
+    = 1): 8πμa³ω / (1 − (a/b)³) with b the radius of the sphere of the cube's volume."""
+    a, b = 0.5, box * (3.0 / (4.0 * math.pi)) ** (1.0 / 3.0)
+    return -8.0 * math.pi * nu * a**3 / (1.0 - (a / b) ** 3)
 
 
 @case(
@@ -259,10 +308,9 @@ def rotating_sphere_torque(dp_over_dx: int = 16, box: float = 3.0, nu: float = 1
     "Sphere rotating in quiescent fluid, Re = 0.025, d/Δ = 16: torque vs 8πμa³ω/(1 − (a/b)³) (10 %)",
 )
 def _rotating():
-    box, nu, a = 3.0, 10.0, 0.5
+    box, nu = 3.0, 10.0
     t, tz, _, _ = rotating_sphere_torque(box=box, nu=nu)
-    b = box * (3.0 / (4.0 * math.pi)) ** (1.0 / 3.0)
-    ref = -8.0 * math.pi * nu * a**3 / (1.0 - (a / b) ** 3)  # μ = ν (ρ_f = 1), ω = 1
+    ref = rotating_reference(box, nu)
     late = tz[t >= 0.8 * t[-1]]
     return {
         "torque": Metric(float(late.mean()), ref, 0.10),
@@ -347,12 +395,10 @@ def _settle_liquid():
 # ------------------------------------------------------------------ gradients
 
 
-def drag_after_steps(position_z, inlet_velocity, n_steps: int = 20):
+def drag_after_steps(position_z, inlet_velocity, n_steps: int = 20, forcing: str = "kajishima"):
     """F_z on a fixed sphere after ``n_steps`` fixed steps of a tiny channel (d/Δ = 5), as a pure
     function of the particle's axial position and the inlet velocity (for jax.grad)."""
-    import dataclasses
-
-    ch = Channel(5, 20.0, "sphere", width=3.0, length=5.0, upstream=2.0)
+    ch = Channel(5, 20.0, "sphere", width=3.0, length=5.0, upstream=2.0, forcing=forcing)
     static, params = ch.build()
     fluid = dataclasses.replace(static.fluid, fixed_dt=True)
     cs = CoupledStatic(fluid, static.ibm)
@@ -373,14 +419,20 @@ def drag_after_steps(position_z, inlet_velocity, n_steps: int = 20):
 @case(
     "ibm-gradients",
     "ibm",
-    "jax.grad of the drag w.r.t. particle position and inlet velocity vs central differences (x64, 0.1 %)",
+    "jax.grad of the drag w.r.t. particle position and inlet velocity vs central differences (x64, 0.1 %), "
+    "every forcing",
 )
 def _gradients():
     with jax.enable_x64(True):
         z0, u0 = jnp.float64(2.03), jnp.float64(1.0)
-        f = jax.jit(drag_after_steps)
-        gz, gu = jax.grad(f, argnums=(0, 1))(z0, u0)
-        eps = 1e-5
-        fd_z = (f(z0 + eps, u0) - f(z0 - eps, u0)) / (2 * eps)
-        fd_u = (f(z0, u0 + eps) - f(z0, u0 - eps)) / (2 * eps)
-        return {"dF_dz": Metric(float(gz), float(fd_z), 1e-3), "dF_dU": Metric(float(gu), float(fd_u), 1e-3)}
+        out = {}
+        for forcing in FORCINGS:
+            f = jax.jit(functools.partial(drag_after_steps, forcing=forcing))
+            gz, gu = jax.grad(f, argnums=(0, 1))(z0, u0)
+            eps = 1e-5
+            fd_z = (f(z0 + eps, u0) - f(z0 - eps, u0)) / (2 * eps)
+            fd_u = (f(z0, u0 + eps) - f(z0, u0 - eps)) / (2 * eps)
+            tag = "" if forcing == "kajishima" else f"_{forcing}"
+            out[f"dF_dz{tag}"] = Metric(float(gz), float(fd_z), 1e-3)
+            out[f"dF_dU{tag}"] = Metric(float(gu), float(fd_u), 1e-3)
+        return out
