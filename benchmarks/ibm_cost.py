@@ -36,8 +36,8 @@ Metrics per resolution N and particle count P (1, 155): ``gas_ms_dpN``, ``ibm_ms
 times. ``coupled_overhead_fraction_155`` is that at d_p/Δ = 6 (the CPU bed default): what the IBM
 adds to the gas step; ``ibm_isolated_fraction_155`` the IBM stage timed alone / gas. The goal of
 issue 31 is ≤ 0.30 (``goal_met_155``: 1 or 0). ``coupled_<forcing>_over_kajishima_155``: the moving
-coupled step with another forcing (``--forcings``, default ``sharpened``) over Kajishima's, at d_p/Δ = 6
-(issue 32's goal: ≤ 1.20).
+coupled step with another forcing (``--forcings``, default ``sharpened,adaptive``; the adaptive one runs on
+the pure-JAX path) over Kajishima's on the scene's path, at d_p/Δ = 6 (issue 32's goal: ≤ 1.20).
 """
 
 from __future__ import annotations
@@ -245,7 +245,7 @@ def main(argv=None):
     )
     ap.add_argument(
         "--forcings",
-        default="sharpened",
+        default="sharpened,adaptive",
         help="other IBM forcings (ibm.volume_fraction.FORCINGS) whose moving coupled step is timed beside "
         "Kajishima's: coupled_<name>_over_kajishima ('' for none)",
     )

@@ -165,7 +165,9 @@ def ibm_stage(static: CoupledStatic, u_star, p, bodies, dt, fp: FluidParams, rel
     def ref():
         u_hat = u_star - dt * gradient_centre_to_face(p / fp.rho, fluid)
         boxes = component_boxes(ibm, bodies.position, bodies.orientation)
-        f, F, T = direct_forcing(ibm, boxes, u_hat, bodies.velocity, bodies.angular_velocity, dt, fp.rho, relax_dt)
+        f, F, T = direct_forcing(
+            ibm, boxes, u_hat, bodies.velocity, bodies.angular_velocity, dt, fp.rho, relax_dt, fp.nu
+        )
         return u_star + dt * f, F, T
 
     if not ibm.native:
@@ -194,7 +196,7 @@ def make_coupled_step(static: CoupledStatic):
                 u_hat = u_star - dt * gradient_centre_to_face(state.fluid.p / fp.rho, static.fluid)
                 boxes = component_boxes(static.ibm, b.position, b.orientation)
                 f, F_ibm, T_ibm = direct_forcing(
-                    static.ibm, boxes, u_hat, b.velocity, b.angular_velocity, dt, fp.rho, params.ibm_relax_dt
+                    static.ibm, boxes, u_hat, b.velocity, b.angular_velocity, dt, fp.rho, params.ibm_relax_dt, fp.nu
                 )
                 u_forced = u_star + dt * f
             else:

@@ -39,7 +39,9 @@ def test_bad_ibm_settings_name_the_setting():
         IbmStatic(grid, (False,) * 3, Geometry("sphere", 0.5), 1, retraction=-0.1)
     from ibmdem_jax.scene import schema
 
-    with pytest.raises(schema.SceneError, match="fluid.ibm: 'bogus' is not allowed; one of 'kajishima', 'sharpened'"):
+    with pytest.raises(
+        schema.SceneError, match="fluid.ibm: 'bogus' is not allowed; one of 'kajishima', 'sharpened', 'adaptive'"
+    ):
         schema.check_value("fluid.ibm", schema.SCHEMA["fluid"]["ibm"], "bogus")
 
 
@@ -121,5 +123,9 @@ def test_time_consistent_forcing_reduces_to_kajishima_at_the_reference_step():
     np.testing.assert_allclose(beta[4:], 1.0, rtol=1e-6)
 
 
-def test_stokes_arrays_sharpened_forcing():
+def test_stokes_arrays_adaptive_forcing():
     assert_passed(ibm._stokes_arrays())
+
+
+def test_adaptive_forcing_keeps_the_dense_packing():
+    assert_passed(ibm._adaptive_frozen_packing())

@@ -69,9 +69,29 @@ def share_factor(static: IbmStatic, A, dt, relax_dt=None):
     return beta / jnp.maximum(A, 1e-12)
 
 
-def direct_forcing(static: IbmStatic, boxes, u_hat, velocity, omega, dt, rho_f, relax_dt=None):
+def forcing_weight(static: IbmStatic, box: Box, u_hat_d, up, nu):
+    """The per-point forcing weight that replaces α_i (module doc): α itself (Kajishima), the
+    sharpened 1 − (1 − α)^m, or with ``static.adaptive_re`` > 0 the local m = 1 + (M − 1)/(1 + Re_Δ/Re_c),
+    Re_Δ = |û − u_p| Δ/ν, with the ramp shifted inward by retraction · (m − 1)/(M − 1) cells."""
+    al = box.alpha
+    if static.sharpness == 1:
+        return al
+    if static.adaptive_re == 0.0:
+        return 1.0 - (1.0 - al) ** static.sharpness
+    if nu is None:
+        raise ValueError("the adaptive IBM forcing needs the gas viscosity nu")
+    M = float(static.sharpness)
+    re = jnp.abs(gather(static, box, u_hat_d) - up) * (static.h / nu)
+    m = 1.0 + (M - 1.0) / (1.0 + re / static.adaptive_re)
+    shifted = jnp.clip(al - static.retraction * (m - 1.0) / ((M - 1.0) * static.ramp), 0.0, 1.0)
+    shifted = jnp.where(al >= 1.0, 1.0, shifted)
+    keep = jnp.where(shifted < 1.0, 1.0 - shifted, 1.0)
+    return jnp.where(shifted < 1.0, 1.0 - jnp.exp(m * jnp.log(keep)), 1.0)
+
+
+def direct_forcing(static: IbmStatic, boxes, u_hat, velocity, omega, dt, rho_f, relax_dt=None, nu=None):
     """The gas forcing field f (3, *shape) per unit mass and the particle loads (F, T), (N, 3) each.
-    ``relax_dt``: see ``share_factor``.
+    ``relax_dt``: see ``share_factor``; ``nu``: the gas viscosity (needed by the adaptive forcing).
 
     ``u_hat`` (3, *shape): predicted face velocity including the old pressure gradient. Per
     component one two-wide scatter builds A = Σ α_i and B = Σ α_i u_p,i on the grid, the gas force is
@@ -79,9 +99,8 @@ def direct_forcing(static: IbmStatic, boxes, u_hat, velocity, omega, dt, rho_f, 
     n = static.grid.n_cells
     f_points, f_field = [], []
     for d, box in enumerate(boxes):
-        if static.sharpness != 1.0:
-            box = box._replace(alpha=1.0 - (1.0 - box.alpha) ** static.sharpness)
         up = rigid_velocity(box, d, velocity, omega)
+        box = box._replace(alpha=forcing_weight(static, box, u_hat[d], up, nu))
         idx = box.index.reshape(-1)
         AB = (
             jnp.zeros((n, 2), up.dtype)

@@ -32,7 +32,14 @@ CENTRE = (0.5, 0.5, 0.5)
 # 1 − (1 − α)^8 (a partial cell is penalised about 8× as strongly, so where the effective no-slip
 # surface sits no longer depends on whether the step is viscous- or advection-limited) with the
 # ramp retracted by 0.05 Δ, chosen on Zick & Homsy's c = 0.064 array (docs/ibm.md)
-FORCINGS = {"kajishima": {"sharpness": 1, "retraction": 0.0}, "sharpened": {"sharpness": 8, "retraction": 0.05}}
+# "adaptive": the sharpened weight where the flow past the partial cell is viscous, Kajishima's where
+# it is inertial: m = 1 + 7 / (1 + Re_Δ), Re_Δ = |û − u_p| Δ / ν at the point, the retraction
+# 0.05 Δ (m − 1) / 7 with it
+FORCINGS = {
+    "kajishima": {"sharpness": 1, "retraction": 0.0, "adaptive_re": 0.0},
+    "sharpened": {"sharpness": 8, "retraction": 0.05, "adaptive_re": 0.0},
+    "adaptive": {"sharpness": 8, "retraction": 0.05, "adaptive_re": 1.0},
+}
 
 
 def component_offsets(d: int) -> tuple[float, float, float]:
@@ -53,8 +60,11 @@ class IbmStatic:
     β = 1 − (1 − α)^(Δt/Δt_ref), the same relaxation per unit time at any Δt (β = α at Δt = Δt_ref,
     1 where α = 1; see docs/ibm.md); fluid_torque: False drops the fluid torque on the particles (seed
     Fig. 16); sharpness m: the forcing weight is 1 − (1 − α)^m instead of α (1: Kajishima's); retraction:
-    the forcing's surface moved inward by this many cells (``FORCINGS`` names the validated pairs; the
-    volume, ``solid_fraction`` and ``particle_volume`` keep the true surface).
+    the forcing's surface moved inward by this many cells (``FORCINGS`` names the validated sets; the
+    volume, ``solid_fraction`` and ``particle_volume`` keep the true surface); adaptive_re > 0: the
+    sharpness becomes local, m = 1 + (sharpness − 1) / (1 + Re_Δ / adaptive_re) with the cell Reynolds
+    number Re_Δ = |û − u_p| Δ / ν of each point, and the retraction scales with (m − 1) / (sharpness − 1)
+    (applied to α as a shift of the ramp); this form runs on the pure-JAX path only.
     """
 
     grid: Grid
@@ -67,6 +77,7 @@ class IbmStatic:
     relax_dt: float = 0.0
     retraction: float = 0.0
     sharpness: int = 1
+    adaptive_re: float = 0.0
     kernels: str = "auto"  # the forcing: "native" (C++ custom call on CPU), "reference", "auto" (native when built)
 
     @classmethod
@@ -89,6 +100,8 @@ class IbmStatic:
         if int(self.sharpness) != self.sharpness or not 1 <= self.sharpness <= 64:
             raise ValueError(f"ibm sharpness {self.sharpness} must be an integer in [1, 64]")
         object.__setattr__(self, "sharpness", int(self.sharpness))
+        if self.adaptive_re < 0:
+            raise ValueError(f"ibm adaptive_re {self.adaptive_re} must be >= 0 (0: a fixed sharpness)")
         if not 0.25 <= self.ramp <= 4.0:
             raise ValueError(f"ibm ramp width {self.ramp} cells outside [0.25, 4]")
         object.__setattr__(self, "periodic", tuple(bool(p) for p in self.periodic))
@@ -98,7 +111,7 @@ class IbmStatic:
         """Whether the direct forcing runs on the native CPU kernel (``kernels``; "auto": when built)."""
         from .. import native
 
-        return native.chosen(self.kernels)
+        return native.chosen(self.kernels) and self.adaptive_re == 0.0
 
     @property
     def h(self) -> float:
@@ -167,7 +180,7 @@ def local_box(
 
 def component_boxes(static: IbmStatic, position, orientation) -> tuple[Box, Box, Box]:
     """The local boxes at the points of the three velocity components."""
-    r = static.retraction
+    r = static.retraction if static.adaptive_re == 0.0 else 0.0  # adaptive: per point, in the forcing
     return tuple(local_box(static, position, orientation, component_offsets(d), r) for d in range(3))
 
 

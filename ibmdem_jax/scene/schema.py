@@ -333,11 +333,11 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "ibm": Key(
             "choice",
             "kajishima",
-            choices=("kajishima", "sharpened"),
-            doc="IBM forcing: 'kajishima' (the seed's volume-weighted forcing as published) or 'sharpened' "
-            "(forcing weight 1 − (1 − α)^8, surface retracted 0.05 Δ: Stokes-array drag within 4 % at "
-            "d_p/Δ = 6 where Kajishima's is 9–41 % low, but 2–3× the pressure drop of a dense packing at "
-            "1 m/s; docs/ibm.md)",
+            choices=("kajishima", "sharpened", "adaptive"),
+            doc="IBM forcing: 'kajishima' (the seed's volume-weighted forcing as published), 'sharpened' "
+            "(forcing weight 1 − (1 − α)^8, surface retracted 0.05 Δ: Stokes arrays right, dense packings "
+            "at 1 m/s 2–3× too resistive) or 'adaptive' (sharpened where the cell Reynolds number |u|Δ/ν "
+            "is below 1, Kajishima's above; pure-JAX path); docs/ibm.md",
         ),
         "time_consistent_forcing": Key(
             "bool",

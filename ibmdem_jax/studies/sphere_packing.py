@@ -38,7 +38,7 @@ from ibmdem_jax.fluid.solver import advection_tendency, diffusion_tendency, make
 from ibmdem_jax.studies.fixed_particle import fixed_bodies_batch, run_batch
 from ibmdem_jax.ibm.forcing import direct_forcing
 from ibmdem_jax.ibm.geometry import Geometry
-from ibmdem_jax.ibm.volume_fraction import IbmStatic, component_boxes, solid_fraction
+from ibmdem_jax.ibm.volume_fraction import FORCINGS, IbmStatic, component_boxes, solid_fraction
 
 UPSTREAM, DOWNSTREAM = 2.0, 3.0
 
@@ -75,9 +75,17 @@ def random_packing(
 
 
 def build_case(
-    centres, L: float, H: float, dp_over_dx: int, re: float, depth: float | None = None, relax_scale: float = 1.0
+    centres,
+    L: float,
+    H: float,
+    dp_over_dx: int,
+    re: float,
+    depth: float | None = None,
+    relax_scale: float = 1.0,
+    forcing: str = "kajishima",
 ):
-    """(CoupledStatic, CoupledParams, batched initial state, Grid, IbmStatic, Bodies) of one point."""
+    """(CoupledStatic, CoupledParams, batched initial state, Grid, IbmStatic, Bodies) of one point;
+    ``forcing``: the IBM forcing (``ibm.volume_fraction.FORCINGS``)."""
     h = 1.0 / dp_over_dx
     W = L if depth is None else depth
     grid = Grid((round(L / h), round(W / h), round((UPSTREAM + H + DOWNSTREAM) / h)), (h,) * 3)
@@ -85,7 +93,11 @@ def build_case(
     fs = FluidStatic(grid, (("periodic", "periodic"), ybc, ("inlet", "outlet")))
     nu = 1.0 / re
     ibm = IbmStatic.for_fluid(
-        fs, Geometry("sphere", 1.0, 0.0), len(centres), relax_dt=relax_scale * expected_gas_step(h, 1.0, nu, 0.4)
+        fs,
+        Geometry("sphere", 1.0, 0.0),
+        len(centres),
+        relax_dt=relax_scale * expected_gas_step(h, 1.0, nu, 0.4),
+        **FORCINGS[forcing],
     )
     ramp = 1.0
     cs = CoupledStatic(fs, ibm, None, enclosed_fluid=False, inlet_ramp=ramp)
@@ -107,7 +119,7 @@ def energy_budget(cs: CoupledStatic, cp: CoupledParams, state) -> dict:
     u_star, _, dt = predict(state.fluid, fp)
     grad_p = gradient_centre_to_face(state.fluid.p / fp.rho, fs)
     boxes = component_boxes(cs.ibm, b.position, b.orientation)
-    f, _, _ = direct_forcing(cs.ibm, boxes, u_star - dt * grad_p, b.velocity, b.angular_velocity, dt, fp.rho)
+    f, _, _ = direct_forcing(cs.ibm, boxes, u_star - dt * grad_p, b.velocity, b.angular_velocity, dt, fp.rho, nu=fp.nu)
     power = lambda tendency: float(jnp.sum(u * tendency) * fs.grid.cell_volume)
     out = {
         "pressure": power(-grad_p),
@@ -135,10 +147,11 @@ def resistance(
     depth: float | None = None,
     relax_scale: float = 1.0,
     energy: bool = False,
+    forcing: str = "kajishima",
 ) -> dict:
     """Run one point to ``t_end`` d/U; the interior −dp/dz two ways and its references (module doc);
     with ``energy`` also the final state's ``energy_budget`` (fractions of the pressure work)."""
-    cs, cp, batch, grid, ibm, b = build_case(centres, L, H, dp_over_dx, re, depth, relax_scale)
+    cs, cp, batch, grid, ibm, b = build_case(centres, L, H, dp_over_dx, re, depth, relax_scale, forcing)
     final, (t, fz, p_layer), wall = run_batch(cs, cp, batch, t_end, record=_record)
     t, fz, p_layer = t[0], fz[0], p_layer[0]
     late = t >= 0.7 * t[-1]
@@ -160,6 +173,7 @@ def resistance(
         "re": re,
         "dp_over_dx": dp_over_dx,
         "relax_scale": relax_scale,
+        "forcing": forcing,
         "depth": depth,
         "phi_interior": phi_in,
         "n_interior": int(inside.sum()),

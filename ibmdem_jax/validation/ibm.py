@@ -118,7 +118,7 @@ def _momentum_balance():
     balance = []
     for forcing in FORCINGS:  # every forcing exchanges momentum exactly
         sf = dataclasses.replace(st, **FORCINGS[forcing])
-        f, F, T = direct_forcing(sf, component_boxes(sf, f32(pos), f32(q)), u_hat, v, w, 0.01, 1.2)
+        f, F, T = direct_forcing(sf, component_boxes(sf, f32(pos), f32(q)), u_hat, v, w, 0.01, 1.2, nu=0.1)
         gas = -1.2 * grid.cell_volume * np.asarray(f.sum(axis=(1, 2, 3)))
         parts = np.asarray(F.sum(0))
         balance.append(float(np.abs(parts - gas).max() / np.abs(np.asarray(F)).sum(0).max()))
@@ -210,7 +210,7 @@ ARRAYS = {"c": (0.064, 0.216), "dp_over_dx": 6}
     "ibm-stokes-arrays",
     "ibm",
     "Stokes flow through simple cubic sphere arrays (Zick & Homsy 1982, c = 0.064 and 0.216), d_p/Δ = 6, "
-    "the sharpened forcing: K within 5 %; its error under half of Kajishima's at c = 0.064",
+    "the adaptive forcing: K within 5 %; its error under half of Kajishima's at c = 0.064",
 )
 def _stokes_arrays():
     from ..studies.stokes_array import array_drag
@@ -218,13 +218,37 @@ def _stokes_arrays():
     n = ARRAYS["dp_over_dx"]
     out = {}
     for c in ARRAYS["c"]:
-        r = array_drag(c, n, "sharpened")
+        r = array_drag(c, n, "adaptive")
         out[f"K_c{c:g}_dp{n}"] = Metric(r["K"], r["K_ref"], 0.05)
     k = array_drag(ARRAYS["c"][0], n, "kajishima")
     out[f"kajishima_K_c{ARRAYS['c'][0]:g}_dp{n}"] = Metric(k["K"], k["K_ref"], 0.05, info=True)
     sharp = abs(out[f"K_c{ARRAYS['c'][0]:g}_dp{n}"].error)
-    out["error_ratio_sharpened_over_kajishima"] = bound(sharp / abs(k["error"]), 0.5)
+    out["error_ratio_adaptive_over_kajishima"] = bound(sharp / abs(k["error"]), 0.5)
     return out
+
+
+FROZEN_REFERENCE_PA = 168.7  # body-fitted OpenFOAM on the same packing at 1 m/s (docs/bed.md)
+
+
+@case(
+    "ibm-adaptive-frozen-packing",
+    "ibm",
+    "Frozen H0 = 50 mm packing at 1 m/s, d_p/Δ = 4, 0.05 s: the adaptive forcing's Δp within 20 % of the "
+    "body-fitted OpenFOAM 168.7 Pa and no further from it than Kajishima's (the sharpened forcing, shown, is "
+    "+233 %)",
+)
+def _adaptive_frozen_packing():
+    from ..scene import runfile
+    from ..studies import packed_bed as pb
+
+    pk = runfile.read_final_frame(str(pb.ensure_packing()))
+    dp = {f: pb.frozen_bed(pk, 4, 1.0, t_end=0.05, forcing=f)["dp_mean_pa"] for f in ("adaptive", "kajishima")}
+    ref = FROZEN_REFERENCE_PA
+    return {
+        "dp_adaptive_dp4": Metric(dp["adaptive"], ref, 0.20),
+        "dp_kajishima_dp4": Metric(dp["kajishima"], ref, 0.20, info=True),
+        "error_ratio_adaptive_over_kajishima": bound(abs(dp["adaptive"] - ref) / abs(dp["kajishima"] - ref), 1.0),
+    }
 
 
 # ------------------------------------------------------------------ dense packing
