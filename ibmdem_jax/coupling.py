@@ -173,7 +173,7 @@ def ibm_stage(static: CoupledStatic, u_star, p, bodies, dt, fp: FluidParams, rel
     if not ibm.native:
         return ref()
     return jax.lax.platform_dependent(
-        cpu=lambda: native_forcing.forced_velocity(ibm, fluid, *args, dt, fp.rho, relax_dt), default=ref
+        cpu=lambda: native_forcing.forced_velocity(ibm, fluid, *args, dt, fp.rho, relax_dt, fp.nu), default=ref
     )
 
 

@@ -235,11 +235,12 @@ def test_rollout_gradient_equals_the_reference(x64):
         ("cylinder", (("wall", "wall"), ("wall", "wall"), ("inlet", "outlet")), 0.0, "kajishima"),
         ("sphere", (("periodic", "periodic"), ("slip", "slip"), ("periodic", "periodic")), 3e-5, "kajishima"),
         ("cylinder", (("periodic", "periodic"), ("wall", "wall"), ("inlet", "outlet")), 3e-5, "sharpened"),
+        ("sphere", (("wall", "wall"), ("periodic", "periodic"), ("inlet", "outlet")), 0.0, "adaptive"),
     ],
 )
 def test_ibm_stage_equals_the_reference(x64, shape, faces, relax, forcing):
     """The IBM stage (u* + Δt f, F, T) for overlapping particles that reach the walls and the periodic
-    faces, with and without the time-consistent forcing, Kajishima's and the sharpened forcing:
+    faces, with and without the time-consistent forcing, Kajishima's, the sharpened and the adaptive forcing:
     native against reference to 1e-12, and the gradient through it (the kernel's VJP is the
     reference's) equal too."""
     from ibmdem_jax.fluid import FluidStatic
@@ -262,9 +263,10 @@ def test_ibm_stage_equals_the_reference(x64, shape, faces, relax, forcing):
     us = jnp.asarray(rng.normal(0, 1, (3,) + grid.shape))
     p = jnp.asarray(rng.normal(0, 50, grid.shape))
     dt, rho = jnp.asarray(3e-5), jnp.asarray(1.205)
-    prm = jnp.stack([dt, rho, jnp.asarray(relax if relax else 1.0)])
+    nu = jnp.asarray(2e-3)  # |û − u_p| Δ / ν spans 0–3 here: the adaptive weight's whole range
+    prm = jnp.stack([dt, rho, jnp.asarray(relax if relax else 1.0), nu])
     ref = lambda us, pos, v: nf.reference_forced_velocity(ibm, fluid, us, p, pos, q, v, w, prm)
-    nat = lambda us, pos, v: nf.forced_velocity(ibm, fluid, us, p, pos, q, v, w, dt, rho, relax or None)
+    nat = lambda us, pos, v: nf.forced_velocity(ibm, fluid, us, p, pos, q, v, w, dt, rho, relax or None, nu)
     a, b = jax.jit(ref)(us, pos, v), jax.jit(nat)(us, pos, v)
     for x, y, base in zip(a, b, (us, 0.0, 0.0)):
         assert float(jnp.max(jnp.abs(x - base))) > 0

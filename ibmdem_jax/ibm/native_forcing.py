@@ -43,11 +43,13 @@ def _attributes(ibm, fluid) -> tuple:
         ("radius", 0.5 * float(geo.diameter)),
         ("half_length", 0.5 * float(geo.length)),
         ("width", float(width)),
-        ("shift", float(geo.ramp_shift(width) + ibm.retraction * ibm.h)),
+        ("shift", float(geo.ramp_shift(width) + (ibm.retraction * ibm.h if ibm.adaptive_re == 0.0 else 0.0))),
         ("reach", float(ibm.reach)),
         ("box", int(ibm.box)),
         ("relax", int(ibm.relax_dt > 0)),
         ("sharpness", int(ibm.sharpness)),
+        ("adaptive_re", float(ibm.adaptive_re)),
+        ("retraction", float(ibm.retraction)),
     )
 
 
@@ -75,12 +77,12 @@ def _call(attrs, u_star, p, position, orientation, velocity, omega, prm):
 
 
 def reference_forced_velocity(ibm, fluid, u_star, p, position, orientation, velocity, omega, prm):
-    """The pure-JAX definition of the kernel's function (``prm`` = (Δt, ρ_f, relax Δt_ref))."""
+    """The pure-JAX definition of the kernel's function (``prm`` = (Δt, ρ_f, relax Δt_ref, ν))."""
     dt, rho = prm[0], prm[1]
     u_hat = u_star - dt * gradient_centre_to_face(p / rho, fluid)
     boxes = component_boxes(ibm, position, orientation)
     relax = prm[2] if ibm.relax_dt > 0 else None
-    f, F, T = direct_forcing(ibm, boxes, u_hat, velocity, omega, dt, rho, relax)
+    f, F, T = direct_forcing(ibm, boxes, u_hat, velocity, omega, dt, rho, relax, prm[3])
     return u_star + dt * f, F, T
 
 
@@ -101,14 +103,19 @@ def _bwd(ibm, fluid, attrs, args, cts):
 _forced.defvjp(_fwd, _bwd)
 
 
-def forced_velocity(ibm, fluid, u_star, p, position, orientation, velocity, omega, dt, rho_f, relax_dt=None):
+def forced_velocity(ibm, fluid, u_star, p, position, orientation, velocity, omega, dt, rho_f, relax_dt=None, nu=1.0):
     """(u* + Δt f (3, *shape), F (N, 3), T (N, 3)) (module doc). ``relax_dt``: a sweep member's traced
-    reference step, else ``ibm.relax_dt``."""
+    reference step, else ``ibm.relax_dt``; ``nu``: the gas viscosity (the adaptive forcing's)."""
     native.require()
     dtype = u_star.dtype
     ref = ibm.relax_dt if relax_dt is None else relax_dt
     prm = jnp.stack(
-        [jnp.asarray(dt, dtype), jnp.asarray(rho_f, dtype), jnp.asarray(ref if ibm.relax_dt > 0 else 1.0, dtype)]
+        [
+            jnp.asarray(dt, dtype),
+            jnp.asarray(rho_f, dtype),
+            jnp.asarray(ref if ibm.relax_dt > 0 else 1.0, dtype),
+            jnp.asarray(nu, dtype),
+        ]
     )
     c = lambda a: jnp.asarray(a, dtype)
     return _forced(

@@ -64,7 +64,7 @@ class IbmStatic:
     volume, ``solid_fraction`` and ``particle_volume`` keep the true surface); adaptive_re > 0: the
     sharpness becomes local, m = 1 + (sharpness − 1) / (1 + Re_Δ / adaptive_re) with the cell Reynolds
     number Re_Δ = |û − u_p| Δ / ν of each point, and the retraction scales with (m − 1) / (sharpness − 1)
-    (applied to α as a shift of the ramp); this form runs on the pure-JAX path only.
+    (applied to α as a shift of the ramp).
     """
 
     grid: Grid
@@ -111,7 +111,7 @@ class IbmStatic:
         """Whether the direct forcing runs on the native CPU kernel (``kernels``; "auto": when built)."""
         from .. import native
 
-        return native.chosen(self.kernels) and self.adaptive_re == 0.0
+        return native.chosen(self.kernels)
 
     @property
     def h(self) -> float:

@@ -45,6 +45,7 @@ struct Config {
   int64_t box;
   bool relax;
   int sharpness;   // the forcing weight is 1 - (1 - alpha)^sharpness (1: Kajishima's alpha)
+  double adaptive_re, retraction;   // adaptive_re > 0: the local sharpness of forcing.forcing_weight
   int ghost[3];          // the pressure's high-side ghost per axis: 0 Neumann (copy), 1 periodic, 2 p = 0 face
 };
 
@@ -247,7 +248,7 @@ void particle_rows(const Config& c, int d, const T* X, const T* Q, const T* V, c
       for (int64_t m = n; m < ((n + 7) / 8) * 8; ++m) z[m] = T(0);
       if (c.cylinder) row_alpha<true>(n, ax, ay, az, R, z, radius, half, shift, width, al + lanes);
       else row_alpha<false>(n, ax, ay, az, R, z, radius, half, shift, width, al + lanes);
-      sharpen(n, c.sharpness, al + lanes);
+      if (c.adaptive_re <= 0) sharpen(n, c.sharpness, al + lanes);
       T* __restrict u = bx.up.data() + lanes;
       if (d == 0) for (int64_t m = 0; m < n; ++m) u[m] = V[0] + (W[1] * z[m] - W[2] * ry);
       else if (d == 1) for (int64_t m = 0; m < n; ++m) u[m] = V[1] + (W[2] * rx - W[0] * z[m]);
@@ -291,6 +292,50 @@ struct Scratch {
   }
 };
 
+// phi at the high-side neighbour (along d) of the row's cells: a pointer into the grid unless the row
+// reaches the last layer along d, where the solver's ghost goes into buf
+template <typename T>
+const T* neighbour_phi(const Config& c, int d, const Row& row, int64_t stride, const T* phi, T* buf) {
+  const int64_t nd = c.shape[d], g0 = row.g0, n = row.n, k0 = row.kd0;
+  const bool edge = d == 2 ? k0 + n >= nd : k0 + 1 >= nd;
+  if (!edge) return phi + g0 + stride;
+  const int ghost_kind = c.ghost[d];
+  for (int64_t m = 0; m < n; ++m) {
+    const int64_t k = d == 2 ? k0 + m : k0, g = g0 + m;
+    if (k + 1 < nd) buf[m] = phi[g + stride];
+    else buf[m] = ghost_kind == 1 ? phi[g - k * stride] : (ghost_kind == 2 ? -phi[g] : phi[g]);
+  }
+  return buf;
+}
+
+// The adaptive forcing weight in place of alpha for the rows of particle bx in the slab [g_lo, g_hi)
+// (forcing.forcing_weight): m = 1 + (M - 1) / (1 + Re / Re_c), Re = |u_hat - u_p| h / nu, the ramp
+// shifted inward by retraction (m - 1) / ((M - 1) ramp), weight 1 - (1 - alpha)^m
+template <typename T>
+void adaptive_weights(const Config& c, int d, Box<T>& bx, int64_t g_lo, int64_t g_hi, int64_t stride,
+                      const T* ud, const T* phi, T dt, T nu) {
+  const T h = T(c.h), M = T(c.sharpness), rc = T(c.adaptive_re);
+  const T shift_scale = T(c.retraction) / ((M - T(1)) * T(c.width / c.h));
+  T buf[72];
+  for (const Row& row : bx.rows) {
+    if (row.g0 < g_lo || row.g0 >= g_hi) continue;
+    const T* __restrict q = neighbour_phi(c, d, row, stride, phi, buf);
+    const T* __restrict ph = phi + row.g0;
+    const T* __restrict us = ud + row.g0;
+    const T* __restrict up = bx.up.data() + row.off;
+    T* __restrict al = bx.alpha.data() + row.off;
+    for (int32_t m = 0; m < row.n; ++m) {
+      const T uh = us[m] - dt * ((q[m] - ph[m]) / h);
+      const T re = std::abs(uh - up[m]) * (h / nu);
+      const T mm = T(1) + (M - T(1)) / (T(1) + re / rc);
+      const T a = al[m];
+      T sh = std::min(std::max(a - shift_scale * (mm - T(1)), T(0)), T(1));
+      if (a >= T(1)) sh = T(1);
+      al[m] = sh < T(1) ? T(1) - vexp(mm * vlog(T(1) - sh)) : T(1);
+    }
+  }
+}
+
 // For the rows of particle bx in the slab [g_lo, g_hi): u_hat = u* - dt grad(p/rho), s, f and the
 // forced velocity of every cell not finalized yet (another particle's row may have done some), and
 // the particle's loads from these rows (its point forces f_p summed with their lever arms). The
@@ -300,28 +345,16 @@ template <typename T>
 void finalize_particle(const Config& c, int d, const Box<T>& bx, int64_t g_lo, int64_t g_hi, int64_t stride,
                        const T* ud, const T* phi, T dt, T relax_dt, T* __restrict A, const T* __restrict Bs,
                        T* __restrict U, uint32_t* __restrict stamp, uint32_t gen, T* od, T out[4]) {
-  const int64_t nd = c.shape[d];
   const uint32_t scattered = 2 * gen, finalized = 2 * gen + 1;
   const T h = T(c.h), ratio = c.relax ? dt / relax_dt : T(0);
   const bool relax = c.relax;
-  const int ghost_kind = c.ghost[d];
   T Fi = 0, tx = 0, ty = 0, tz = 0;
   T buf[72], nw[72], shv[72];
   for (size_t r = 0; r < bx.rows.size(); ++r) {
     const Row& row = bx.rows[r];
     if (row.g0 < g_lo || row.g0 >= g_hi) continue;
-    const int64_t g0 = row.g0, n = row.n, k0 = row.kd0;
-    // the neighbours' phi: a pointer into the grid unless the row reaches the last layer along d
-    const T* nx = phi + g0 + stride;
-    const bool edge = d == 2 ? k0 + n >= nd : k0 + 1 >= nd;
-    if (edge) {
-      for (int64_t m = 0; m < n; ++m) {
-        const int64_t k = d == 2 ? k0 + m : k0, g = g0 + m;
-        if (k + 1 < nd) buf[m] = phi[g + stride];
-        else buf[m] = ghost_kind == 1 ? phi[g - k * stride] : (ghost_kind == 2 ? -phi[g] : phi[g]);
-      }
-      nx = buf;
-    }
+    const int64_t g0 = row.g0, n = row.n;
+    const T* nx = neighbour_phi(c, d, row, stride, phi, buf);
     uint32_t* __restrict st = stamp + g0;
     T* __restrict a = A + g0;
     T* __restrict uu = U + g0;
@@ -379,7 +412,7 @@ template <typename T, typename Par>
 void member(Par&& parallel, const Config& c, int64_t N, const T* ustar, const T* p, const T* X, const T* Q,
             const T* V, const T* W, const T* prm, T* out, T* F, T* Tq, int64_t threads) {
   const int64_t cells = c.shape[0] * c.shape[1] * c.shape[2];
-  const T dt = prm[0], rho = prm[1], relax_dt = prm[2];
+  const T dt = prm[0], rho = prm[1], relax_dt = prm[2], nu = prm[3];
   const T scale = -rho * T(c.h * c.h * c.h);
   if (out != ustar) std::copy(ustar, ustar + 3 * cells, out);
   std::fill(F, F + 3 * N, T(0));
@@ -421,6 +454,8 @@ void member(Par&& parallel, const Config& c, int64_t N, const T* ustar, const T*
     each(owners, [&](int64_t t) {
       const int64_t g0 = t * slab, g1 = std::min(cells, g0 + slab);
       const uint32_t scattered = 2 * gen;
+      if (c.adaptive_re > 0)   // each owner rewrites the lanes of its own rows only
+        for (int64_t i = 0; i < N; ++i) adaptive_weights(c, d, bxs[i], g0, g1, stride, ud, phi, dt, nu);
       // A and B, cell by cell in the reference's order (particle-major); a stale cell starts at 0
       for (int64_t i = 0; i < N; ++i) {
         const Box<T>& bx = bxs[i];
@@ -462,7 +497,7 @@ void member(Par&& parallel, const Config& c, int64_t N, const T* ustar, const T*
 }
 
 // inputs: 0 u* (3, nx, ny, nz), 1 p (nx, ny, nz), 2 position (N, 3), 3 orientation (N, 4), 4 velocity,
-// 5 omega (N, 3), 6 (dt, rho_f, relax_dt); outputs: 0 u* + dt f (may alias input 0), 1 F, 2 T (N, 3)
+// 5 omega (N, 3), 6 (dt, rho_f, relax_dt, nu); outputs: 0 u* + dt f (may alias input 0), 1 F, 2 T (N, 3)
 template <typename T>
 ffi::Error forward_typed(ffi::ThreadPool& pool, const Config& c, const ffi::RemainingArgs& args,
                          ffi::RemainingRets& rets) {
@@ -481,7 +516,7 @@ ffi::Error forward_typed(ffi::ThreadPool& pool, const Config& c, const ffi::Rema
   } else {
     parallel_members(pool, B, [&](int64_t b) {
       member<T>(par, c, N, us + 3 * cells * b, p + cells * b, X + 3 * N * b, Q + 4 * N * b, V + 3 * N * b,
-                W + 3 * N * b, prm + 3 * b, u + 3 * cells * b, F + 3 * N * b, Tq + 3 * N * b, 1);
+                W + 3 * N * b, prm + 4 * b, u + 3 * cells * b, F + 3 * N * b, Tq + 3 * N * b, 1);
     });
   }
   return ffi::Error::Success();
@@ -492,7 +527,7 @@ ffi::Error IbmForward(ffi::ThreadPool pool, ffi::RemainingArgs args, ffi::Remain
                       ffi::Span<const int64_t> periodic, ffi::Span<const int64_t> fixed_high,
                       ffi::Span<const int64_t> ghost, int64_t cylinder, double radius, double half_length,
                       double width, double shift, double reach, int64_t box, int64_t relax,
-                      int64_t sharpness) {
+                      int64_t sharpness, double adaptive_re, double retraction) {
   Config c;
   for (int a = 0; a < 3; ++a) {
     c.shape[a] = shape[a];
@@ -511,6 +546,8 @@ ffi::Error IbmForward(ffi::ThreadPool pool, ffi::RemainingArgs args, ffi::Remain
   c.box = box;
   c.relax = relax != 0;
   c.sharpness = int(sharpness);
+  c.adaptive_re = adaptive_re;
+  c.retraction = retraction;
   if (box > 64) return ffi::Error::InvalidArgument("ibm_forcing: local box above 64 points per axis");
   auto dtype = args.get<ffi::AnyBuffer>(2).value().element_type();
   if (dtype == ffi::DataType::F32) return forward_typed<float>(pool, c, args, rets);
@@ -539,4 +576,6 @@ XLA_FFI_DEFINE_HANDLER_SYMBOL(IbmdemIbmForcingFwd, IbmForward,
                                   .Attr<double>("reach")
                                   .Attr<int64_t>("box")
                                   .Attr<int64_t>("relax")
-                                  .Attr<int64_t>("sharpness"));
+                                  .Attr<int64_t>("sharpness")
+                                  .Attr<double>("adaptive_re")
+                                  .Attr<double>("retraction"));
