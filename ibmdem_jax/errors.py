@@ -18,6 +18,7 @@ class Flag(enum.IntFlag):
     LEFT_DOMAIN = 1 << 2  # a body centre left the domain box (soft: reported)
     CFL_EXCEEDED = 1 << 3  # fluid CFL above its limit
     OVERLAP_TOO_DEEP = 1 << 4  # a contact overlap above the allowed fraction of the radius
+    CELL_OVERFLOW = 1 << 5  # a broad-phase cell held more body centres than bodies can fit in it
 
 
 SOFT = Flag.LEFT_DOMAIN
@@ -28,6 +29,8 @@ MESSAGES = {
     Flag.CFL_EXCEEDED: "CFL number above its limit",
     Flag.OVERLAP_TOO_DEEP: "contact overlap deeper than the allowed fraction of the sphere radius "
     "(time step too large or impact too fast for k_n)",
+    Flag.CELL_OVERFLOW: "more body centres in one broad-phase cell than twice the densest packing holds "
+    "(bodies interpenetrate: time step too large or k_n too soft)",
 }
 
 

@@ -9,6 +9,7 @@ import pytest
 
 from ibmdem_jax.dem import quaternion as quat
 from ibmdem_jax.dem.model import DemStatic, collision_time, critical_time_step, init_state, make_params
+from ibmdem_jax.dem import neighbours as NB
 from ibmdem_jax.dem.neighbours import build_lists, first_true, prefix_sum, remap_history, wall_candidates
 from ibmdem_jax.dem.shapes import make_shape
 from ibmdem_jax.dem.vec3 import V3
@@ -142,6 +143,51 @@ def test_build_lists_equals_brute_force_at_400_bodies():
     want_w = {tuple(p) for p in np.argwhere(gap - rs[:, None] - skin < 0)}
     got_w = {tuple(p) for p in np.asarray(b.wall_idx).T if p[0] < NS}
     assert got_w == want_w
+
+
+@pytest.mark.parametrize("period", [(0.0, 0.0, 0.0), (0.0, 0.008, 0.0)])
+def test_cell_list_stage_1_equals_the_dense_pass(period):
+    """The O(N) broad phase (cells over the body centres) lists exactly the dense pass's body pairs,
+    in its order, and so the same sphere pairs and counts: 1,500 spheres of 2 mm in a 60 x 8 x 60
+    mm box, some centres outside it (clamped into the edge cells), with and without a periodic axis
+    (3 cells across it: its neighbours wrap)."""
+    shape = make_shape("sphere", 0.002, 0.002, "1-sphere")
+    N, skin = 1500, 0.0005
+    rng = np.random.default_rng(7)
+    box = (0.06, 0.008, 0.06)
+    pos = rng.uniform(-0.003, 1.0, (N, 3)) * np.asarray(box)
+    if period[1]:
+        pos[:, 1] = rng.uniform(-0.03, 0.05, N)  # any image: the cell index wraps
+    xs = V3(*(jnp.asarray(pos[:, c]) for c in range(3)))
+    reach = 2 * shape.bounding_radius + skin
+    grid = NB.cell_grid(box, period, reach, N, shape.volume)
+    assert grid.n[1] == 3 and grid.capacity >= 10
+    args = (jnp.asarray(pos), xs, shape.radii, shape.bounding_radius, skin, (), (4 * N, 4 * N, 1), period)
+    dense, cells = build_lists(*args), build_lists(*args, grid=grid)
+    assert int(dense.needed[0]) > 300 and not bool(cells.cell_overflow)
+    for a, b in zip(dense[:-1], cells[:-1]):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    piled = build_lists(
+        jnp.zeros((N, 3)) + 0.01, xs, shape.radii, shape.bounding_radius, skin, (), (8, 8, 1), grid=grid
+    )
+    assert bool(piled.cell_overflow)  # every centre in one cell: flagged, not silently truncated
+
+
+def test_wide_pair_keys_carry_history_like_one_key():
+    """Above 65,535 spheres a pair key is two uint32 words (body, then sphere pair) compared
+    lexicographically: the spring history lands where a single 64-bit key would put it."""
+    rng = np.random.default_rng(5)
+    k_old = np.unique(rng.integers(0, 2**40, 3000, dtype=np.int64))
+    k_new = np.sort(np.concatenate([rng.choice(k_old, 1500), rng.integers(0, 2**40, 500, dtype=np.int64)]))
+    split = lambda k: (jnp.asarray((k >> 32).astype(np.uint32)), jnp.asarray((k & 0xFFFFFFFF).astype(np.uint32)))
+    vals = rng.standard_normal(k_old.size).astype(np.float32)
+    got = NB.remap_sorted(split(k_old), jnp.asarray(vals), split(k_new))
+    pos = np.clip(np.searchsorted(k_old, k_new), 0, k_old.size - 1)
+    want = np.where(k_old[pos] == k_new, vals[pos], 0.0)
+    np.testing.assert_array_equal(np.asarray(got), want)
+    assert NB.wide_keys(3200, 21) and not NB.wide_keys(3000, 21)
+    hi, lo = NB.pair_keys(jnp.asarray([[5 * 21 + 2, 3200 * 21], [9 * 21 + 20, 0]]), 3200, 21)
+    assert (int(hi[0]), int(lo[0])) == (5, (9 * 21 + 2) * 21 + 20) and int(hi[1]) == 0xFFFFFFFF
 
 
 @pytest.fixture(scope="module")

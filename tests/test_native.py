@@ -210,6 +210,20 @@ def test_batch_with_members_rebuilding_apart_equals_the_reference(x64):
     assert_states_equal(out[0], out[1], 1e-10)
 
 
+def test_cell_list_pour_equals_the_reference(x64):
+    """From 512 bodies stage 1 is a cell list on both paths (the native one over the centres'
+    extent, the reference over the box): 700 spheres of 4 mm with a periodic axis, 300 steps and then
+    200 more with rebuilds — the same lists, states equal to 1e-10."""
+    over = ["particles.count=700", "particles.shape=sphere", "particles.diameter=0.004", "particles.length=0.004"]
+    over += ["particles.template=1-sphere", 'domain.periodic=["y"]', 'domain.walls=["x-","x+","z-"]']
+    sc = scenes.load(POUR, over)
+    assert model._cell_grid(sc.static) is not None and sc.static.period[1] > 0
+    s0 = simulation.advance(sc.static, sc.params, sc.state, 300)
+    out = [simulation.advance(st, sc.params, s0, 200) for st in paths(sc.static)]
+    assert int(out[0].pairs.needed[0]) > 1000 and not np.array_equal(out[0].pairs.reference, s0.pairs.reference)
+    assert_states_equal(out[0], out[1], 1e-10)
+
+
 def test_rollout_gradient_equals_the_reference(x64):
     """jax.grad of 2<z> after 30 steps of the forming pile with respect to (e, mu_pp, mu_pw, k_n, k_t):
     native (the kernels' adjoints) against reference to 1e-9."""

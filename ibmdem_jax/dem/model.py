@@ -35,7 +35,9 @@ from .neighbours import (
     batch_any,
     body_pair_segments,
     body_wall_segments,
+    CELL_LIST_FROM,
     build_lists,
+    cell_grid,
     capacities_for,
     pair_keys,
     remap_sorted,
@@ -85,10 +87,11 @@ class DemStatic:
             a = next(k for k in range(3) if w.normal[k])
             if period[a] > 0:
                 raise ValueError(f"wall {w.name} lies on the periodic axis {'xyz'[a]}")
-        if (self.n_bodies * self.shape.n_spheres) ** 2 >= 2**32 - 1:
+        S = self.shape.n_spheres
+        if self.n_bodies * S * S >= 2**32 - 1 or self.n_bodies * S >= 2**31 - 1:
             raise ValueError(
-                f"{self.n_bodies} bodies of {self.shape.n_spheres} spheres: more than 65,535 contact "
-                "spheres are not supported (pair keys are uint32)"
+                f"{self.n_bodies} bodies of {S} spheres: N·S² must stay below 2³² (pair keys are "
+                "two uint32 words: body, then (body·S + sphere)·S + sphere)"
             )
 
     @property
@@ -400,7 +403,16 @@ def _build(static: DemStatic, position, xs, capacities):
         static.walls,
         capacities,
         static.period,
+        grid=_cell_grid(static),
     )
+
+
+def _cell_grid(static: DemStatic):
+    """Stage 1's cell layout from :data:`neighbours.CELL_LIST_FROM` bodies (None: the dense pass)."""
+    if static.n_bodies < CELL_LIST_FROM:
+        return None
+    reach = 2.0 * static.shape.bounding_radius + static.skin_length
+    return cell_grid(static.domain, static.period, reach, static.n_bodies, static.shape.volume)
 
 
 def _capacities(state: DemState):
@@ -439,6 +451,7 @@ def _pairs_update(static: DemStatic, state: DemState, position, xs):
         over = jnp.any(b.needed > jnp.asarray(_capacities(state), jnp.int32))
         pairs = PairList(xs.stack(axis=0), b.body_pairs, b.needed)
         error = errors.raise_flag(state.error, over, errors.Flag.NEIGHBOUR_OVERFLOW)
+        error = errors.raise_flag(error, b.cell_overflow, errors.Flag.CELL_OVERFLOW)
         return pairs, b.pair_idx, shear, b.pair_segment, b.wall_idx, wshear, b.wall_segment, error
 
     return jax.lax.cond(batch_any(need), rebuild, lambda _: keep, None)
@@ -574,6 +587,8 @@ def _lists(static: DemStatic, position, orientation, minimum=(0, 0, 0), multipli
     caps = capacities_for(needed, N, NS, mult, minimum, floors)
     if caps != first:
         b, xs = build(caps)
+    if np.any(np.asarray(b.cell_overflow)):
+        raise errors.SimulationError(errors.MESSAGES[errors.Flag.CELL_OVERFLOW] + " in the initial pose")
     return b, PairList(xs, b.body_pairs, b.needed)
 
 

@@ -48,7 +48,7 @@ import jax
 import jax.numpy as jnp
 from jax.custom_batching import custom_vmap
 
-from .._types import Array, Float, Int
+from .._types import Array, Bool, Float, Int
 
 _SENTINEL = np.uint32(0xFFFFFFFF)
 REBUILD_FRACTION = 0.45
@@ -167,13 +167,26 @@ def dense_rank(group, valid):
 
 
 def pair_keys(idx, n_bodies: int, spheres_per_body: int):
-    """Sort key ((b_i·N + b_j)·S + a)·S + b of sphere pairs ``idx`` (2, P); padding → sentinel."""
+    """Sort key ((b_i·N + b_j)·S + a)·S + b of sphere pairs ``idx`` (2, P); padding → sentinel.
+
+    One uint32 while (N·S)² fits it (up to 65,535 spheres); above, the same order as two words
+    (b_i, (b_j·S + a)·S + b), a tuple that :func:`remap_sorted` compares lexicographically."""
     S = spheres_per_body
     NS = n_bodies * S
     valid = idx[0] < NS
     i, j = jnp.minimum(idx[0], NS - 1).astype(jnp.uint32), jnp.minimum(idx[1], NS - 1).astype(jnp.uint32)
-    key = ((i // S) * jnp.uint32(n_bodies) + j // S) * jnp.uint32(S * S) + (i % S) * jnp.uint32(S) + j % S
-    return jnp.where(valid, key, _SENTINEL)
+    low = (i % S) * jnp.uint32(S) + j % S
+    if not wide_keys(n_bodies, S):
+        key = ((i // S) * jnp.uint32(n_bodies) + j // S) * jnp.uint32(S * S) + low
+        return jnp.where(valid, key, _SENTINEL)
+    hi = jnp.where(valid, i // S, _SENTINEL)
+    lo = jnp.where(valid, (j // S) * jnp.uint32(S * S) + low, _SENTINEL)
+    return hi, lo
+
+
+def wide_keys(n_bodies: int, spheres_per_body: int) -> bool:
+    """Whether pair keys need two 32-bit words ((N·S)² does not fit one)."""
+    return (n_bodies * spheres_per_body) ** 2 >= 2**32 - 1
 
 
 def wall_keys(idx, n_spheres: int, spheres_per_body: int, n_walls: int):
@@ -187,10 +200,35 @@ def wall_keys(idx, n_spheres: int, spheres_per_body: int, n_walls: int):
 
 def remap_sorted(old_keys, old_values, new_keys):
     """Values aligned with the sorted ``old_keys`` moved to the ``new_keys`` slots (zeros where a
-    key is new); a pytree of (P_old,) arrays in, (P_new,) out."""
-    pos = jnp.clip(jnp.searchsorted(old_keys, new_keys), 0, old_keys.shape[0] - 1)
-    match = (old_keys[pos] == new_keys) & (new_keys != _SENTINEL)
+    key is new); a pytree of (P_old,) arrays in, (P_new,) out. Keys are (P,) uint32 arrays or
+    (hi, lo) pairs of them (:func:`pair_keys` above 65,535 spheres), sorted lexicographically."""
+    if isinstance(old_keys, tuple):
+        pos = _searchsorted_pair(old_keys, new_keys)
+        hi, lo = old_keys
+        pos = jnp.clip(pos, 0, hi.shape[0] - 1)
+        match = (hi[pos] == new_keys[0]) & (lo[pos] == new_keys[1]) & (new_keys[0] != _SENTINEL)
+    else:
+        pos = jnp.clip(jnp.searchsorted(old_keys, new_keys), 0, old_keys.shape[0] - 1)
+        match = (old_keys[pos] == new_keys) & (new_keys != _SENTINEL)
     return jax.tree_util.tree_map(lambda a: jnp.where(match, a[pos], 0.0), old_values)
+
+
+def _searchsorted_pair(keys, queries):
+    """Left insertion points of the (hi, lo) ``queries`` in the lexicographically sorted (hi, lo)
+    ``keys``: a bisection of ceil(log2(P + 1)) vectorized steps."""
+    hi, lo = keys
+    qh, ql = queries
+    n = hi.shape[0]
+    a = jnp.zeros(qh.shape, jnp.int32)
+    b = jnp.full(qh.shape, n, jnp.int32)
+    for _ in range(max(1, int(np.ceil(np.log2(n + 1))))):
+        mid = (a + b) // 2
+        m = jnp.minimum(mid, n - 1)
+        less = (hi[m] < qh) | ((hi[m] == qh) & (lo[m] < ql))
+        go = a < b
+        a = jnp.where(go & less, mid + 1, a)
+        b = jnp.where(go & ~less, mid, b)
+    return a
 
 
 def _generic_key(idx, n_spheres: int):
@@ -224,6 +262,99 @@ class Build(NamedTuple):
     wall_idx: Int[Array, "2 c"]
     wall_segment: Int[Array, "c"]
     needed: Int[Array, "3"]
+    cell_overflow: Bool[Array, ""] | bool = False  # a broad-phase cell held more centres than it can
+
+
+# --- stage 1 at scale: a cell list over the body centres -------------------------------------------
+
+CELL_LIST_FROM = 512  # bodies; below, the dense all-pairs pass is faster (native/dem_neighbours.cc too)
+
+
+class CellGrid(NamedTuple):
+    """Static layout of the broad-phase cells: ``n`` cells of side ``h`` per axis over the box
+    [0, L] (a periodic axis over its period); ``capacity`` centres per cell at most."""
+
+    n: tuple
+    h: tuple
+    periodic: tuple
+    capacity: int
+
+
+def cell_grid(domain, period, reach: float, n_bodies: int, body_volume: float) -> CellGrid:
+    """Cells of side >= ``reach`` (2 R_b + skin) over the box, at most ~4·cbrt(2N) per axis; a
+    periodic axis with fewer than 3 cells is one cell (its neighbours would repeat). The capacity is
+    twice the number of bodies of volume ``body_volume`` a cell holds at the densest packing of
+    equal spheres (0.74), and at least 10: a physical state never fills it (a hard error flags it,
+    :data:`errors.Flag.CELL_OVERFLOW`)."""
+    cap = max(1.0, np.cbrt(2.0 * n_bodies) * 4.0)
+    n, h, per = [], [], []
+    for c in range(3):
+        periodic = period[c] > 0
+        L = float(period[c] if periodic else domain[c])
+        k = int(min(cap, max(1.0, np.floor(L / reach))))
+        if periodic and k < 3:
+            k = 1
+        n.append(k)
+        h.append(L / k if L > 0 else 1.0)
+        per.append(periodic)
+    vol = float(np.prod(h))
+    capacity = max(10, int(np.ceil(2.0 * 0.74 * vol / max(body_volume, 1e-300))))
+    return CellGrid(tuple(n), tuple(h), tuple(per), capacity)
+
+
+def body_pairs_cells(X, grid: CellGrid, period, reach: float, capacity: int):
+    """Stage 1 in O(N): body pairs i < j with centres closer than ``reach``, lexicographic — the
+    all-pairs pass's list. Centres are binned (stable sort by cell; a non-periodic coordinate
+    outside the box is clamped into the edge cell, which keeps two centres closer than a cell side
+    at most one cell apart), each body's candidates are the bodies of its own and adjacent cells
+    (``grid.capacity`` slots per cell), sorted per row, then compacted (:func:`first_true`).
+
+    X: 3 (N,) centre components. Returns (bi, bj, valid, count, cell_overflow)."""
+    N = X[0].shape[0]
+    n, h, per, C = grid.n, grid.h, grid.periodic, grid.capacity
+    k = []
+    for c in range(3):
+        x = X[c] - period[c] * jnp.floor(X[c] / period[c]) if per[c] else X[c]
+        f = jnp.floor(jnp.where(jnp.isfinite(x), x, 0.0) / h[c])
+        k.append(jnp.clip(f, 0, n[c] - 1).astype(jnp.int32))
+    cid = (k[2] * n[1] + k[1]) * n[0] + k[0]
+    total = n[0] * n[1] * n[2]
+    order = jnp.argsort(cid, stable=True).astype(jnp.int32)  # ascending body within a cell
+    count = jnp.zeros((total,), jnp.int32).at[cid].add(1)
+    start = jnp.concatenate([jnp.zeros((1,), jnp.int32), jnp.cumsum(count)])
+    overflow = jnp.max(count) > C
+    offsets = [
+        (dx, dy, dz)
+        for dz in (-1, 0, 1)
+        for dy in (-1, 0, 1)
+        for dx in (-1, 0, 1)
+        if all(n[c] > 1 or d == 0 for c, d in enumerate((dx, dy, dz)))
+    ]
+    cand = []
+    for d in offsets:
+        ok = jnp.ones((N,), bool)
+        kk = []
+        for c in range(3):
+            v = k[c] + d[c]
+            if per[c]:
+                v = jnp.mod(v, n[c])
+            else:
+                ok = ok & (v >= 0) & (v < n[c])
+            kk.append(jnp.clip(v, 0, n[c] - 1))
+        nb = (kk[2] * n[1] + kk[1]) * n[0] + kk[0]
+        m = start[nb][:, None] + jnp.arange(C, dtype=jnp.int32)[None, :]
+        inside = ok[:, None] & (m < start[nb + 1][:, None])
+        cand.append(jnp.where(inside, order[jnp.minimum(m, N - 1)], N))
+    j = jnp.concatenate(cand, axis=1)  # (N, K·C), N where empty
+    i = jnp.arange(N, dtype=jnp.int32)[:, None]
+    jc = jnp.minimum(j, N - 1)
+    d2 = sum(_image(X[c][:, None] - X[c][jc], period[c]) ** 2 for c in range(3))
+    near = (j < N) & (j > i) & (d2 < reach**2)
+    js = jnp.sort(jnp.where(near, j, N), axis=1)
+    row, col, valid, n_b = first_true(js < N, capacity)
+    bi = jnp.where(valid, row, N)
+    bj = jnp.where(valid, js[row, col], N)
+    return bi, bj, valid, n_b, overflow
 
 
 def _image(d, L: float):
@@ -231,13 +362,16 @@ def _image(d, L: float):
     return d - L * jnp.round(d / L) if L > 0 else d
 
 
-def build_lists(position, xs, radii, bounding_radius: float, skin: float, walls, capacities, period=(0.0, 0.0, 0.0)):
+def build_lists(
+    position, xs, radii, bounding_radius: float, skin: float, walls, capacities, period=(0.0, 0.0, 0.0), grid=None
+):
     """Stage 1 + 2 (module doc) and the sphere–wall candidates, for one run.
 
     position (N, 3) body centres; xs: :class:`V3` of the (N·S,) sphere centres (sphere k in body
     k // S); radii (S,) of the template; walls: tuple of ``Wall``; capacities (body pairs, sphere
-    pairs, wall slots), static. Returns a :class:`Build` whose ``needed`` may exceed a capacity
-    (then the lists are truncated and the caller flags an overflow).
+    pairs, wall slots), static; ``grid``: a :class:`CellGrid` for stage 1 (O(N), from
+    :data:`CELL_LIST_FROM` bodies) or None (the dense pass). Returns a :class:`Build` whose ``needed``
+    may exceed a capacity (then the lists are truncated and the caller flags an overflow).
     """
     cap_b, cap_s, cap_w = capacities
     N = position.shape[0]
@@ -248,13 +382,17 @@ def build_lists(position, xs, radii, bounding_radius: float, skin: float, walls,
     comps = [c.reshape(N, S) for c in (xs.x, xs.y, xs.z)]
 
     # stage 1: body pairs within reach
+    cell_overflow = jnp.zeros((), bool)
     if N > 1:
-        iu, ju = body_pairs_all(N)
-        d2 = sum(_image(X[c][iu] - X[c][ju], period[c]) ** 2 for c in range(3))
-        near = d2 < (2.0 * bounding_radius + skin) ** 2
-        row, _, vb, n_b = first_true(near[:, None], cap_b)
-        bi = jnp.where(vb, jnp.asarray(iu)[row], N)
-        bj = jnp.where(vb, jnp.asarray(ju)[row], N)
+        reach = 2.0 * bounding_radius + skin
+        if grid is not None:
+            bi, bj, vb, n_b, cell_overflow = body_pairs_cells(X, grid, period, reach, cap_b)
+        else:
+            iu, ju = body_pairs_all(N)
+            d2 = sum(_image(X[c][iu] - X[c][ju], period[c]) ** 2 for c in range(3))
+            row, _, vb, n_b = first_true((d2 < reach**2)[:, None], cap_b)
+            bi = jnp.where(vb, jnp.asarray(iu)[row], N)
+            bj = jnp.where(vb, jnp.asarray(ju)[row], N)
         # stage 2: sphere pairs of those body pairs
         bic, bjc = jnp.minimum(bi, N - 1), jnp.minimum(bj, N - 1)
         dd = sum(_image(comps[c][bic][:, :, None] - comps[c][bjc][:, None, :], period[c]) ** 2 for c in range(3))
@@ -289,7 +427,9 @@ def build_lists(position, xs, radii, bounding_radius: float, skin: float, walls,
         wall_idx = jnp.full((2, cap_w), NS, jnp.int32).at[1].set(0)
         wall_seg = jnp.zeros((cap_w,), jnp.int32)
     needed = jnp.stack([jnp.asarray(n_b, jnp.int32), jnp.asarray(n_s, jnp.int32), jnp.asarray(n_w, jnp.int32)])
-    return Build(body_pairs, pair_idx.astype(jnp.int32), pair_seg, wall_idx.astype(jnp.int32), wall_seg, needed)
+    return Build(
+        body_pairs, pair_idx.astype(jnp.int32), pair_seg, wall_idx.astype(jnp.int32), wall_seg, needed, cell_overflow
+    )
 
 
 def capacities_for(needed, n_bodies: int, n_spheres: int, multiplier: float, minimum=(0, 0, 0), floors: bool = True):

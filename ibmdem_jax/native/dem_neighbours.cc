@@ -28,7 +28,10 @@ namespace {
 
 using namespace ibmdem;
 
-constexpr uint32_t SENTINEL = 0xFFFFFFFFu;
+constexpr uint64_t SENTINEL64 = ~uint64_t(0);
+// stage 1 bins the body centres into cells of side >= 2 R_b + skin from this many bodies on (below
+// it the all-pairs loop is as fast; ibmdem bench dem-pour --scaling); both give the same list
+constexpr int64_t CELL_LIST_FROM = 512;
 
 struct Config {
   int64_t S = 1;
@@ -82,26 +85,30 @@ bool needs_rebuild(const Config& cfg, int64_t NS, const T* xs, const T* ref) {
   return false;
 }
 
-inline uint32_t pair_key(int32_t i, int32_t j, int64_t N, int64_t S) {
+// the reference's pair key ((b_i N + b_j) S + a) S + b, in 64 bits (the reference splits it in two
+// 32-bit words when (N S)^2 does not fit one; the order is the same)
+inline uint64_t pair_key(int32_t i, int32_t j, int64_t N, int64_t S) {
   const int64_t NS = N * S;
-  if (i >= NS) return SENTINEL;
-  uint32_t ic = uint32_t(std::min<int64_t>(i, NS - 1)), jc = uint32_t(std::min<int64_t>(j, NS - 1));
-  uint32_t s = uint32_t(S);
-  return ((ic / s) * uint32_t(N) + jc / s) * (s * s) + (ic % s) * s + jc % s;
+  if (i >= NS) return SENTINEL64;
+  uint64_t ic = uint64_t(std::min<int64_t>(i, NS - 1)), jc = uint64_t(std::min<int64_t>(j, NS - 1));
+  uint64_t s = uint64_t(S);
+  return ((ic / s) * uint64_t(N) + jc / s) * (s * s) + (ic % s) * s + jc % s;
 }
 
-inline uint32_t wall_key(int32_t sph, int32_t wall, int64_t NS, int64_t S, int64_t W) {
-  if (sph >= NS) return SENTINEL;
-  uint32_t sc = uint32_t(std::min<int64_t>(sph, NS - 1)), s = uint32_t(S);
-  return ((sc / s) * uint32_t(W) + uint32_t(wall)) * s + sc % s;
+inline uint64_t wall_key(int32_t sph, int32_t wall, int64_t NS, int64_t S, int64_t W) {
+  if (sph >= NS) return SENTINEL64;
+  uint64_t sc = uint64_t(std::min<int64_t>(sph, NS - 1)), s = uint64_t(S);
+  return ((sc / s) * uint64_t(W) + uint64_t(wall)) * s + sc % s;
 }
 
 // for each new slot the old slot holding the same key, or -1 (remap_sorted)
-void key_map(const uint32_t* old_keys, int64_t n_old, const uint32_t* new_keys, int64_t n_new, int64_t* pos) {
+template <typename K>
+void key_map(const K* old_keys, int64_t n_old, const K* new_keys, int64_t n_new, int64_t* pos) {
+  const K sentinel = ~K(0);
   for (int64_t k = 0; k < n_new; ++k) {
     int64_t p = std::lower_bound(old_keys, old_keys + n_old, new_keys[k]) - old_keys;
     p = std::min<int64_t>(std::max<int64_t>(p, 0), n_old - 1);
-    pos[k] = (old_keys[p] == new_keys[k] && new_keys[k] != SENTINEL) ? p : -1;
+    pos[k] = (old_keys[p] == new_keys[k] && new_keys[k] != sentinel) ? p : -1;
   }
 }
 
@@ -110,6 +117,85 @@ inline T image_sq(T d, double L) {
   T w = wrap(d, L);
   return w * w;
 }
+
+// Stage 1's O(N) broad phase: body centres binned (counting sort) into cells of side >= reach, per
+// axis over the centres' extent (a periodic axis over its period, wrapped); the candidates of body i
+// are the bodies of its own and the adjacent cells. Every pair closer than reach is a candidate (a
+// cell index is floor(x / h) clamped, which moves two centres closer than h at most one cell apart),
+// and a body's later candidates come out sorted, so the list is the all-pairs loop's.
+struct CellList {
+  int64_t n[3] = {1, 1, 1};
+  bool per[3] = {false, false, false};
+  std::vector<int64_t> cell, start;
+  std::vector<int32_t> sorted;
+
+  template <typename T>
+  CellList(const Config& cfg, const T* X, int64_t N, double reach) : cell(N) {
+    double lo[3], h[3];
+    for (int c = 0; c < 3; ++c) {
+      per[c] = cfg.period[c] > 0;
+      double a = 0, b = cfg.period[c];
+      if (!per[c]) {
+        a = 1e300; b = -1e300;
+        for (int64_t i = 0; i < N; ++i) {
+          double x = double(X[3 * i + c]);
+          if (std::isfinite(x)) { a = std::min(a, x); b = std::max(b, x); }
+        }
+        if (a > b) a = b = 0;
+      }
+      // at most ~2 N cells in all; a periodic axis needs 3 cells for distinct neighbours
+      double cap = std::max(1.0, std::cbrt(2.0 * double(N)) * 4.0);
+      n[c] = int64_t(std::min(cap, std::max(1.0, std::floor((b - a) / reach))));
+      if (per[c] && n[c] < 3) n[c] = 1;
+      lo[c] = a;
+      h[c] = n[c] > 1 ? (b - a) / double(n[c]) : 1.0;
+    }
+    const int64_t total = n[0] * n[1] * n[2];
+    std::vector<int64_t> count(total + 1, 0);
+    for (int64_t i = 0; i < N; ++i) {
+      int64_t id = 0;
+      for (int c = 2; c >= 0; --c) {
+        double x = double(X[3 * i + c]);
+        if (per[c]) x = x - cfg.period[c] * std::floor(x / cfg.period[c]);
+        double f = std::isfinite(x) && n[c] > 1 ? std::floor((x - lo[c]) / h[c]) : 0.0;
+        int64_t k = int64_t(std::min(std::max(f, 0.0), double(n[c] - 1)));
+        id = id * n[c] + k;
+      }
+      cell[i] = id;
+      ++count[id + 1];
+    }
+    start.assign(total + 1, 0);
+    for (int64_t k = 0; k < total; ++k) start[k + 1] = start[k] + count[k + 1];
+    sorted.resize(N);
+    std::vector<int64_t> fill(start.begin(), start.end() - 1);
+    for (int64_t i = 0; i < N; ++i) sorted[fill[cell[i]]++] = int32_t(i);  // ascending i within a cell
+  }
+
+  void later_neighbours(int64_t i, std::vector<int32_t>& js) const {
+    js.clear();
+    int64_t c0[3];
+    int64_t id = cell[i];
+    for (int c = 0; c < 3; ++c) { c0[c] = id % n[c]; id /= n[c]; }
+    for (int64_t dz = -1; dz <= 1; ++dz)
+      for (int64_t dy = -1; dy <= 1; ++dy)
+        for (int64_t dx = -1; dx <= 1; ++dx) {
+          const int64_t d[3] = {dx, dy, dz};
+          int64_t k[3];
+          bool ok = true;
+          for (int c = 0; c < 3 && ok; ++c) {
+            if (n[c] == 1) { ok = d[c] == 0; k[c] = 0; continue; }
+            k[c] = c0[c] + d[c];
+            if (per[c]) k[c] = (k[c] + n[c]) % n[c];
+            else ok = k[c] >= 0 && k[c] < n[c];
+          }
+          if (!ok) continue;
+          const int64_t nb = (k[2] * n[1] + k[1]) * n[0] + k[0];
+          for (int64_t m = start[nb]; m < start[nb + 1]; ++m)
+            if (sorted[m] > i) js.push_back(sorted[m]);
+        }
+    std::sort(js.begin(), js.end());
+  }
+};
 
 template <typename T>
 void build(const Config& cfg, const Sizes& z, const T* X, const T* xs, Out<T>& o) {
@@ -120,15 +206,25 @@ void build(const Config& cfg, const Sizes& z, const T* X, const T* xs, Out<T>& o
   std::vector<int32_t> bi, bj;
   if (N > 1) {
     const T cut1 = T((2.0 * cfg.bounding + cfg.skin) * (2.0 * cfg.bounding + cfg.skin));
-    for (int64_t i = 0; i < N; ++i)
-      for (int64_t j = i + 1; j < N; ++j) {
-        T d2 = image_sq(X[3 * i] - X[3 * j], cfg.period[0]) + image_sq(X[3 * i + 1] - X[3 * j + 1], cfg.period[1]);
-        d2 = d2 + image_sq(X[3 * i + 2] - X[3 * j + 2], cfg.period[2]);
-        if (d2 < cut1) {
-          if (n_b < z.Cb) { bi.push_back(int32_t(i)); bj.push_back(int32_t(j)); }
-          ++n_b;
-        }
+    auto test = [&](int64_t i, int64_t j) {
+      T d2 = image_sq(X[3 * i] - X[3 * j], cfg.period[0]) + image_sq(X[3 * i + 1] - X[3 * j + 1], cfg.period[1]);
+      d2 = d2 + image_sq(X[3 * i + 2] - X[3 * j + 2], cfg.period[2]);
+      if (d2 < cut1) {
+        if (n_b < z.Cb) { bi.push_back(int32_t(i)); bj.push_back(int32_t(j)); }
+        ++n_b;
       }
+    };
+    if (N < CELL_LIST_FROM) {
+      for (int64_t i = 0; i < N; ++i)
+        for (int64_t j = i + 1; j < N; ++j) test(i, j);
+    } else {
+      CellList cells(cfg, X, N, 2.0 * cfg.bounding + cfg.skin);
+      std::vector<int32_t> js;
+      for (int64_t i = 0; i < N; ++i) {
+        cells.later_neighbours(i, js);  // every j > i within one cell, ascending
+        for (int32_t j : js) test(i, j);
+      }
+    }
   }
   const int64_t listed = int64_t(bi.size());
   for (int64_t p = 0; p < z.Cb; ++p) {
@@ -234,7 +330,7 @@ void rebuild_member(const Config& cfg, const Sizes& z, const In<T>& in, const T*
   }
   std::copy(xs, xs + 3 * z.NS, o.ref);
   // springs to the new slots by key
-  std::vector<uint32_t> ko(std::max(z.P, z.C)), kn(std::max(z.P, z.C));
+  std::vector<uint64_t> ko(std::max(z.P, z.C)), kn(std::max(z.P, z.C));
   std::vector<int64_t> pos(std::max(z.P, z.C));
   for (int64_t k = 0; k < z.P; ++k) {
     ko[k] = pair_key(in.pidx[k], in.pidx[z.P + k], z.N, cfg.S);
@@ -412,7 +508,7 @@ ffi::Error backward_typed(ffi::ThreadPool& pool, const Config& cfg, const ffi::R
       }
       to_matrix_vjp(Q + 4 * body, G, gQ + 4 * body);
     }
-    std::vector<uint32_t> ko(std::max(P, C)), kn(std::max(P, C));
+    std::vector<uint64_t> ko(std::max(P, C)), kn(std::max(P, C));
     std::vector<int64_t> pos(std::max(P, C));
     for (int64_t k = 0; k < P; ++k) { ko[k] = pair_key(oi[k], oi[P + k], N, S); kn[k] = pair_key(ni[k], ni[P + k], N, S); }
     key_map(ko.data(), P, kn.data(), P, pos.data());
