@@ -9,7 +9,7 @@ velocity, compile excluded; compile_s reported apart), settled_height_mm, and, w
 installed, the same pour in LIGGGHTS (same clump, k_n, k_t, e, mu, dt) with the ratios. Also the
 error of the rebound velocity against dt and wall time (normal sphere-wall impact).
 
-  python benchmarks/dem_pour.py [--json] [--quick] [--scaling] [--no-peer]
+  python benchmarks/dem_pour.py [--json] [--quick] [--scaling | --scaling-only] [--no-peer]
 """
 
 from __future__ import annotations
@@ -28,6 +28,7 @@ import numpy as np
 from ibmdem_jax.scene import build as scenes
 from ibmdem_jax.run import dem as simulation
 from ibmdem_jax.dem.model import collision_time, init_state, make_params
+from ibmdem_jax.dem.shapes import make_shape
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
@@ -167,11 +168,108 @@ def error_vs_dt():
     return rows
 
 
+SCALING_SPHERES = (1_000, 10_000, 100_000)
+
+
+def scaling_scene(n_spheres: int, body: str, kernels):
+    """A pour from a loose lattice of ``n_spheres`` spheres in a box 0.3 m tall and a x a wide, a
+    chosen so the lattice (pitch 2.4 R_b; the clumps at the pour's 14.5 mm) fills about 3/4 of the height: 4 mm spheres
+    (``body = "sphere"``) or the seed's 10 mm cylinders as 21-sphere clumps (n_spheres / 21 of them)."""
+    if body == "sphere":
+        d, n = 0.004, n_spheres
+        over = [
+            "particles.shape=sphere",
+            "particles.template=1-sphere",
+            f"particles.diameter={d}",
+            f"particles.length={d}",
+        ]
+        r_b = d / 2
+    else:
+        n, over = round(n_spheres / 21), []
+        r_b = make_shape("cylinder", 0.010, 0.010, "21-sphere").bounding_radius
+    s = 0.0145 if body != "sphere" else 2.4 * r_b  # the pour's pitch for the clumps
+    layers = int(0.75 * 0.3 / s)
+    side = s * (np.ceil(np.sqrt(1.15 * n / layers)) + 1) + 2.002 * r_b
+    over += [
+        f"domain.size=[{side:.4f}, {side:.4f}, 0.3]",
+        f"particles.count={n}",
+        f"particles.spacing={s}",
+        'domain.walls=["x-","x+","y-","y+","z-"]',
+    ]
+    return scenes.load(SCENE, over + list(kernels))
+
+
+def chunk_memory_bytes(sc, n: int) -> int:
+    """XLA's own account of one compiled chunk of ``n`` steps: arguments + outputs + temporaries."""
+    chunk = simulation._chunk(sc.static, False)
+    st = sc.state
+    ma = chunk.lower(st, sc.params, st.step + n, True, jnp.int32(n)).compile().memory_analysis()
+    return int(ma.argument_size_in_bytes + ma.output_size_in_bytes + ma.temp_size_in_bytes - ma.alias_size_in_bytes)
+
+
+def scaling(kernels, peer: bool, sizes=SCALING_SPHERES, steps: int = 200) -> dict:
+    """ns per sphere-step (median of 3 chunks of ``steps`` at 5e-6 s from the lattice: the falling
+    start, lists rebuilt as bodies move) and memory per sphere at each size, for 1-sphere and 21-sphere
+    bodies; their ratios 10^5 over 10^3 (flat = O(N)). LIGGGHTS beside it where installed: the same
+    bodies (plain spheres: particletemplate/sphere), box, springs and Δt, inserted at random in the box
+    (insert/pack) rather than on a lattice, timed over the same number of steps of its falling start."""
+    m = {}
+    for body in ("sphere", "clump"):
+        for ns in sizes:
+            sc = scaling_scene(ns, body, kernels)
+            us, comp = step_time(sc, 5e-6, n=steps, repeats=3)
+            tag = f"{body}_{ns:.0e}".replace("+0", "")
+            per = us * 1e3 / sc.static.n_spheres
+            m[f"scaling_{tag}_n_spheres"] = {"value": sc.static.n_spheres, "unit": "1"}
+            m[f"scaling_{tag}_step_us"] = {"value": us, "unit": "us"}
+            m[f"scaling_{tag}_ns_per_sphere_step"] = {"value": per, "unit": "ns"}
+            m[f"scaling_{tag}_compile_s"] = {"value": comp, "unit": "s"}
+            mem = chunk_memory_bytes(sc, steps)
+            m[f"scaling_{tag}_bytes_per_sphere"] = {"value": mem / sc.static.n_spheres, "unit": "B"}
+            if peer:
+                side = sc.config["domain"]["size"][0]
+                kw = dict(shape="sphere", diameter=0.004, skin=0.001) if body == "sphere" else {}
+                with tempfile.TemporaryDirectory() as wd:
+                    lg = liggghts.run_pour(
+                        wd,
+                        n_bodies=sc.static.n_bodies,
+                        width=side,
+                        depth=side,
+                        dt=5e-6,
+                        t_max=steps * 3 * 5e-6,
+                        rest_vrms=0.0,
+                        timeout_s=1800,
+                        insert_z=(0.005, 0.29),
+                        **kw,
+                    )
+                m[f"liggghts_scaling_{tag}_step_us"] = {"value": lg["liggghts_step_us"], "unit": "us"}
+                m[f"liggghts_scaling_{tag}_ns_per_sphere_step"] = {
+                    "value": lg["liggghts_ns_per_sphere_step"],
+                    "unit": "ns",
+                }
+                m[f"scaling_{tag}_speedup_vs_liggghts"] = {"value": lg["liggghts_step_us"] / us, "unit": "x"}
+            print(f"scaling {tag}: {per:.1f} ns/sphere-step, {mem / sc.static.n_spheres:.0f} B/sphere", file=sys.stderr)
+        if len(sizes) < 2:
+            continue
+        lo, hi = (f"{body}_{v:.0e}".replace("+0", "") for v in (sizes[0], sizes[-1]))
+        for q, unit in (("ns_per_sphere_step", "x"), ("bytes_per_sphere", "x")):
+            m[f"scaling_{body}_{q}_1e5_over_1e3"] = {
+                "value": m[f"scaling_{hi}_{q}"]["value"] / m[f"scaling_{lo}_{q}"]["value"],
+                "unit": unit,
+            }
+    return m
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--quick", action="store_true", help="40 bodies instead of the H0 = 70 mm bed")
-    ap.add_argument("--scaling", action="store_true", help="also 1x, 4x, 16x wider beds")
+    ap.add_argument(
+        "--scaling",
+        action="store_true",
+        help="also 10^3, 10^4, 10^5 spheres (1-sphere and 21-sphere bodies): ns per sphere-step, memory per sphere",
+    )
+    ap.add_argument("--scaling-only", action="store_true", help="only the --scaling sizes (about 10 min)")
     ap.add_argument("--no-peer", action="store_true", help="skip LIGGGHTS")
     ap.add_argument("--no-ensemble", action="store_true", help="skip the B = 16 ensemble throughput")
     ap.add_argument(
@@ -181,6 +279,14 @@ def main():
         help="the DEM kernels (contact.kernels): the native CPU custom calls or the pure-JAX reference",
     )
     args = ap.parse_args()
+    if args.scaling_only:
+        t_start = time.perf_counter()
+        kern = [f"contact.kernels={args.kernels}"]
+        peer = not args.no_peer and liggghts.find_liggghts() is not None
+        if not peer and not args.no_peer:
+            print(liggghts.skip_message(), file=sys.stderr)
+        _emit(result("dem-pour-scaling", scaling(kern, peer=peer), t_start), args.json)
+        return
     over = (["particles.count=40"] if args.quick else []) + [f"contact.kernels={args.kernels}"]
     sc = scenes.load(SCENE, over)
     n, ns = sc.static.n_bodies, sc.static.n_spheres
@@ -234,26 +340,16 @@ def main():
             m["ensemble_speedup_vs_liggghts"] = {"value": m["member_steps_per_s"]["value"] / le["rate"], "unit": "x"}
         m["time_to_rest_speedup_vs_liggghts"] = {"value": lg["liggghts_time_to_rest_s"] / summ["wall_s"], "unit": "x"}
     if args.scaling:
-        for k in (1, 4, 16):
-            s2 = scenes.load(SCENE, [f"domain.size=[{0.15 * k}, 0.02, 0.3]", f"particles.count={n * k}"] + over[-1:])
-            us_k, _ = step_time(s2, 5e-6, n=300, repeats=2)
-            m[f"scaling_step_us_x{k}"] = {"value": us_k, "unit": "us"}
-            m[f"scaling_ns_per_sphere_step_x{k}"] = {"value": us_k * 1e3 / s2.static.n_spheres, "unit": "ns"}
-            if not args.no_peer and liggghts.find_liggghts() is not None:
-                # the peer at the same size over the first 20 ms of its pour (the falling start, as
-                # ours from the initial lattice), at the same Δt
-                with tempfile.TemporaryDirectory() as wd:
-                    lg = liggghts.run_pour(
-                        wd, n_bodies=n * k, width=0.15 * k, dt=5e-6, t_max=0.02, rest_vrms=0.0, timeout_s=1800
-                    )
-                m[f"liggghts_scaling_step_us_x{k}"] = {"value": lg["liggghts_step_us"], "unit": "us"}
-                m[f"scaling_speedup_vs_liggghts_x{k}"] = {"value": lg["liggghts_step_us"] / us_k, "unit": "x"}
-    out = result("dem-pour", m, t_start)
-    if args.json:
+        m.update(scaling(over[-1:], peer=not args.no_peer and liggghts.find_liggghts() is not None))
+    _emit(result("dem-pour", m, t_start), args.json)
+
+
+def _emit(out: dict, as_json: bool):
+    if as_json:
         print(json.dumps(out))
     else:
-        for k, v in m.items():
-            print(f"{k:36s} {v['value']:.6g} {v['unit']}")
+        for k, v in out["metrics"].items():
+            print(f"{k:44s} {v['value']:.6g} {v['unit']}")
 
 
 if __name__ == "__main__":

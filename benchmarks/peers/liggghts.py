@@ -163,24 +163,22 @@ fix yw1 all wall/gran model hooke/stiffness tangential history primitive type 2 
 fix yw2 all wall/gran model hooke/stiffness tangential history primitive type 2 yplane {Dp:.9g} absolute_damping on
 fix zw1 all wall/gran model hooke/stiffness tangential history primitive type 2 zplane 0.0 absolute_damping on
 
-# Clump template: explicit mass and inertia tensor of the TRUE solid cylinder (axis = template z),
+# Template (clumps: explicit mass and inertia tensor of the TRUE solid cylinder (axis = template z),
 # use_volume -> density = mass / MC union volume; 'density constant' is the mass-matched value
 # {rho_match:.6g} kg/m3 = {density:g} x V_cyl / V_union (same number, for the record).
-fix pts1 all particletemplate/multisphere {seed_t} atom_type 1 density constant {rho_match:.9g} &
-    nspheres 21 ntry 1000000 spheres file {clump} scale 1.0 type 1 &
-    mass {mass:.9g} inertia_tensor {Itr:.9g} 0 0 {Itr:.9g} 0 {Iax:.9g} use_volume
+{template}
 fix pdd1 all particledistribution/discrete {seed_d} 1 pts1 1.0
 
 # all bodies at once, at rest, random orientations, no overlap, in the lower part of the box
 region insreg block 0.0 {W:.9g} 0.0 {Dp:.9g} {iz0:.9g} {iz1:.9g} units box
 fix ins all insert/pack seed {seed_i} distributiontemplate pdd1 insert_every once &
-    overlapcheck yes all_in yes orientation random vel constant 0. 0. 0. &
+    overlapcheck yes all_in yes {orient}vel constant 0. 0. 0. &
     particles_in_region {n} region insreg ntry_mc 10000
 
-fix integr all multisphere
+fix integr all {integrator}
 
 # rest criterion: v_rms = sqrt(2 KE_trans / (N m)) (compute ke/multisphere = sum 1/2 M Vcm^2)
-compute tke all ke/multisphere
+compute tke all {ke}
 variable vrms equal sqrt(2.0*c_tke/({n}*{mass:.9g}))
 variable isfast equal v_vrms>{arm_v:.9g}
 variable isrest equal (v_vrms<{rest_v:.9g})&&(time>={tmin:.9g})
@@ -191,7 +189,7 @@ thermo_modify   lost warn norm no flush yes
 # insertion step (counted in time to rest, not in the per-step figures)
 run 1
 print "@@INSERTED"
-write_dump all custom {initial} id mol type x y z radius
+write_dump all custom {initial} id {mol} type x y z radius
 
 variable armed equal 0
 label chunk
@@ -208,7 +206,7 @@ label rest
 print "@@REST"
 
 label finish
-write_dump all custom {final} id mol type x y z radius
+write_dump all custom {final} id {mol} type x y z radius
 print "@@DONE"
 """
 
@@ -240,16 +238,16 @@ def _stamped(stream, copy):
         yield time.monotonic(), line
 
 
-def _bed_height_mm(dump: Path) -> tuple[float, int, float]:
+def _bed_height_mm(dump: Path, per_body: int = SPHERES_PER_CLUMP) -> tuple[float, int, float]:
     """H = 2 x mean z of the body centres (mean of each body's 21 sphere centres, which is the
     centre of mass of the equal-sphere, centred clump), in mm; also bodies found and max z."""
     lines = dump.read_text().splitlines()
     start = next(i for i, s in enumerate(lines) if s.startswith("ITEM: ATOMS")) + 1
     data = np.loadtxt(lines[start:], ndmin=2)  # id mol type x y z radius
     mol = data[:, 1].astype(int)
-    if np.unique(mol).size <= 1 and data.shape[0] > SPHERES_PER_CLUMP:
+    if np.unique(mol).size <= 1 and data.shape[0] > per_body:
         # no body id in the dump: insert/pack gives each body consecutive atom ids
-        mol = (data[:, 0].astype(int) - 1) // SPHERES_PER_CLUMP
+        mol = (data[:, 0].astype(int) - 1) // per_body
     ids, inv = np.unique(mol, return_inverse=True)
     zc = np.bincount(inv, weights=data[:, 5]) / np.bincount(inv)
     return 2000.0 * float(zc.mean()), int(ids.size), float(data[:, 5].max())
@@ -279,13 +277,15 @@ def run_pour(
     rest_min_time: float = 0.0,
     skin: float = 0.001,
     executable: str | None = None,
+    shape: str = "clump",
 ) -> dict:
     """Pour ``n_bodies`` clumps with LIGGGHTS until at rest (or ``t_max``) and return the figures.
 
     The rest criterion v_rms = sqrt(2 KE_trans/(N m)) < ``rest_vrms`` is checked every
     ``check_every`` steps, once the bed has been moving (v_rms > ``arm_factor`` x ``rest_vrms``;
     the bodies start at rest, so the criterion trivially holds at t = 0) and simulated time has
-    reached ``rest_min_time`` (the JAX scenes' ``rest_min_time``; default 0).  Raises
+    reached ``rest_min_time`` (the JAX scenes' ``rest_min_time``; default 0).  ``shape="sphere"``:
+    plain spheres of ``diameter`` (``particletemplate/sphere``, ``nve/sphere``) instead.  Raises
     :class:`LiggghtsNotFound` if LIGGGHTS is absent, RuntimeError if the run fails or inserts
     fewer bodies than asked.
     """
@@ -295,7 +295,11 @@ def run_pour(
     workdir = Path(workdir)
     workdir.mkdir(parents=True, exist_ok=True)
 
+    per_body = SPHERES_PER_CLUMP if shape == "clump" else 1
     mass, i_ax, i_tr = _cylinder(diameter, density)
+    if shape == "sphere":
+        mass = density * math.pi * diameter**3 / 6
+        i_ax = i_tr = mass * diameter**2 / 10
     spheres = clump_spheres(diameter)
     v_union = float(np.sum(4.0 / 3.0 * math.pi * spheres[:, 3] ** 3))  # exact: spheres only touch
     v_cyl = math.pi * diameter**2 / 4 * diameter
@@ -345,6 +349,19 @@ def run_pour(
         rest_v=rest_vrms,
         tmin=rest_min_time,
     )
+    if shape == "sphere":
+        p["template"] = (
+            f"fix pts1 all particletemplate/sphere {p['seed_t']} atom_type 1 density constant {density:.9g} "
+            f"radius constant {diameter / 2:.9g}"
+        )
+        p.update(orient="", integrator="nve/sphere", ke="ke", mol="id")  # no molecule ids: one body per atom
+    else:
+        p["template"] = (
+            f"fix pts1 all particletemplate/multisphere {p['seed_t']} atom_type 1 density constant "
+            f"{p['rho_match']:.9g} &\n    nspheres 21 ntry 1000000 spheres file clump21.multisphere scale 1.0 "
+            f"type 1 &\n    mass {mass:.9g} inertia_tensor {i_tr:.9g} 0 0 {i_tr:.9g} 0 {i_ax:.9g} use_volume"
+        )
+        p.update(orient="orientation random ", integrator="multisphere", ke="ke/multisphere", mol="mol")
     deck = _write_inputs(workdir, p)
 
     cmd = [exe, "-in", deck.name, "-log", "log.liggghts"]
@@ -400,10 +417,9 @@ def run_pour(
         raise RuntimeError(f"LIGGGHTS failed (rc={rc}); last output:\n{''.join(tail)}")
 
     atoms_inserted = next((a for s, a, _, _ in thermo if s >= 1), 0)
-    if atoms_inserted != n_bodies * SPHERES_PER_CLUMP:
+    if atoms_inserted != n_bodies * per_body:
         raise RuntimeError(
-            f"LIGGGHTS inserted {atoms_inserted // SPHERES_PER_CLUMP} of "
-            f"{n_bodies} bodies (region too small?); see {workdir}"
+            f"LIGGGHTS inserted {atoms_inserted // per_body} of {n_bodies} bodies (region too small?); see {workdir}"
         )
     chunk_loops = loops[1:]  # loops[0] is the 1-step insertion run
     per_step_us = [1e6 * t / n for t, n in chunk_loops if n > 0]
@@ -412,9 +428,9 @@ def run_pour(
     rest_step = rest_stamp = None
     if status == "rest" and thermo:
         rest_step, _, _, rest_stamp = thermo[-1]
-    h_mm, n_found, zmax = _bed_height_mm(workdir / "final_atoms.dump")
-    h0_mm, _, _ = _bed_height_mm(workdir / "initial_atoms.dump")
-    n_spheres = n_bodies * SPHERES_PER_CLUMP
+    h_mm, n_found, zmax = _bed_height_mm(workdir / "final_atoms.dump", per_body)
+    h0_mm, _, _ = _bed_height_mm(workdir / "initial_atoms.dump", per_body)
+    n_spheres = n_bodies * per_body
     step_us = statistics.median(per_step_us) if per_step_us else float("nan")
     loop_to_rest = None
     if rest_step is not None:

@@ -155,7 +155,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
             doc="multi-sphere contact template (seed Fig. 3); default 21-sphere (cylinder) / 1-sphere",
         ),
         "density": Key("float", REQUIRED, 0.0, 1e5, lo_open=True, doc="particle density, kg/m³"),
-        "count": Key("int", None, 1, 20000, doc="number of bodies (fill = lattice)"),
+        "count": Key("int", None, 1, 1_000_000, doc="number of bodies (fill = lattice; N·S² below 2³²)"),
         "fill": Key(
             "choice",
             "lattice",
