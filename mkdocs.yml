@@ -105,6 +105,7 @@ nav:
       - Run files and restarts: guide/run-files.md
       - Plotting: guide/plotting.md
       - Performance tips: guide/performance.md
+      - Running at scale: guide/scale.md
       - Sweeps: sweeps.md
       - Gradients and calibration: calibration.md
       - Limits and errors: limits.md
