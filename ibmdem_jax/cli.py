@@ -44,6 +44,17 @@ def _cmd_run(args) -> int:
     if not args.scene:
         print("ibmdem run: a SCENE.toml is required (or --keys)", file=sys.stderr)
         return 2
+    explicit = (args.coordinator, args.num_processes, args.process_id)
+    if any(v is not None for v in explicit) or args.distributed:
+        if not args.distributed and any(v is None for v in explicit):
+            print("ibmdem run: --coordinator, --num-processes and --process-id go together", file=sys.stderr)
+            return 2
+        if args.num_processes is not None and not 0 <= args.process_id < args.num_processes:
+            print(f"ibmdem run: --process-id must be in [0, {args.num_processes - 1}]", file=sys.stderr)
+            return 2
+        from ibmdem_jax.run import distributed
+
+        distributed.initialize(*(explicit if args.coordinator else (None, None, None)))
     from ibmdem_jax.scene import runfile as io
     from ibmdem_jax.scene import build as scenes
     from ibmdem_jax.run import dem as simulation
@@ -57,6 +68,9 @@ def _cmd_run(args) -> int:
         if raw.get("sweep"):
             spec = sweep.parse(raw["sweep"], scenes.schema.validate(raw))
             return _run_sweep(raw, spec, text, args)
+        if jax_processes() > 1:
+            print("ibmdem run: several processes share a sweep's members; give --seeds or a [sweep]", file=sys.stderr)
+            return 2
         scene = scenes.build(
             raw, base_dir=pathlib.Path(args.scene).parent, text=text, name=pathlib.Path(args.scene).stem
         )
@@ -136,6 +150,13 @@ def estimate_bytes(cfg: dict, n_bodies: int, coupled=None, members: int = 1) -> 
     if coupled is not None and out["fields_every"]:
         fields = (frames // out["fields_every"] + 1) * int(coupled.info["n_cells"]) * 5 * 4
     return members * (frames * per_frame + fields)
+
+
+def jax_processes() -> int:
+    """How many processes run this program (1 unless it joined a group: run.distributed)."""
+    import jax
+
+    return jax.process_count()
 
 
 def _output_ok(out, estimate: int) -> bool:
@@ -462,6 +483,18 @@ def main(argv=None) -> int:
         metavar="N",
         help="replicas per sweep point with perturbed initial states (seed 0: the scene as written)",
     )
+    g = r.add_argument_group(
+        "across processes",
+        "run a sweep's members on several processes or machines (multi-controller JAX, one process per "
+        "host or GPU, the member axis sharded over all their devices; process 0 writes --out; "
+        "docs/guide/scale.md)",
+    )
+    g.add_argument("--distributed", action="store_true", help="join the process group the cluster sets up (SLURM, MPI)")
+    g.add_argument(
+        "--coordinator", metavar="HOST:PORT", help="process 0's address (with --num-processes, --process-id)"
+    )
+    g.add_argument("--num-processes", type=int, metavar="N", help="how many processes run the sweep")
+    g.add_argument("--process-id", type=int, metavar="I", help="this process's rank, 0 to N-1")
     r.set_defaults(fn=_cmd_run)
     v = sub.add_parser("validate", help="run validation cases against published/analytic references")
     v.add_argument("cases", nargs="*", help="case names (default: every case of the default tier)")

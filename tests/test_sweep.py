@@ -19,6 +19,8 @@ from ibmdem_jax.run import dem as simulation
 from ibmdem_jax.run import sweep
 from ibmdem_jax.errors import SceneError
 
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+
 SMALL = {
     "domain": {"size": [0.06, 0.02, 0.12]},
     "particles": {"diameter": 0.01, "density": 900.0, "count": 12, "velocity_jitter": 0.3, "seed": 2},
@@ -333,3 +335,52 @@ def test_ensemble_spectrum_averages_the_members_welch_spectra():
     np.testing.assert_allclose(sp["stderr_psd"], np.std(members, 0, ddof=1) / 2, rtol=1e-12)
     assert sp["members"] == 4 and sp["bin_hz"] == pytest.approx(0.5)
     assert sp["peak_hz"] == pytest.approx(2.5)
+
+
+def test_two_processes_run_the_members_of_one_process(tmp_path):
+    """A 4-member sweep on two local ``jax.distributed`` processes (CPU collectives through gloo; the
+    member axis sharded over one device per process, process 0 writing the file) gives, bit for bit,
+    every dataset of the same sweep in one process on two devices — the same SPMD program, with the
+    batch-wide rebuild decision an all-reduce across the processes. (One device against two agrees
+    to float32 round-off only: test_sharded_sweep_equals_unsharded.)"""
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("localhost", 0))
+        port = s.getsockname()[1]
+    base = [sys.executable, "-m", "ibmdem_jax.cli", "run", str(ROOT / "experiments" / "pour_h50.toml"), "--quiet"]
+    base += ["--seeds", "4", "--set", "particles.count=20", "--set", "time.end=0.02", "--set", "output.interval=0.01"]
+    env = dict(os.environ, PYTHONPATH=str(ROOT), TMPDIR=str(tmp_path))  # process 1's private copy goes here
+    two = tmp_path / "two.h5"
+    procs = [
+        subprocess.Popen(
+            base
+            + ["--out", str(two), "--coordinator", f"localhost:{port}", "--num-processes", "2"]
+            + ["--process-id", str(i)],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            env=env,
+        )
+        for i in range(2)
+    ]
+    logs = [p.communicate(timeout=900)[0] for p in procs]
+    assert all(p.returncode == 0 for p in procs), logs[0][-2000:] + logs[1][-2000:]
+    one = tmp_path / "one.h5"
+    env2 = dict(env, XLA_FLAGS="--xla_force_host_platform_device_count=2")
+    r = subprocess.run(base + ["--out", str(one)], capture_output=True, text=True, env=env2, timeout=900)
+    assert r.returncode == 0, r.stderr[-2000:]
+    compared = 0
+    with h5py.File(one) as a, h5py.File(two) as b:
+        assert b.attrs["summary_processes"] == 2 and a.attrs["summary_processes"] == 1
+        assert b.attrs["summary_devices"] == a.attrs["summary_devices"] == 2
+
+        def same(name, obj):
+            nonlocal compared
+            if isinstance(obj, h5py.Dataset) and obj.dtype.kind in "fiub":
+                np.testing.assert_array_equal(obj[()], b[name][()], err_msg=name)
+                compared += 1
+
+        a.visititems(same)
+        assert a["particles/position"].shape[:2] == (4, 3)  # 4 members, frames at 0, 0.01, 0.02 s
+    assert compared > 30 and not any(tmp_path.glob("ibmdem-process*"))

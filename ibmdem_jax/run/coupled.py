@@ -191,7 +191,8 @@ class CoupledModel(runner.ModelBase):
 
     def chunk(self, state, params, target, active, max_steps):
         act = self.active_flags(active)
-        return _chunk_fn(self.static, self.batched)(state, params, jnp.asarray(target), act, jnp.int32(max_steps))
+        fn = _chunk_fn(self.static, self.batched)
+        return self.call_chunk(fn, state, params, jnp.asarray(target), act, jnp.int32(max_steps))
 
     def schedule(self, params, state, t_end, interval):
         return _Times(t_end, interval, np.asarray(state.fluid.t).dtype)

@@ -100,7 +100,7 @@ class DemModel(runner.ModelBase):
     def chunk(self, state, params, target, active, max_steps):
         act = self.active_flags(active)
         tgt = np.asarray(target, np.int32) if self.batched else np.int32(np.asarray(target).reshape(-1)[0])
-        return _chunk(self.static, self.batched)(state, params, tgt, act, jnp.int32(max_steps))
+        return self.call_chunk(_chunk(self.static, self.batched), state, params, tgt, act, jnp.int32(max_steps))
 
     def schedule(self, params, state, t_end, interval):
         return _Steps(params.dt, t_end, interval)

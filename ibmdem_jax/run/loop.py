@@ -94,6 +94,15 @@ class ModelBase:
     dem_static: Any
     dem_of: Any  # state -> its DemState (a staticmethod of each model)
 
+    def call_chunk(self, fn, *args):
+        """``fn(*args)`` (a jitted chunk); across processes (:mod:`distributed`) as one SPMD
+        computation with the batch sharded over every process's devices, host values in and out."""
+        from ibmdem_jax.run import distributed
+
+        if not (self.batched and distributed.active()):
+            return fn(*args)
+        return distributed.call(fn, int(np.asarray(args[3]).shape[0]), *args)
+
     def active_flags(self, active):
         """The chunk's ``active`` argument: (B,) bools for a batch, one bool for a single run."""
         return np.asarray(active, bool) if self.batched else bool(np.asarray(active).reshape(-1)[0])

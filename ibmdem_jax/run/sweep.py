@@ -47,7 +47,9 @@ import dataclasses
 import functools
 import itertools
 import pathlib
+import shutil
 import sys
+import tempfile
 
 import h5py
 import jax
@@ -56,6 +58,7 @@ import numpy as np
 
 from ibmdem_jax import errors
 from ibmdem_jax.scene import runfile as io
+from ibmdem_jax.run import distributed
 from ibmdem_jax.run import loop as runner
 from ibmdem_jax.scene import schema
 from ibmdem_jax.errors import SceneError
@@ -381,8 +384,8 @@ def _init_coupled_batch(static):
 def shard(tree):
     """Put a batched pytree's member axis across all devices (NamedSharding); no-op on one device."""
     devs = jax.devices()
-    if len(devs) == 1:
-        return tree
+    if len(devs) == 1 or jax.process_count() > 1:
+        return tree  # across processes the chunk shards its inputs itself (run.distributed)
     mesh = jax.sharding.Mesh(np.asarray(devs), ("members",))
     spec = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("members"))
     return jax.tree_util.tree_map(lambda a: jax.device_put(a, spec), tree)
@@ -479,7 +482,15 @@ def run(raw: dict, spec: SweepSpec, out, *, base_dir=".", text="", name="sweep",
     model = _model(batch)
     state, params = batch.state, batch.params
     members = runner.Members.fresh(B, batch.active)
-    out = pathlib.Path(out)
+    out = final = pathlib.Path(out)
+    scratch = None
+    if distributed.active() and not distributed.is_writer():
+        # across processes only process 0 writes ``out``; the others keep a private copy
+        scratch = pathlib.Path(tempfile.mkdtemp(prefix=f"ibmdem-process{jax.process_index()}-"))
+        out = scratch / final.name
+        if resume and final.is_file():
+            shutil.copy(final, out)
+        progress = False
     attrs = {f"dem_{k}": v for k, v in sc.dt_info.items()}
     if coupled:
         attrs.update({f"coupled_{k}": v for k, v in sc.coupled.info.items()})
@@ -541,7 +552,13 @@ def run(raw: dict, spec: SweepSpec, out, *, base_dir=".", text="", name="sweep",
     cut = lambda v: v[:M] if isinstance(v, list) and len(v) == B else v
     summary = {k: cut(v) for k, v in summary.items()}
     summary.update(
-        members=M, padded_to=B, devices=jax.device_count(), build_s=build_s, parameters=spec.names, file=str(out)
+        members=M,
+        padded_to=B,
+        devices=jax.device_count(),
+        processes=jax.process_count(),
+        build_s=build_s,
+        parameters=spec.names,
+        file=str(final),
     )
     writer.set_attrs(
         **{
@@ -550,6 +567,8 @@ def run(raw: dict, spec: SweepSpec, out, *, base_dir=".", text="", name="sweep",
             if isinstance(v, (int, float, str, bool)) and not isinstance(v, list)
         }
     )
+    if scratch is not None:
+        shutil.rmtree(scratch, ignore_errors=True)
     return summary
 
 
