@@ -15,10 +15,10 @@ warm-up of the 2,000-cylinder bed alone takes 6 minutes here); then 0.1 s simula
 110-cylinder bed at d_p/Δ = 5 from the fluidized state of ``benchmarks/bed.py`` (its particles at
 0.4 s put into a fresh gas at u_s, no ramp; ``fluidized_coupled``), 5 ms warm-up, 10 ms timed.
 
-``--sizes`` takes any N (k × k tiles and one more partial row) up to the 65,535-sphere limit of the
-neighbour keys (3,120 cylinders). Metrics: ``wall_s_per_sim_s_N`` (N cylinders), ``cost_per_particle_step_us_N`` (wall / (N · DEM
+``--sizes`` takes any N ≥ 110 (k × k tiles and further rows of k tiles), e.g. ``--sizes 110,2000,10000``.
+Metrics: ``wall_s_per_sim_s_N`` (N cylinders), ``cost_per_particle_step_us_N`` (wall / (N · DEM
 steps)), ``speedup_vs_resolved_dp5`` (resolved wall per simulated second over the unresolved one,
-110 cylinders), ``cost_per_particle_ratio_2000`` (2,000 over 110), ``wall_s_per_sim_s_2000``.
+110 cylinders), ``cost_per_particle_ratio_N`` (N over 110).
 """
 
 from __future__ import annotations
@@ -38,11 +38,11 @@ from benchmarks.report import result  # noqa: E402
 
 
 def tiled(frame: dict, k: int, extra_row: int = 0):
-    """The packing tiled k × k (x by z), plus ``extra_row`` bodies of a (k+1)-th row of tiles."""
+    """The packing tiled k × k (x by z), plus ``extra_row`` bodies in further rows of k tiles."""
     x, q = frame["position"], frame["orientation"]
     top = float(x[:, 2].max()) + 0.006
     pos, ori = [], []
-    for iz in range(k + (1 if extra_row else 0)):
+    for iz in range(k + int(np.ceil(extra_row / (len(x) * k)))):
         for ix in range(k):
             pos.append(x + np.array([0.15 * ix, 0.0, top * iz]))
             ori.append(q)
@@ -96,10 +96,9 @@ def main(argv=None) -> dict:
     ap.add_argument("--quick", action="store_true")
     ap.add_argument(
         "--sizes",
-        default="110,440,1760,2000",
+        default="110,440,1760,2000,10000",
         help="comma-separated bed sizes to time; the first must be 110. Any N >= 110: k x k tiles "
-        "(k = floor(sqrt(N / 110))) plus the rest in one more row of tiles (N <= 110 k (k + 1)); "
-        "at most 3120 cylinders of 21 spheres (the neighbour list's 65,535-sphere key limit)",
+        "(k = floor(sqrt(N / 110))) plus the rest in further rows of k tiles",
     )
     args = ap.parse_args(argv)
     sizes = {int(v) for v in args.sizes.split(",")}
@@ -114,8 +113,8 @@ def main(argv=None) -> dict:
     beds = []
     for n in sorted(sizes):
         k = max(1, int(np.floor(np.sqrt(n / 110.0))))
-        if n < 110 or n > 110 * k * (k + 1):
-            ap.error(f"--sizes: {n} cannot be tiled (110 <= N <= 110 k (k + 1) with k = floor(sqrt(N / 110)))")
+        if n < 110:
+            ap.error(f"--sizes: {n} cannot be tiled (N >= 110)")
         beds.append((k, n - 110 * k * k))
     import tempfile
 
@@ -123,7 +122,8 @@ def main(argv=None) -> dict:
     for k, extra in beds:
         pos, ori, top = tiled(frame, k, extra)
         n = len(pos)
-        sc = scenes.build(meso_raw(k, pos, ori, top * (k + 1) + 0.2, workdir), base_dir=ROOT / "experiments")
+        rows = k + int(np.ceil(extra / (110 * k)))
+        sc = scenes.build(meso_raw(k, pos, ori, top * (rows + 1) + 0.2, workdir), base_dir=ROOT / "experiments")
         r = time_run(sc.coupled, 0.3 if n == 110 else 0.05, timed)
         cost = r["wall_s"] / (n * r["dem_steps"]) * 1e6
         table.append({"cylinders": n, "grid": sc.coupled.info["grid_shape"], **r, "cost_per_particle_step_us": cost})
@@ -136,12 +136,12 @@ def main(argv=None) -> dict:
     rr = time_run(c, 0.002, 0.01, state)
     metrics["wall_s_per_sim_s_resolved_dp5"] = {"value": rr["wall_s_per_sim_s"], "unit": "s/s"}
     metrics["speedup_vs_resolved_dp5"] = {"value": rr["wall_s_per_sim_s"] / table[0]["wall_s_per_sim_s"], "unit": "x"}
-    if table[-1]["cylinders"] == 2000:
-        metrics["cost_per_particle_ratio_2000"] = {
-            "value": table[-1]["cost_per_particle_step_us"] / table[0]["cost_per_particle_step_us"],
+    for row in table[1:]:
+        n = row["cylinders"]
+        metrics[f"cost_per_particle_ratio_{n}"] = {
+            "value": row["cost_per_particle_step_us"] / table[0]["cost_per_particle_step_us"],
             "unit": "x",
         }
-        metrics["wall_s_per_sim_s_2000"] = {"value": table[-1]["wall_s_per_sim_s"], "unit": "s/s"}
     out = result("meso-scale", metrics, t_start)
     out["table"] = table
     print(json.dumps(out) if args.json else json.dumps(out, indent=1))
