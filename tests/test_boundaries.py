@@ -185,10 +185,10 @@ def sangani_acrivos_K(c: float) -> float:
 
 def test_periodic_sphere_array_drag_against_zick_homsy(tmp_path):
     """experiments/periodic_sphere_array.toml (fully periodic box, a fixed sphere, body-force driven
-    Stokes flow): at d/Δ = 10, K = ρ g L³ / (6π μ a U) is 7.0 % below the series' 2.842 (measured
-    2026-12-17: 2.644; 2.720 at 16, 2.745 at 20 — first-order convergence, Richardson limit 2.846);
-    tolerance: between −9 % and 0. The fluid force plus the buoyancy balances the driving force to
-    0.5 % at steady state (measured 0.9996)."""
+    Stokes flow): at d/Δ = 10, with the default (adaptive) forcing, K = ρ g L³ / (6π μ a U) is
+    within 3 % of the series' 2.842 (measured 2026-12-22: 2.825, −0.6 %; the seed's Kajishima
+    forcing gives 2.644, −7.0 %, converging at first order: 2.720 at 16, 2.745 at 20). The fluid
+    force plus the buoyancy balances the driving force to 0.5 % at steady state (measured 0.9997)."""
     out = tmp_path / "array.h5"
     _run_scene(EXP / "periodic_sphere_array.toml", out)
     rho, mu, g, L, a = 1000.0, 1.0, 0.1, 0.02, 0.005
@@ -203,7 +203,7 @@ def test_periodic_sphere_array_drag_against_zick_homsy(tmp_path):
     K = rho * g * L**3 / (6 * np.pi * mu * a * abs(U))
     K_ref = sangani_acrivos_K(V / L**3)
     assert K_ref == pytest.approx(2.842, abs=0.002)
-    assert -0.09 < K / K_ref - 1 < 0.0
+    assert abs(K / K_ref - 1) < 0.03
     assert (abs(F) + rho * V * g) / (rho * g * L**3) == pytest.approx(1.0, abs=0.005)
 
 
@@ -212,8 +212,9 @@ def test_settling_sphere_in_closed_box_against_ten_cate(tmp_path):
     100 × 100 × 160 mm box): the peak settling velocity at d/Δ = 6 against the peak measured in that
     box, 0.1222 m/s (ten Cate et al.'s data as tabulated by waLBerla's SettlingSphere test; Lethe's
     digitisation of Fig. 5b gives 0.1232), not the unbounded-medium u_∞ = 0.128 m/s the paper lists
-    beside it (Re = 31.9; measured 2026-12-17: 0.1278 at t = 0.88 s, +4.6 % of the measured peak;
-    0.1247 at d/Δ = 12, +2.0 %); tolerance 6 %. The sphere is still falling at 0.9 s (it lands at
+    beside it (Re = 31.9). With the default (adaptive) forcing +1.0 % of the measured peak
+    (docs/ibm.md); the seed's Kajishima forcing gave 0.1278 at t = 0.88 s, +4.6 % (0.1247 at
+    d/Δ = 12, +2.0 %; measured 2026-12-17); tolerance 6 %. The sphere is still falling at 0.9 s (it lands at
     1.1 s) and has kept to the box's axis."""
     out = tmp_path / "tencate.h5"
     _run_scene(EXP / "settling_sphere_tencate.toml", out, ["time.end=0.9", "output.interval=0.02"])

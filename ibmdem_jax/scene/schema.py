@@ -332,12 +332,13 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "ramp": Key("float", 0.75, 0.25, 4.0, doc="IBM solid-fraction ramp width, cells"),
         "ibm": Key(
             "choice",
-            "kajishima",
+            "adaptive",
             choices=("kajishima", "sharpened", "adaptive"),
-            doc="IBM forcing: 'kajishima' (the seed's volume-weighted forcing as published), 'sharpened' "
-            "(forcing weight 1 − (1 − α)^8, surface retracted 0.05 Δ: Stokes arrays right, dense packings "
-            "at 1 m/s 2–3× too resistive) or 'adaptive' (sharpened where the cell Reynolds number |u|Δ/ν "
-            "is below 1, Kajishima's above; pure-JAX path); docs/ibm.md",
+            doc="IBM forcing: 'adaptive' (the sharpened weight where the cell Reynolds number |û − u_p|Δ/ν "
+            "is below 1, Kajishima's above: the most accurate at d_p/Δ = 4–8 in every validation case), "
+            "'kajishima' (the seed's volume-weighted forcing as published; the seed's bed scenes pin it) or "
+            "'sharpened' (forcing weight 1 − (1 − α)^8, surface retracted 0.05 Δ: Stokes arrays right, "
+            "dense packings at 1 m/s 2–3× too resistive); docs/ibm.md",
         ),
         "time_consistent_forcing": Key(
             "bool",
