@@ -232,10 +232,11 @@ def _run_coupled(scene, out, args) -> int:
         print(f"--resume: {out} does not exist", file=sys.stderr)
         return 2
     i, d = scene.coupled.info, scene.dt_info
+    model = "unresolved CFD-DEM" if scene.config["fluid"]["model"] == "unresolved" else "coupled IBM-DEM"
     print(
-        f"{scene.name}: coupled IBM-DEM, {scene.static.n_bodies} bodies x {scene.static.shape.n_spheres} spheres; "
+        f"{scene.name}: {model}, {scene.static.n_bodies} bodies x {scene.static.shape.n_spheres} spheres; "
         f"grid {'x'.join(map(str, i['grid_shape']))} cells of {i['cell_size'] * 1e3:.4g} mm "
-        f"(d/dx = {i['cells_per_diameter']}); inlet {i['inlet_velocity']:g} m/s; gas dt {i['gas_dt_mode']} "
+        f"(d/dx = {i['cells_per_diameter']:.3g}); inlet {i['inlet_velocity']:g} m/s; gas dt {i['gas_dt_mode']} "
         f"(expected {i['gas_dt_expected']:.3g} s, cap {i['gas_max_dt']:.3g} s); "
         + (
             "multirate DEM: one DEM step per several gas steps"
