@@ -470,6 +470,9 @@ def make_dem_step(static: DemStatic):
 
         return hold
 
+    ipm = np.asarray(static.shape.inertia_per_mass(), np.float64)
+    isotropic = bool(np.allclose(ipm, ipm.mean(), rtol=1e-12, atol=0.0))  # a sphere: the exact rotation
+
     def step(state: DemState, params: DemParams, ext_force=None, ext_torque=None) -> DemState:
         m, inertia = _mass_props(static, params)
         inertia_b = jnp.broadcast_to(inertia, state.angular_velocity.shape)
@@ -484,7 +487,7 @@ def make_dem_step(static: DemStatic):
                 x = jnp.where(per > 0, x - per * jnp.floor(x / jnp.where(per > 0, per, 1.0)), x)
             R = quat.to_matrix(state.orientation)
             L_body = quat.matT_vec(R, L)
-            q, L_body = rigid_body.free_rotation(state.orientation, L_body, inertia_b, dt)
+            q, L_body = rigid_body.free_rotation(state.orientation, L_body, inertia_b, dt, isotropic)
             R = quat.to_matrix(q)
             omega = quat.mat_vec(R, L_body / inertia_b)
         with jax.named_scope("dem_neighbours"):

@@ -31,8 +31,15 @@ def _rotate_body_axis(q, L_body, inertia, axis: int, h):
     return q, L_body
 
 
-def free_rotation(q: Float[Array, "n 4"], L_body: Float[Array, "n 3"], inertia: Float[Array, "n 3"], h):
-    """Advance a torque-free rigid body by h (DLM splitting); returns (q, L_body), q renormalized."""
+def free_rotation(
+    q: Float[Array, "n 4"], L_body: Float[Array, "n 3"], inertia: Float[Array, "n 3"], h, isotropic: bool = False
+):
+    """Advance a torque-free rigid body by h (DLM splitting); returns (q, L_body), q renormalized.
+
+    ``isotropic`` (static: I_x = I_y = I_z, e.g. a sphere): the exact flow instead, one turn by
+    |ω| h about the constant ω (L_body is unchanged), which the splitting only approximates."""
+    if isotropic:
+        return isotropic_rotation(q, L_body, inertia, h)
     half = 0.5 * h
     q, L_body = _rotate_body_axis(q, L_body, inertia, 0, half)
     q, L_body = _rotate_body_axis(q, L_body, inertia, 1, half)
@@ -40,6 +47,19 @@ def free_rotation(q: Float[Array, "n 4"], L_body: Float[Array, "n 3"], inertia: 
     q, L_body = _rotate_body_axis(q, L_body, inertia, 1, half)
     q, L_body = _rotate_body_axis(q, L_body, inertia, 0, half)
     return quat.normalize(q), L_body
+
+
+def isotropic_rotation(q, L_body, inertia, h):
+    """Exact torque-free flow of a body with equal principal moments: q ← q ⊗ (cos φ, sin φ ω̂) with
+    φ = |ω_b| h / 2, ω_b = L_b / I (written with sin φ / φ so that ω = 0 and its gradient are exact)."""
+    half_w = 0.5 * h * L_body / inertia  # φ ω̂
+    phi2 = jnp.sum(half_w**2, axis=-1, keepdims=True)
+    small = phi2 < 1e-8
+    phi = jnp.sqrt(jnp.where(small, 1.0, phi2))
+    cos = jnp.where(small, 1.0 - 0.5 * phi2, jnp.cos(phi))
+    sinc = jnp.where(small, 1.0 - phi2 / 6.0, jnp.sin(phi) / phi)
+    dq = jnp.concatenate([cos, sinc * half_w], axis=-1)
+    return quat.normalize(quat.multiply(q, dq)), L_body
 
 
 def angular_momentum_lab(q, omega_lab, inertia):
