@@ -86,6 +86,8 @@ def test_isotropic_rotation_is_the_exact_flow_and_smooth_at_rest():
     assert errs[1] < 1e-3 and 3.0 < errs[0] / errs[1] < 5.0
     g = jax.grad(lambda s: jnp.sum(rigid_body.isotropic_rotation(q0, s * L, inertia, h)[0] ** 2 * q0))(0.0)
     assert np.isfinite(float(g))
+    omega_lab = quat.mat_vec(quat.to_matrix(q0), L / inertia)  # the step's lab-frame form: the same turn
+    np.testing.assert_allclose(np.asarray(rigid_body.isotropic_turn(q0, omega_lab, h)), np.asarray(exact), atol=1e-6)
 
 
 def test_collision_time_matches_design_numbers():

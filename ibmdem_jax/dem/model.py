@@ -479,17 +479,25 @@ def make_dem_step(static: DemStatic):
         dt = params.dt
         with jax.named_scope("dem_kick_drift"):
             v = state.velocity + 0.5 * dt * state.force / m
-            L = rigid_body.angular_momentum_lab(state.orientation, state.angular_velocity, inertia_b)
-            L = L + 0.5 * dt * state.torque
             x = state.position + dt * v
             if static.periodic:  # body centres wrapped into [0, L) on periodic axes
                 per = jnp.asarray(static.period, x.dtype)
                 x = jnp.where(per > 0, x - per * jnp.floor(x / jnp.where(per > 0, per, 1.0)), x)
-            R = quat.to_matrix(state.orientation)
-            L_body = quat.matT_vec(R, L)
-            q, L_body = rigid_body.free_rotation(state.orientation, L_body, inertia_b, dt, isotropic)
-            R = quat.to_matrix(q)
-            omega = quat.mat_vec(R, L_body / inertia_b)
+            if isotropic:  # L = I ω in any frame: the exact turn about the constant ω, no frames
+                L = inertia_b * state.angular_velocity + 0.5 * dt * state.torque
+                omega = L / inertia_b
+                q = rigid_body.isotropic_turn(state.orientation, omega, dt)
+                omega_of = lambda L_lab: L_lab / inertia_b
+            else:
+                L = rigid_body.angular_momentum_lab(state.orientation, state.angular_velocity, inertia_b)
+                L = L + 0.5 * dt * state.torque
+                R = quat.to_matrix(state.orientation)
+                L_body = quat.matT_vec(R, L)
+                q, L_body = rigid_body.free_rotation(state.orientation, L_body, inertia_b, dt)
+                R = quat.to_matrix(q)
+                omega = quat.mat_vec(R, L_body / inertia_b)
+                L = quat.mat_vec(R, L_body)  # the lab-frame momentum after the free flow
+                omega_of = lambda L_lab: rigid_body.omega_from_momentum(q, L_lab, inertia_b)
         with jax.named_scope("dem_neighbours"):
             frame = _sphere_frame(static, x, q) if not static.native else None
             pairs, idx, shear, seg, widx, wshear, wseg, error = pairs_update(static, state, x, q, frame)
@@ -497,8 +505,7 @@ def make_dem_step(static: DemStatic):
             # dashpots see the end-of-step velocity predicted with the previous loads; the
             # springs are incremented with the mid-step velocity (both second order)
             v_pred = v + 0.5 * dt * state.force / m
-            L_pred = quat.mat_vec(R, L_body) + 0.5 * dt * state.torque
-            omega_pred = rigid_body.omega_from_momentum(q, L_pred, inertia_b)
+            omega_pred = omega_of(L + 0.5 * dt * state.torque)
             fc, tc, shear, wshear, error = contact_loads(
                 static,
                 params,
@@ -525,8 +532,7 @@ def make_dem_step(static: DemStatic):
             torque = torque + ext_torque
         with jax.named_scope("dem_kick"):
             v = v + 0.5 * dt * force / m
-            L = quat.mat_vec(R, L_body) + 0.5 * dt * torque
-            omega = rigid_body.omega_from_momentum(q, L, inertia_b)
+            omega = omega_of(L + 0.5 * dt * torque)
         finite = jnp.all(jnp.isfinite(x)) & jnp.all(jnp.isfinite(v)) & jnp.all(jnp.isfinite(omega))
         error = errors.raise_flag(error, ~finite, errors.Flag.NON_FINITE)
         lo = jnp.zeros(3) - static.shape.bounding_radius

@@ -49,17 +49,26 @@ def free_rotation(
     return quat.normalize(q), L_body
 
 
-def isotropic_rotation(q, L_body, inertia, h):
-    """Exact torque-free flow of a body with equal principal moments: q ← q ⊗ (cos φ, sin φ ω̂) with
-    φ = |ω_b| h / 2, ω_b = L_b / I (written with sin φ / φ so that ω = 0 and its gradient are exact)."""
-    half_w = 0.5 * h * L_body / inertia  # φ ω̂
+def _turn(half_w):
+    """The unit quaternion (cos φ, sin φ ω̂) of a turn by 2φ about ω̂, from φ ω̂ (written with
+    sin φ / φ so that a body at rest and its gradient are exact)."""
     phi2 = jnp.sum(half_w**2, axis=-1, keepdims=True)
     small = phi2 < 1e-8
     phi = jnp.sqrt(jnp.where(small, 1.0, phi2))
     cos = jnp.where(small, 1.0 - 0.5 * phi2, jnp.cos(phi))
     sinc = jnp.where(small, 1.0 - phi2 / 6.0, jnp.sin(phi) / phi)
-    dq = jnp.concatenate([cos, sinc * half_w], axis=-1)
-    return quat.normalize(quat.multiply(q, dq)), L_body
+    return jnp.concatenate([cos, sinc * half_w], axis=-1)
+
+
+def isotropic_rotation(q, L_body, inertia, h):
+    """Exact torque-free flow of a body with equal principal moments: q ← q ⊗ (cos φ, sin φ ω̂) with
+    φ = |ω_b| h / 2, ω_b = L_b / I; L_b is unchanged."""
+    return quat.normalize(quat.multiply(q, _turn(0.5 * h * L_body / inertia))), L_body
+
+
+def isotropic_turn(q, omega_lab, h):
+    """The same flow from the lab-frame ω (constant, as L = I ω is): q ← (cos φ, sin φ ω̂) ⊗ q."""
+    return quat.normalize(quat.multiply(_turn(0.5 * h * omega_lab), q))
 
 
 def angular_momentum_lab(q, omega_lab, inertia):
