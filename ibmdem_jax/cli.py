@@ -68,7 +68,9 @@ def _cmd_run(args) -> int:
         if raw.get("sweep"):
             spec = sweep.parse(raw["sweep"], scenes.schema.validate(raw))
             return _run_sweep(raw, spec, text, args)
-        if jax_processes() > 1:
+        from ibmdem_jax.run import distributed
+
+        if distributed.active():
             print("ibmdem run: several processes share a sweep's members; give --seeds or a [sweep]", file=sys.stderr)
             return 2
         scene = scenes.build(
@@ -150,13 +152,6 @@ def estimate_bytes(cfg: dict, n_bodies: int, coupled=None, members: int = 1) -> 
     if coupled is not None and out["fields_every"]:
         fields = (frames // out["fields_every"] + 1) * int(coupled.info["n_cells"]) * 5 * 4
     return members * (frames * per_frame + fields)
-
-
-def jax_processes() -> int:
-    """How many processes run this program (1 unless it joined a group: run.distributed)."""
-    import jax
-
-    return jax.process_count()
 
 
 def _output_ok(out, estimate: int) -> bool:

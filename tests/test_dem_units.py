@@ -65,18 +65,18 @@ def test_quaternion_rotation_matches_axis_angle():
 
 
 def test_isotropic_rotation_is_the_exact_flow_and_smooth_at_rest():
-    """A body with equal principal moments (a sphere) turns exactly about its constant ω: the DLM
-    splitting converges to the one-step isotropic flow as its step shrinks (second order), L_body
-    is unchanged, and the gradient through ω = 0 is finite (the sin φ / φ form)."""
+    """A body with equal principal moments (a sphere) turns exactly about its constant ω
+    (``isotropic_turn``, lab frame): the DLM splitting converges to it as its step shrinks (second
+    order), and the gradient through ω = 0 is finite (the sin φ / φ form)."""
     from ibmdem_jax.dem import rigid_body
 
     rng = np.random.default_rng(2)
     q0 = jnp.asarray(quat.normalize(jnp.asarray(rng.normal(size=(5, 4)))))
-    L = jnp.asarray(rng.normal(size=(5, 3)))
+    L = jnp.asarray(rng.normal(size=(5, 3)))  # body frame
     inertia = jnp.full((5, 3), 0.7)
     h = 0.3
-    exact, L1 = rigid_body.isotropic_rotation(q0, L, inertia, h)
-    np.testing.assert_array_equal(np.asarray(L1), np.asarray(L))
+    omega_lab = quat.mat_vec(quat.to_matrix(q0), L / inertia)
+    exact = rigid_body.isotropic_turn(q0, omega_lab, h)
     errs = []
     for n in (8, 16):
         q, Lb = q0, L
@@ -84,10 +84,8 @@ def test_isotropic_rotation_is_the_exact_flow_and_smooth_at_rest():
             q, Lb = rigid_body.free_rotation(q, Lb, inertia, h / n)
         errs.append(float(jnp.max(jnp.abs(q - exact))))
     assert errs[1] < 1e-3 and 3.0 < errs[0] / errs[1] < 5.0
-    g = jax.grad(lambda s: jnp.sum(rigid_body.isotropic_rotation(q0, s * L, inertia, h)[0] ** 2 * q0))(0.0)
+    g = jax.grad(lambda s: jnp.sum(rigid_body.isotropic_turn(q0, s * omega_lab, h) ** 2 * q0))(0.0)
     assert np.isfinite(float(g))
-    omega_lab = quat.mat_vec(quat.to_matrix(q0), L / inertia)  # the step's lab-frame form: the same turn
-    np.testing.assert_allclose(np.asarray(rigid_body.isotropic_turn(q0, omega_lab, h)), np.asarray(exact), atol=1e-6)
 
 
 def test_collision_time_matches_design_numbers():

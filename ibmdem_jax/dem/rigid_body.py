@@ -31,15 +31,9 @@ def _rotate_body_axis(q, L_body, inertia, axis: int, h):
     return q, L_body
 
 
-def free_rotation(
-    q: Float[Array, "n 4"], L_body: Float[Array, "n 3"], inertia: Float[Array, "n 3"], h, isotropic: bool = False
-):
+def free_rotation(q: Float[Array, "n 4"], L_body: Float[Array, "n 3"], inertia: Float[Array, "n 3"], h):
     """Advance a torque-free rigid body by h (DLM splitting); returns (q, L_body), q renormalized.
-
-    ``isotropic`` (static: I_x = I_y = I_z, e.g. a sphere): the exact flow instead, one turn by
-    |ω| h about the constant ω (L_body is unchanged), which the splitting only approximates."""
-    if isotropic:
-        return isotropic_rotation(q, L_body, inertia, h)
+    (A body with equal principal moments takes the exact :func:`isotropic_turn` instead.)"""
     half = 0.5 * h
     q, L_body = _rotate_body_axis(q, L_body, inertia, 0, half)
     q, L_body = _rotate_body_axis(q, L_body, inertia, 1, half)
@@ -60,14 +54,9 @@ def _turn(half_w):
     return jnp.concatenate([cos, sinc * half_w], axis=-1)
 
 
-def isotropic_rotation(q, L_body, inertia, h):
-    """Exact torque-free flow of a body with equal principal moments: q ← q ⊗ (cos φ, sin φ ω̂) with
-    φ = |ω_b| h / 2, ω_b = L_b / I; L_b is unchanged."""
-    return quat.normalize(quat.multiply(q, _turn(0.5 * h * L_body / inertia))), L_body
-
-
 def isotropic_turn(q, omega_lab, h):
-    """The same flow from the lab-frame ω (constant, as L = I ω is): q ← (cos φ, sin φ ω̂) ⊗ q."""
+    """Exact torque-free flow of a body with equal principal moments, whose ω = L / I is constant:
+    q ← (cos φ, sin φ ω̂) ⊗ q with φ = |ω| h / 2 (lab frame)."""
     return quat.normalize(quat.multiply(_turn(0.5 * h * omega_lab), q))
 
 

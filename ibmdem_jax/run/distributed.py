@@ -24,8 +24,7 @@ def initialize(coordinator: str | None = None, num_processes: int | None = None,
     """Join the process group: explicit coordinator / count / id, or (all None) what the cluster's
     environment gives (SLURM, Open MPI, …: ``jax.distributed.initialize``'s own detection). CPU
     collectives go through gloo."""
-    if jax.config.jax_platforms in (None, "", "cpu") or jax.default_backend() == "cpu":
-        jax.config.update("jax_cpu_collectives_implementation", "gloo")
+    jax.config.update("jax_cpu_collectives_implementation", "gloo")  # no effect on GPU collectives
     kw = {}
     if coordinator is not None:
         kw = dict(coordinator_address=coordinator, num_processes=num_processes, process_id=process_id)
@@ -42,7 +41,8 @@ def is_writer() -> bool:
     return jax.process_index() == 0
 
 
-def _members_sharding():
+def members_sharding():
+    """(split, replicated): the member axis over every device of every process, and a whole copy."""
     mesh = jax.sharding.Mesh(np.asarray(jax.devices()), ("members",))
     return (
         jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("members")),
@@ -53,7 +53,7 @@ def _members_sharding():
 def to_global(tree, batch: int):
     """Host pytree (the same values on every process) → global arrays: leaves with a leading axis of
     ``batch`` members sharded over all processes' devices, the others replicated."""
-    split, whole = _members_sharding()
+    split, whole = members_sharding()
 
     def one(a):
         a = np.asarray(a)

@@ -94,14 +94,16 @@ class ModelBase:
     dem_static: Any
     dem_of: Any  # state -> its DemState (a staticmethod of each model)
 
-    def call_chunk(self, fn, *args):
-        """``fn(*args)`` (a jitted chunk); across processes (:mod:`distributed`) as one SPMD
-        computation with the batch sharded over every process's devices, host values in and out."""
+    def call_chunk(self, fn, state, params, target, active, max_steps):
+        """``fn(state, params, target, active, max_steps)`` (a jitted chunk); across processes
+        (:mod:`distributed`) as one SPMD computation with the batch sharded over every process's
+        devices, host values in and out."""
         from ibmdem_jax.run import distributed
 
+        args = (state, params, target, active, max_steps)
         if not (self.batched and distributed.active()):
             return fn(*args)
-        return distributed.call(fn, int(np.asarray(args[3]).shape[0]), *args)
+        return distributed.call(fn, len(active), *args)
 
     def active_flags(self, active):
         """The chunk's ``active`` argument: (B,) bools for a batch, one bool for a single run."""

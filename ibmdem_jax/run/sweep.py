@@ -383,11 +383,9 @@ def _init_coupled_batch(static):
 
 def shard(tree):
     """Put a batched pytree's member axis across all devices (NamedSharding); no-op on one device."""
-    devs = jax.devices()
-    if len(devs) == 1 or jax.process_count() > 1:
+    if jax.device_count() == 1 or distributed.active():
         return tree  # across processes the chunk shards its inputs itself (run.distributed)
-    mesh = jax.sharding.Mesh(np.asarray(devs), ("members",))
-    spec = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("members"))
+    spec = distributed.members_sharding()[0]
     return jax.tree_util.tree_map(lambda a: jax.device_put(a, spec), tree)
 
 
