@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Any, Callable
+from typing import Any, Callable, cast
 
 import jax
 import jax.numpy as jnp
@@ -60,6 +60,7 @@ def _steps(scene: Scene, steps: int | None, t_end: float | None) -> int:
     if (steps is None) == (t_end is None):
         raise ValueError("simulate: give exactly one of steps (an int >= 1) or t_end (seconds > 0)")
     if steps is None:
+        t_end = cast(float, t_end)  # exactly one of the two is None
         if not t_end > 0:
             raise ValueError(f"simulate: t_end = {t_end!r} s must be > 0")
         from ibmdem_jax.run.dem import steps_for
@@ -191,5 +192,5 @@ def simulate(
         f"The rollout of scene {scene.name!r} over {n} steps (Δt = {float(scene.params.dt):.4g} s) "
         f"as a function of its parameters; see ibmdem_jax.simulate."
     )
-    f.steps, f.state0, f.static = n, state0, static
+    f.steps, f.state0, f.static = n, state0, static  # type: ignore[attr-defined]  # attributes of a function
     return f

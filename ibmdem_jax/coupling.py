@@ -39,7 +39,7 @@ particle, the drag study); no contact model or neighbour list is compiled.
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, ClassVar, NamedTuple
+from typing import Any, ClassVar, NamedTuple, Protocol
 
 import jax
 import jax.numpy as jnp
@@ -109,7 +109,14 @@ def init_coupled_state(static: CoupledStatic, params: CoupledParams, fluid: Flui
     return CoupledState(fluid, bodies, z, z, P, L, jnp.zeros((), fluid.t.dtype), z, z)
 
 
-def _dem_advance(static: CoupledStatic, dem_step):
+class _Substepped(Protocol):
+    """A static with ``substeps`` DEM steps per gas step: CoupledStatic, meso.step.MesoStatic."""
+
+    @property
+    def substeps(self) -> int: ...
+
+
+def _dem_advance(static: _Substepped, dem_step):
     """``advance(bodies, dem_params, dt, force, torque)``: ``substeps`` DEM steps of dt/substeps."""
 
     def advance(b, dem_params, dt, force, torque):

@@ -14,7 +14,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, cast
 
 import jax
 import jax.numpy as jnp
@@ -203,7 +203,9 @@ def _sphere_frame(static: DemStatic, position, orientation):
     off = jnp.asarray(np.asarray(static.shape.offsets), FLOAT())
     R = quat.to_matrix(orientation)
     # arm_k[n, s] = Σ_j R[n, k, j] off[s, j], written out (a batched tiny einsum is a slow kernel on CPU)
-    arms = V3(*(sum(R[:, k, j][:, None] * off[None, :, j] for j in range(3)).reshape(-1) for k in range(3)))
+    arms = V3(
+        *(cast(Array, sum(R[:, k, j][:, None] * off[None, :, j] for j in range(3))).reshape(-1) for k in range(3))
+    )
     n, S = static.n_bodies, static.shape.n_spheres
     centre = V3.of(position, axis=1).map(lambda c: jnp.broadcast_to(c[:, None], (n, S)).reshape(-1))
     return centre + arms, arms
@@ -368,7 +370,7 @@ def _loads(
 def contact_loads(static: DemStatic, params: DemParams, *args, frame=None, **kw):
     """:func:`_loads` on the path ``static.kernels`` selects: the native custom call on CPU
     (:mod:`native_kernels`, the same function), the pure-JAX reference on other platforms."""
-    ref = lambda: _loads(static, params, *args, frame=frame, **kw)
+    ref = lambda: _loads(static, params, *args, frame=frame, **kw)  # type: ignore[misc]  # args stop before frame
     if not static.native:
         return ref()
     from . import native_kernels

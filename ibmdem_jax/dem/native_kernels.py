@@ -52,7 +52,7 @@ def _attributes(static) -> tuple:
 
 
 def _ffi_kwargs(attrs: tuple) -> dict:
-    out = {}
+    out: dict[str, np.ndarray | np.generic] = {}
     for name, value in attrs:
         if isinstance(value, tuple):
             out[name] = np.asarray(value, np.float64)

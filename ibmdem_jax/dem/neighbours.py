@@ -40,7 +40,7 @@ member of a batch (which may rebuild earlier than it would alone) gets the same 
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import NamedTuple, cast
 
 import numpy as np
 
@@ -389,13 +389,15 @@ def build_lists(
             bi, bj, vb, n_b, cell_overflow = body_pairs_cells(X, grid, period, reach, cap_b)
         else:
             iu, ju = body_pairs_all(N)
-            d2 = sum(_image(X[c][iu] - X[c][ju], period[c]) ** 2 for c in range(3))
+            d2 = cast(Array, sum(_image(X[c][iu] - X[c][ju], period[c]) ** 2 for c in range(3)))  # a sum of arrays
             row, _, vb, n_b = first_true((d2 < reach**2)[:, None], cap_b)
             bi = jnp.where(vb, jnp.asarray(iu)[row], N)
             bj = jnp.where(vb, jnp.asarray(ju)[row], N)
         # stage 2: sphere pairs of those body pairs
         bic, bjc = jnp.minimum(bi, N - 1), jnp.minimum(bj, N - 1)
-        dd = sum(_image(comps[c][bic][:, :, None] - comps[c][bjc][:, None, :], period[c]) ** 2 for c in range(3))
+        dd = cast(  # a sum of arrays
+            Array, sum(_image(comps[c][bic][:, :, None] - comps[c][bjc][:, None, :], period[c]) ** 2 for c in range(3))
+        )
         cut = jnp.asarray((r[:, None] + r[None, :] + skin) ** 2, dd.dtype)
         ok = (dd < cut) & vb[:, None, None]
         rr, b, v, n_s = first_true(ok.reshape(cap_b * S, S), cap_s)

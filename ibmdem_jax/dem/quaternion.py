@@ -7,6 +7,7 @@ right-multiplied). All functions broadcast over leading axes.
 from __future__ import annotations
 
 import jax.numpy as jnp
+from jaxtyping import ArrayLike
 
 from .._types import Array, Float
 
@@ -26,7 +27,7 @@ def multiply(a: Float[Array, "... 4"], b: Float[Array, "... 4"]) -> Float[Array,
     )
 
 
-def to_matrix(q: Float[Array, "... 4"]) -> Float[Array, "... 3 3"]:
+def to_matrix(q: Float[ArrayLike, "... 4"]) -> Float[Array, "... 3 3"]:
     """Rotation matrix ``R(q)`` (body → lab) of a unit quaternion."""
     w, x, y, z = jnp.moveaxis(q, -1, 0)
     return jnp.stack(
@@ -69,7 +70,7 @@ def about_axis(axis: int, angle: Float[Array, "..."]) -> Float[Array, "... 4"]:
     return jnp.stack([c, *parts], axis=-1)
 
 
-def from_axis_angle(axis: Float[Array, "... 3"], angle: Float[Array, "..."]) -> Float[Array, "... 4"]:
+def from_axis_angle(axis: Float[Array, "... 3"], angle: Float[ArrayLike, "..."]) -> Float[Array, "... 4"]:
     """Quaternion rotating by ``angle`` about the unit vector ``axis``."""
     half = 0.5 * jnp.asarray(angle)
     return jnp.concatenate([jnp.cos(half)[..., None], jnp.sin(half)[..., None] * axis], axis=-1)

@@ -31,7 +31,8 @@ class V3(NamedTuple):
     def __mul__(a, s):
         return V3(a.x * s, a.y * s, a.z * s)
 
-    __rmul__ = __mul__
+    def __rmul__(a, s):  # a def, not `__rmul__ = __mul__`: a NamedTuple body takes no plain assignments
+        return V3(a.x * s, a.y * s, a.z * s)
 
     def __truediv__(a, s):
         return V3(a.x / s, a.y / s, a.z / s)

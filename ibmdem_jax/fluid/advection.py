@@ -22,6 +22,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 from jax import lax
 
+from .._types import Array
 from .boundaries import assemble, low_face_value, pad_velocity
 from .containers import FluidParams, FluidStatic
 
@@ -50,7 +51,7 @@ def advecting_velocity_edge(u, d: int, a: int, static: FluidStatic, params: Flui
 
 def advection_face(u, d: int, padded, static: FluidStatic, params: FluidParams):
     """-div(u u_d) at the u_d faces. ``padded[a]`` is u_d padded by 2 along axis a."""
-    out = 0.0
+    out: float | Array = 0.0
     for a in range(static.ndim):
         P = padded[a]
         n = u.shape[1 + a]

@@ -17,6 +17,8 @@ upstream values); for a normal component (a == d) the first low ghost *is* the b
 
 from __future__ import annotations
 
+from typing import cast
+
 import jax.numpy as jnp
 import numpy as np
 from jax import lax
@@ -177,7 +179,7 @@ def apply_outlet_sponge(u, dt, static: FluidStatic):
     """Relax every component towards its outlet-parallel plane mean inside the outlet sponge,
     implicitly (u ← u − (1 − e^{−σΔt})(u − ū)): stable at any rate, plane means kept exactly.
     Only the layers inside the sponge are read and written."""
-    a = static.outlet_axis
+    a = cast(int, static.outlet_axis)  # called with outlet_sponge > 0, which FluidStatic checks has an outlet
     n = static.grid.shape[a]
     axes = tuple(b for b in range(static.ndim) if b != a)
     out = []

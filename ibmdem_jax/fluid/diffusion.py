@@ -10,12 +10,13 @@ from __future__ import annotations
 
 from jax import lax
 
+from .._types import Array
 from .containers import FluidParams, FluidStatic
 
 
 def diffusion_face(u, d: int, padded, static: FluidStatic, params: FluidParams):
     """nu lap(u_d) at the u_d faces; ``padded[a]`` is u_d padded by 2 ghost layers along axis a."""
-    out = 0.0
+    out: float | Array = 0.0
     for a in range(static.ndim):
         P = padded[a]
         n = u.shape[1 + a]

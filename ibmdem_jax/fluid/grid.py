@@ -18,6 +18,7 @@ The grid is a frozen dataclass (hashable, a change recompiles); it holds no arra
 from __future__ import annotations
 
 import dataclasses
+from typing import cast
 
 import numpy as np
 
@@ -72,12 +73,14 @@ class Grid:
 
     def centres(self, axis: int) -> np.ndarray:
         """1-D coordinates of the cell centres along ``axis``."""
-        n, h, o = self.shape[axis], self.spacing[axis], self.origin[axis]
+        n, h = self.shape[axis], self.spacing[axis]
+        o = cast(tuple[float, ...], self.origin)[axis]  # never None after __post_init__
         return o + (np.arange(n) + 0.5) * h
 
     def faces(self, axis: int) -> np.ndarray:
         """1-D coordinates of the stored faces along ``axis`` (face k at origin + (k+1) h)."""
-        n, h, o = self.shape[axis], self.spacing[axis], self.origin[axis]
+        n, h = self.shape[axis], self.spacing[axis]
+        o = cast(tuple[float, ...], self.origin)[axis]  # never None after __post_init__
         return o + (np.arange(n) + 1.0) * h
 
     def mesh(self, component: int | None = None) -> tuple[np.ndarray, ...]:

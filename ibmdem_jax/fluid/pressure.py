@@ -26,6 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
+from .._types import Array
 from .boundaries import pad_pressure_high
 from .containers import OUTLET, PERIODIC, FluidStatic
 
@@ -90,7 +91,7 @@ def idct2(y, axis: int):
 
 def laplacian_centre(phi, static: FluidStatic):
     """MAC Laplacian div_h(grad_h phi) at centres with the pressure boundary conditions."""
-    out = 0.0
+    out: float | Array = 0.0
     for a in range(static.ndim):
         h = static.grid.spacing[a]
         n = phi.shape[a]

@@ -17,6 +17,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
+from .._types import Array
 from ..errors import SimulationError
 from .boundaries import inlet_profile
 from .containers import CFL_LIMIT, VISCOUS_LIMIT, FluidParams, FluidStatic
@@ -36,7 +37,7 @@ def advective_rate(u, static: FluidStatic, params: FluidParams):
     at sum_a U_b / h_a, U_b the boundary speed. (Until 2026-12-14 the sum of the per-axis maxima,
     which for jets of different directions in different cells is 1.3-1.6x larger: a smaller step.)"""
     ub = boundary_speed(static, params, u.dtype)
-    local = 0.0
+    local: float | Array = 0.0
     for a in range(static.ndim):
         ua = jnp.abs(u[a])
         local = local + jnp.maximum(ua, jnp.roll(ua, 1, axis=a)) / static.grid.spacing[a]

@@ -54,7 +54,7 @@ def _attributes(ibm, fluid) -> tuple:
 
 
 def _kwargs(attrs) -> dict:
-    out = {}
+    out: dict[str, np.ndarray | np.generic] = {}
     for name, v in attrs:
         if isinstance(v, tuple):
             out[name] = np.asarray(v, np.int64 if name in _INTS else np.float64)

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import NamedTuple
+from typing import NamedTuple, cast
 
 import jax.numpy as jnp
 
@@ -44,7 +44,7 @@ FORCINGS = {
 
 def component_offsets(d: int) -> tuple[float, float, float]:
     """Index offsets s_a of the points of velocity component d: x_a = origin + (k + s_a) Δ."""
-    return tuple(1.0 if a == d else 0.5 for a in range(3))
+    return cast(tuple[float, float, float], tuple(1.0 if a == d else 0.5 for a in range(3)))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -138,7 +138,7 @@ class Box(NamedTuple):
     """One component's local boxes: flat grid index (N, b, b, b) (out-of-domain = n_cells, dropped),
     positions relative to the particle centre per axis (N, b) and α_i (N, b, b, b)."""
 
-    index: Int[Array, "n b b b"]
+    index: Int[Array, "n b b b"]  # type: ignore[assignment]  # a field named like tuple.index
     rel: tuple
     alpha: Float[Array, "n b b b"]
 
@@ -148,12 +148,13 @@ def local_box(
 ) -> Box:
     """α_i in the local box of every particle, at the points with index offsets ``offsets``."""
     g, b, h = static.grid, static.box, static.h
+    origin = cast(tuple[float, ...], g.origin)  # never None after Grid.__post_init__
     ar = jnp.arange(b)
     ks, rel, valid = [], [], []
     for a in range(3):
-        xi = (position[:, a] - g.origin[a]) / h - offsets[a]
+        xi = (position[:, a] - origin[a]) / h - offsets[a]
         k = jnp.ceil(xi - static.reach).astype(jnp.int32)[:, None] + ar[None, :]  # (N, b)
-        rel.append(g.origin[a] + (k + offsets[a]) * h - position[:, a : a + 1])
+        rel.append(origin[a] + (k + offsets[a]) * h - position[:, a : a + 1])
         n = g.shape[a]
         if static.periodic[a]:
             ks.append(jnp.mod(k, n))
@@ -181,7 +182,9 @@ def local_box(
 def component_boxes(static: IbmStatic, position, orientation) -> tuple[Box, Box, Box]:
     """The local boxes at the points of the three velocity components."""
     r = static.retraction if static.adaptive_re == 0.0 else 0.0  # adaptive: per point, in the forcing
-    return tuple(local_box(static, position, orientation, component_offsets(d), r) for d in range(3))
+    return cast(
+        tuple[Box, Box, Box], tuple(local_box(static, position, orientation, component_offsets(d), r) for d in range(3))
+    )
 
 
 def scatter(static: IbmStatic, box: Box, values) -> Float[Array, "nx ny nz"]:

@@ -94,7 +94,8 @@ def rollout(
             carry, _ = jax.lax.scan(remat(body), carry, None, length=rest)
         return carry
     ck = default_checkpoints(n_steps) if checkpoints is None else checkpoints
-    (s, acc), _ = treeverse_scan(body, (state, zero), n_steps, min(ck, max(n_steps, 1)))
+    # possible bug: a string other than "all" / "segment:S" gets here, min() raises a TypeError (no ValueError)
+    (s, acc), _ = treeverse_scan(body, (state, zero), n_steps, min(ck, max(n_steps, 1)))  # type: ignore[arg-type]
     return s, acc
 
 

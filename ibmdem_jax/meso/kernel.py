@@ -26,6 +26,7 @@ deviation reaches ``length`` (the equal-volume diameter): passes = ceil((lengthÂ
 from __future__ import annotations
 
 import dataclasses
+from typing import cast
 
 import jax
 import jax.numpy as jnp
@@ -97,7 +98,8 @@ def smooth(lat: Lattice, field):
 def _axis_weights(x, a: int, lat: Lattice):
     """Per particle: the three node indices along axis a and their weights, (P, 3) each."""
     h = lat.grid.spacing[a]
-    s = (x - lat.grid.origin[a]) / h - lat.offset[a]
+    origin = cast(tuple[float, ...], lat.grid.origin)  # never None after Grid.__post_init__
+    s = (x - origin[a]) / h - lat.offset[a]
     k0 = jnp.floor(s + 0.5)  # nearest node
     t = s - k0  # in [-1/2, 1/2)
     w = jnp.stack([0.5 * (0.5 - t) ** 2, 0.75 - t * t, 0.5 * (0.5 + t) ** 2], axis=-1)
@@ -110,7 +112,7 @@ def _axis_weights(x, a: int, lat: Lattice):
     return k, w
 
 
-def weights(lat: Lattice, position):
+def weights(lat: Lattice, position) -> tuple[jax.Array, jax.Array]:
     """Flat node indices (P, 27) and weights (P, 27) of every particle on the lattice."""
     ks, ws = zip(*(_axis_weights(position[:, a], a, lat) for a in range(3)))
     nx, ny, nz = lat.grid.shape

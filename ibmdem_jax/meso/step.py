@@ -51,7 +51,7 @@ import jax.numpy as jnp
 from .. import errors
 from .._types import Array, Float
 from ..coupling import CoupledParams, _dem_advance, ramped_inlet
-from ..dem.model import DemStatic, make_dem_step
+from ..dem.model import DemState, DemStatic, make_dem_step
 from ..fluid import FluidState, FluidStatic, gradient_centre_to_face, make_fluid_stages, make_poisson_solver
 from ..fluid.boundaries import fixed_face_index, low_face_value, zero_fixed_faces
 from ..fluid.projection import divergence_face_to_centre
@@ -92,7 +92,7 @@ class MesoStatic:
 
 class MesoState(NamedTuple):
     fluid: FluidState  # u: superficial velocity U = ε u on the faces
-    bodies: object  # DemState
+    bodies: DemState
     fluid_force: Float[Array, "n 3"]  # drag + buoyancy held over the DEM sub-steps
     fluid_torque: Float[Array, "n 3"]  # zero, or the rotational drag (``rotational_drag``)
     eps: Float[Array, "nx ny nz"]  # gas fraction at the particles of the last step

@@ -28,6 +28,7 @@ from __future__ import annotations
 import json
 import pathlib
 import tomllib
+from typing import Any
 
 import h5py
 import numpy as np
@@ -123,7 +124,7 @@ def _window_numbers(t, dp, H, weight: float, head: float, sel) -> tuple[dict, tu
     the seed compares (and the resolution study follows); returns (numbers, Welch spectrum or None)."""
     window = float(t[sel][-1] - t[sel][0])
     spec, seg = window_spectrum(t, dp, sel)
-    res = {
+    res: dict[str, Any] = {
         "bed_height_mean_m": float(H[sel].mean()),
         "bed_height_std_m": float(H[sel].std()),
         "bed_height_stderr_m": float(analysis.block_standard_error(t[sel], H[sel], 0.5)),
@@ -196,7 +197,7 @@ def summary_lines(res: dict) -> list[str]:
 def _rotation_numbers(t_sel, w_sel, torque_sel) -> dict:
     """Mean |ω| per axis and the gas torque's mean power on the spin ⟨T_f · ω⟩ with its 0.25 s
     block standard error, over the window's frames (Fig. 16; docs/bed.md)."""
-    res = {"mean_abs_omega_rad_s": [float(c) for c in analysis.mean_abs_omega(w_sel).mean(0)]}
+    res: dict[str, Any] = {"mean_abs_omega_rad_s": [float(c) for c in analysis.mean_abs_omega(w_sel).mean(0)]}
     if torque_sel is not None:
         pw = analysis.fluid_torque_power(torque_sel, w_sel)
         res["fluid_torque_power_w"] = float(pw.mean())
@@ -316,7 +317,7 @@ def analyse(path, out_dir="figures", t0: float = 0.3, name: str | None = None) -
     weight, head = weight_and_head(attrs, n)
     label = analysis.run_label(attrs)
     sel = _window(t, t0)
-    res = {
+    res: dict[str, Any] = {
         "run": str(path),
         "label": label,
         "t0_s": t0,
@@ -466,7 +467,8 @@ def analyse(path, out_dir="figures", t0: float = 0.3, name: str | None = None) -
         sp = np.hypot(ux, uz)
         qv = ax.quiver(X, Z, ux, uz, sp, cmap="viridis", scale=30 * max(u_s, 1.0), width=0.002)
         fig.colorbar(qv, ax=ax, label="|u| (m/s)")
-        ax.set_xlabel("x (mm)"), ax.set_ylabel("z (mm)"), ax.set_aspect("equal")
+        ax.set_xlabel("x (mm)"), ax.set_ylabel("z (mm)")
+        ax.set_aspect("equal")  # a statement of its own: it returns None
         ax.set_title(
             f"gas on y = {(o[1] + (j + 0.5) * h) * 1e3:.0f} mm over the solid fraction, "
             f"t = {fl['time'][-1]:.2f} s ({label})",

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import json
 import pathlib
+from typing import cast
 
 import h5py
 import numpy as np
@@ -105,7 +106,7 @@ def member_observables(path, t0: float | None = None) -> dict:
 def point_means(table: dict, obs: np.ndarray) -> dict:
     """Per sweep point: parameter values, mean, standard deviation over the seeds, count, stderr."""
     pts = np.unique(table["point"])
-    rows = {"values": [], "mean": [], "std": [], "n": [], "stderr": []}
+    rows: dict[str, list] = {"values": [], "mean": [], "std": [], "n": [], "stderr": []}
     for p in pts:
         sel = (table["point"] == p) & np.isfinite(obs)
         v = obs[sel]
@@ -364,6 +365,7 @@ def ensemble_spectrum(t, dp, t0: float) -> dict:
             psd.append(spec[1])
     if not psd:
         return {}
+    f = cast(np.ndarray, f)  # not None: set with the first spectrum kept
     P = np.asarray(psd)
     mean = P.mean(0)
     se = P.std(0, ddof=1) / np.sqrt(len(P)) if len(P) > 1 else np.full_like(mean, np.nan)

@@ -26,6 +26,7 @@ from __future__ import annotations
 import functools
 import math
 import sys
+from typing import TYPE_CHECKING, cast
 
 import h5py
 import jax
@@ -40,6 +41,10 @@ from ibmdem_jax.dem.diagnostics import frame_diagnostics, pressure_drop, pressur
 from ibmdem_jax.fluid import FluidState
 from ibmdem_jax.fluid.timestep import stability_numbers
 from ibmdem_jax.ibm.volume_fraction import solid_fraction
+
+if TYPE_CHECKING:
+    from ibmdem_jax.dem.model import DemStatic
+    from ibmdem_jax.meso.step import MesoStatic
 
 EXTRA_PARTICLES = {"fluid_force": "N", "fluid_torque": "N m"}
 EXTRA_DIAGNOSTICS = {"pressure_drop": "Pa", "gas_dt": "s", "dem_dt": "s", "gas_cfl": "1"}
@@ -83,7 +88,7 @@ def _chunk_fn(static: CoupledStatic, batched: bool = False):
 @functools.lru_cache(maxsize=8)
 def _diag_fn(static: CoupledStatic, z_tap: float, batched: bool):
     def one(params: CoupledParams, state: CoupledState):
-        d = frame_diagnostics(static.dem, params.dem, state.bodies)
+        d = frame_diagnostics(cast("DemStatic", static.dem), params.dem, state.bodies)  # a scene's: with a DEM
         f = state.fluid
         started = f.step > 0
         d["pressure_drop"] = pressure_drop(f.p, static.fluid.grid, z_tap)
@@ -176,7 +181,7 @@ def _solid_fraction_fn(static: CoupledStatic, batched: bool = False):
     if _is_meso(static):
         from ibmdem_jax.meso.step import gas_fraction
 
-        f = lambda b: 1.0 - gas_fraction(static, b.position)
+        f = lambda b: 1.0 - gas_fraction(cast("MesoStatic", static), b.position)
     else:
         f = lambda b: solid_fraction(static.ibm, b.position, b.orientation)
     return jax.jit(jax.vmap(f) if batched else f)

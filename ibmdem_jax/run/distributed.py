@@ -16,6 +16,8 @@ A SIGTERM must reach every process (a scheduler's does): each one then stops aft
 
 from __future__ import annotations
 
+from typing import Any
+
 import jax
 import numpy as np
 
@@ -25,7 +27,7 @@ def initialize(coordinator: str | None = None, num_processes: int | None = None,
     environment gives (SLURM, Open MPI, …: ``jax.distributed.initialize``'s own detection). CPU
     collectives go through gloo."""
     jax.config.update("jax_cpu_collectives_implementation", "gloo")  # no effect on GPU collectives
-    kw = {}
+    kw: dict[str, Any] = {}
     if coordinator is not None:
         kw = dict(coordinator_address=coordinator, num_processes=num_processes, process_id=process_id)
     jax.distributed.initialize(**kw)

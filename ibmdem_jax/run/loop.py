@@ -44,9 +44,10 @@ class Members:
     active: np.ndarray  # bool (B,): still stepping
     status: list = field(default_factory=list)  # "running" | "done" | "at_rest" | "failed"
     message: list = field(default_factory=list)  # why a member failed ("" otherwise)
-    failed_step: np.ndarray = None  # int (B,), -1 if not failed
-    failed_time: np.ndarray = None
-    left_warned: np.ndarray = None
+    # the three arrays: always given (by fresh()), the None defaults are placeholders
+    failed_step: np.ndarray = None  # type: ignore[assignment]  # int (B,), -1 if not failed
+    failed_time: np.ndarray = None  # type: ignore[assignment]
+    left_warned: np.ndarray = None  # type: ignore[assignment]
 
     @classmethod
     def fresh(cls, n: int, active=None):

@@ -50,6 +50,7 @@ import pathlib
 import shutil
 import sys
 import tempfile
+from typing import TYPE_CHECKING, Any, cast
 
 import h5py
 import jax
@@ -66,6 +67,10 @@ from ibmdem_jax.errors import SceneError
 # the sweepable keys and the [sweep] section's own keys live in the schema (one scene schema)
 from ibmdem_jax.scene.schema import RANGE_KEYS, REFUSED_WHY, SWEEPABLE  # noqa: F401  (re-exported)
 from ibmdem_jax.scene.schema import SWEEP_SECTION_KEYS as SECTION_KEYS
+
+if TYPE_CHECKING:
+    from ibmdem_jax.scene.build import Scene
+    from ibmdem_jax.scene.coupled import Coupled
 
 
 @dataclasses.dataclass
@@ -211,7 +216,8 @@ def parse(raw_sweep: dict | None, cfg: dict) -> SweepSpec | None:
 
 def from_flags(raw: dict, sweep_flags: list[str], seeds: int | None) -> dict:
     """Merge ``--sweep key=start:stop:num`` / ``key=v1,v2,...`` and ``--seeds N`` into ``raw``'s [sweep]."""
-    sw = raw.setdefault("sweep", {}) if (sweep_flags or seeds) else raw.get("sweep")
+    # None only where there is nothing to merge (no flags): then it is not used
+    sw = cast(dict, raw.setdefault("sweep", {}) if (sweep_flags or seeds) else raw.get("sweep"))
     for item in sweep_flags or []:
         if "=" not in item:
             raise SceneError(f"--sweep expects key=start:stop:num or key=v1,v2,..., got {item!r}")
@@ -261,11 +267,11 @@ def _perturb(spec: SweepSpec, b: int, base_seed: int, pos, vel, scene_static):
 class Batch:
     """The batched containers of a sweep (``coupled`` is None for a DEM-only scene)."""
 
-    scene: object  # the base scene (scenes.Scene), built at the smallest member DEM step
+    scene: Scene  # the base scene, built at the smallest member DEM step
     spec: SweepSpec
-    static: object  # DemStatic or CoupledStatic
-    params: object  # batched, leading axis B (padded)
-    state: object
+    static: Any  # DemStatic or CoupledStatic (MesoStatic)
+    params: Any  # batched, leading axis B (padded): DemParams or CoupledParams
+    state: Any  # DemState or CoupledState (MesoState)
     active: np.ndarray  # (B,) False for padding
     dt: np.ndarray  # (M,) DEM step of each member
 
@@ -305,7 +311,7 @@ def build(raw: dict, spec: SweepSpec, base_dir=".", text: str = "", name: str = 
             )
         if "fluid.cfl" in spec.names:
             rate = lambda s: (s.substeps, s.dem_dt_cap > 0)
-            own = {rate(m.coupled.static) for m in members} | {rate(base.coupled.static)}
+            own = {rate(m.coupled.static) for m in members} | {rate(cast("Coupled", base.coupled).static)}
             if len(own) > 1:
                 raise SceneError(
                     "sweep.fluid.cfl: the members' gas steps give different DEM sub-step counts "
@@ -321,12 +327,10 @@ def build(raw: dict, spec: SweepSpec, base_dir=".", text: str = "", name: str = 
         p, v = np.asarray(st.position, np.float64), np.asarray(st.velocity, np.float64)
         if b < M:
             p, v = _perturb(spec, b, seed0, p, v, dstatic)
-        (
-            pos.append(p),
-            ori.append(np.asarray(st.orientation)),
-            vel.append(v),
-            ang.append(np.asarray(st.angular_velocity)),
-        )
+        pos.append(p)
+        ori.append(np.asarray(st.orientation))
+        vel.append(v)
+        ang.append(np.asarray(st.angular_velocity))
     if spec.options["seed_mode"] == "position" and spec.options["seeds"] > 1:
         for b in range(M):
             try:
@@ -346,7 +350,7 @@ def build(raw: dict, spec: SweepSpec, base_dir=".", text: str = "", name: str = 
         return Batch(base, spec, dstatic, dem_params, dem_state, active, dts)
     from ibmdem_jax.coupling import CoupledParams
 
-    c = base.coupled
+    c = cast("Coupled", base.coupled)  # a coupled scene
     fparams = _stack(
         pad(
             [
@@ -491,7 +495,7 @@ def run(raw: dict, spec: SweepSpec, out, *, base_dir=".", text="", name="sweep",
         progress = False
     attrs = {f"dem_{k}": v for k, v in sc.dt_info.items()}
     if coupled:
-        attrs.update({f"coupled_{k}": v for k, v in sc.coupled.info.items()})
+        attrs.update({f"coupled_{k}": v for k, v in cast("Coupled", sc.coupled).info.items()})
     if resume:
         if not out.is_file():
             raise FileNotFoundError(f"--resume: {out} does not exist")
@@ -576,7 +580,8 @@ def run_batch(raw: dict, table: dict, *, base_dir=".", t_end: float | None = Non
     state being ``tree_map(lambda a: a[b], state)``. For scripts and validation cases that want the
     states, not a file; a member's hard error raises (there is no file to report it in)."""
     spec = parse(table, schema.validate({k: v for k, v in raw.items() if k != "sweep"}))
-    batch = build(raw, spec, base_dir=base_dir)
+    # possible bug: an empty ``table`` parses to None, and build() then fails with an AttributeError, not a SceneError
+    batch = build(raw, spec, base_dir=base_dir)  # type: ignore[arg-type]
     cfg = batch.scene.config
     model = _model(batch)
     state, summary, _ = runner.run(

@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import pathlib
 import tomllib
+from typing import TYPE_CHECKING
 
 import jax.numpy as jnp
 import numpy as np
@@ -21,6 +22,7 @@ from ibmdem_jax.dem.model import (
     FLOAT,
     MIN_STEPS_STIFFEST,
     DemParams,
+    DemState,
     DemStatic,
     collision_time,
     critical_time_step,
@@ -30,6 +32,9 @@ from ibmdem_jax.dem.model import (
 from ibmdem_jax.dem.shapes import Shape, make_shape
 from ibmdem_jax.dem.walls import box_walls
 from ibmdem_jax.errors import SceneError
+
+if TYPE_CHECKING:  # not at run time: a DEM-only scene imports no gas solver
+    from ibmdem_jax.scene.coupled import Coupled
 
 
 FILE_OVERLAP = 0.25
@@ -45,10 +50,10 @@ class Scene:
     text: str
     static: DemStatic
     params: DemParams
-    state: object
+    state: DemState
     dt_info: dict
     name: str = "scene"
-    coupled: object = None  # bed.Coupled for a scene with [fluid], else None (DEM-only)
+    coupled: Coupled | None = None  # bed.Coupled for a scene with [fluid], else None (DEM-only)
 
     @classmethod
     def from_dict(cls, raw: dict, base_dir=".", name: str = "scene") -> "Scene":

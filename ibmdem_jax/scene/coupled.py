@@ -56,6 +56,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import Any
 
 import jax
 import numpy as np
@@ -75,7 +76,9 @@ ENCLOSED_RATIO = 100.0  # ρ_p/ρ_f above which the enclosed-fluid inertia is dr
 
 @dataclasses.dataclass
 class Coupled:
-    static: CoupledStatic
+    # CoupledStatic, or MesoStatic for fluid.model = 'unresolved' (scene.meso; its state a MesoState):
+    # the host loop uses the two models alike (duck-typed)
+    static: Any
     params: CoupledParams
     state: CoupledState
     info: dict  # grid, time-step choices (reported in the run file's attributes)

@@ -31,6 +31,7 @@ import pathlib
 import shutil
 import subprocess
 import time as _time
+from typing import Any
 
 import h5py
 import jax.numpy as jnp
@@ -176,9 +177,13 @@ class RunWriter:
                 if ck is not None and "frames" in ck.attrs:
                     keep, keep_fields = int(ck.attrs["frames"]), int(ck.attrs.get("field_frames", 0))
                 else:
-                    keep = int(np.searchsorted(f["step"][:], resume_at_step, side="right"))
+                    # possible bug: resume=True with resume_at_step None on a file whose checkpoint has no
+                    # "frames" attribute (older files) or no checkpoint: searchsorted(..., None) raises TypeError
+                    keep = int(np.searchsorted(f["step"][:], resume_at_step, side="right"))  # type: ignore[call-overload]
                     keep_fields = (
-                        int(np.searchsorted(f["fields/step"][:], resume_at_step, side="right")) if "fields" in f else 0
+                        int(np.searchsorted(f["fields/step"][:], resume_at_step, side="right"))  # type: ignore[call-overload]
+                        if "fields" in f
+                        else 0
                     )
                 for ds in _frame_datasets(f):
                     ds.resize(keep, axis=ax)
@@ -402,7 +407,7 @@ def read_checkpoint(path, static, template_state: DemState | None = None):
 
             raise NoCheckpoint(f"{path} holds no checkpoint to resume from")
         g = f["checkpoint"]
-        arrays = {k: jnp.asarray(g[k][()]) for k in _STATE_ARRAYS}
+        arrays: dict[str, Any] = {k: jnp.asarray(g[k][()]) for k in _STATE_ARRAYS}  # arrays, then V3 for _V3_FIELDS
         for k in _V3_FIELDS:
             arrays[k] = V3(*arrays[k])
         params = {k: jnp.asarray(g["params"][k][()]) for k in g["params"]}

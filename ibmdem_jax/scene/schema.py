@@ -430,7 +430,7 @@ def validate(raw: dict) -> dict:
             )
     if "boundary" in raw and "fluid" not in raw:
         raise SceneError("[boundary] needs a [fluid] section (a scene without [fluid] is DEM-only)")
-    out = {}
+    out: dict[str, dict | None] = {}
     for sec, keys in SCHEMA.items():
         if sec in OPTIONAL_SECTIONS and "fluid" not in raw:
             out[sec] = None  # DEM-only scene: no gas, no grid

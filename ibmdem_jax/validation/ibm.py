@@ -13,6 +13,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -144,7 +145,7 @@ SPHERE_DRAG = {
 
 def sphere_drag(re: int, dp_over_dx=None, t_end=None, forcing: str = "kajishima"):
     """C_D of the fixed sphere at ``re`` in the validation's periodic box (``SPHERE_DRAG``), and run info."""
-    cfg = dict(SPHERE_DRAG[re], forcing=forcing)
+    cfg: dict[str, Any] = dict(SPHERE_DRAG[re], forcing=forcing)
     t = cfg.pop("t_end") if t_end is None else t_end
     cfg.pop("t_end", None)
     if dp_over_dx is not None:
@@ -253,7 +254,7 @@ def _adaptive_frozen_packing():
 
 # ------------------------------------------------------------------ dense packing
 
-PACKING = {"n": 86, "box": 4.0, "slab": 5.0, "re": 10.0, "t_end": 3.0, "coarse": 8, "fine": 12}
+PACKING: dict[str, Any] = {"n": 86, "box": 4.0, "slab": 5.0, "re": 10.0, "t_end": 3.0, "coarse": 8, "fine": 12}
 
 
 def packing_resistance(resolutions, energy_at: int | None = None) -> list[dict]:

@@ -6,6 +6,7 @@ pressure balance. References: analytic, or the closure itself (docs/meso.md)."""
 from __future__ import annotations
 
 import tempfile
+from typing import TYPE_CHECKING, cast
 
 import jax
 import jax.numpy as jnp
@@ -14,6 +15,9 @@ import numpy as np
 from ibmdem_jax.report import analysis
 from ibmdem_jax.scene import build as scenes
 from .registry import Metric, bound, case
+
+if TYPE_CHECKING:
+    from ibmdem_jax.scene.coupled import Coupled
 
 AIR = {"density": 1.205, "viscosity": 1.81e-5}
 
@@ -422,7 +426,7 @@ def umf_sweep(
     if cell_size is not None:
         raw["fluid"]["cell_size"] = cell_size
     sc = scenes.build(raw, base_dir=ROOT / "experiments")
-    c = sc.coupled
+    c = cast("Coupled", sc.coupled)  # a [fluid] scene
     n, V = sc.static.n_bodies, c.static.volume
     rho_f, rho_p = c.info["rho_f"], float(sc.params.density)
     g = c.static.fluid.grid

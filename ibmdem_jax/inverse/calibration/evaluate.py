@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import pathlib
 import time
+from typing import Any, cast
 
 import jax
 import numpy as np
@@ -57,7 +58,7 @@ class Evaluator:
         S = int(np.asarray(states.step).shape[0])
         pb = ensemble.tile(self.params(p), S)
         target = (np.asarray(states.step) + self.n_steps).astype(np.int32)
-        stats = {"reallocations": 0}
+        stats: dict[str, Any] = {"reallocations": 0}
         out = replay_on_overflow(
             self.static, lambda x: self.model.chunk(x, pb, target, np.ones(S, bool), 10**9), states, stats
         )
@@ -128,7 +129,10 @@ class CoupledEvaluator:
         from ibmdem_jax.run import sweep
 
         raw, text = scenes.read(scene_path, [f"time.end={horizon}", "output.fields_every=0"])
-        spec = sweep.parse({"seeds": seeds, "seed_mode": "velocity", "seed_velocity": jitter}, schema.validate(raw))
+        spec = cast(  # not None: the table is not empty
+            "sweep.SweepSpec",
+            sweep.parse({"seeds": seeds, "seed_mode": "velocity", "seed_velocity": jitter}, schema.validate(raw)),
+        )
         spec.seeds = spec.seeds + seed_offset  # seed 0 (unperturbed) only without an offset
         self.batch = sweep.build(raw, spec, base_dir=scene_path.parent, text=text, name=scene_path.stem)
         self.scene = self.batch.scene

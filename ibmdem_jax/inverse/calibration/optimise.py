@@ -6,6 +6,7 @@ import json
 import pathlib
 import sys
 import time
+from typing import Any, cast
 
 import h5py
 import jax.numpy as jnp
@@ -51,7 +52,7 @@ def optimiser(o: dict):
 
 def make_twin_targets(cfg: Config, log, progress: bool = False) -> dict:
     """Target values from replicas at the twin truth whose seeds the calibration does not use."""
-    tw = cfg.twin
+    tw = cast(dict, cfg.twin)  # called for a config with twin targets
     out, done = {}, {}
     truth = {n: float(v) for n, v in tw["truth"].items()}
     for t in cfg.targets:
@@ -68,8 +69,9 @@ def make_twin_targets(cfg: Config, log, progress: bool = False) -> dict:
         t["twin_stderr"] = float(v.std(ddof=1) / np.sqrt(len(v))) if len(v) > 1 else float("nan")
         out[t["name"]] = (t["value"], t["twin_stderr"], ev.simulations)
         scale, unit = UNIT.get(t["observable"], (1e3, "mm"))
+        # mypy keeps t["value"] narrowed to None (the `continue` above) across the float assigned to it
         log(
-            f"twin target {t['name']}: {t['value'] * scale:.3f} ± {t['twin_stderr'] * scale:.3f} {unit} "
+            f"twin target {t['name']}: {t['value'] * scale:.3f} ± {t['twin_stderr'] * scale:.3f} {unit} "  # type: ignore[operator]
             f"({tw['seeds']} replicas at the truth)"
         )
     return out
@@ -111,7 +113,8 @@ def run(cfg: Config, out: pathlib.Path, log=None, progress: bool = True, resume:
 
     log = log or (lambda *a: print(*a, flush=True))
     t0 = time.perf_counter()
-    traj, evaluations = [], []
+    traj: list[dict] = []
+    evaluations: list[dict] = []
     if resume:
         traj, twin, evaluations = read_progress(out, cfg)
         log(
@@ -167,14 +170,14 @@ def run(cfg: Config, out: pathlib.Path, log=None, progress: bool = True, resume:
         [e for e in evaluations if e["iteration"] >= first and not e.get("twin")]
     )  # after the last saved iteration
     bar = tqdm(total=o["iterations"], initial=first, desc="calibrate", file=sys.stderr, disable=not progress)
-    best = min(traj, key=lambda r: r["loss"]) if traj else None
+    best: dict | None = min(traj, key=lambda r: r["loss"]) if traj else None
     for it in range(first, o["iterations"] + 1):
         now["iteration"] = it
         p = from_u(u, cfg)
         means = prob.means(p)
         r = prob.residuals(means)
         L = float(r @ r)
-        row = {
+        row: dict[str, Any] = {
             "iteration": it,
             "params": p,
             "loss": L,
@@ -214,6 +217,7 @@ def run(cfg: Config, out: pathlib.Path, log=None, progress: bool = True, resume:
         u = optax.apply_updates(u, updates)
         bar.update(1)
     bar.close()
+    best = cast(dict, best)  # not None: traj held rows, or the loop ran
     result = {
         "recovered": best["params"],
         "loss": best["loss"],
@@ -246,7 +250,8 @@ def baselines(cfg: Config, reach: float, log) -> tuple[dict, dict]:
     from scipy.optimize import minimize
 
     o = cfg.opts
-    counts, detail = {}, {}
+    counts: dict[str, int | None] = {}
+    detail: dict[str, dict] = {}
     for name in ("cma", "nelder_mead"):
         prob = Problem(cfg, log)
         budget = o["baseline_budget"]

@@ -4,11 +4,19 @@ from __future__ import annotations
 
 import math
 import time
+from typing import Callable, cast
 
 import numpy as np
 
 from ibmdem_jax.inverse.calibration.config import Config, dp_du, to_u
-from ibmdem_jax.inverse.calibration.evaluate import CoupledEvaluator, _entry_key, _eval_key, _label, make_evaluator
+from ibmdem_jax.inverse.calibration.evaluate import (
+    CoupledEvaluator,
+    Evaluator,
+    _entry_key,
+    _eval_key,
+    _label,
+    make_evaluator,
+)
 
 
 class Problem:
@@ -16,15 +24,16 @@ class Problem:
 
     def __init__(self, cfg: Config, log=print, progress: bool = False):
         self.cfg, self.log = cfg, log
-        self.evals = {}
+        self.evals: dict[tuple, Evaluator | CoupledEvaluator] = {}
         for t in cfg.targets:
             key = _eval_key(t)
             if key not in self.evals:
                 self.evals[key] = make_evaluator(cfg, t, t["seeds"], progress=progress)
-        self.cache = {}
-        self.restored = {}  # evaluations an interrupted run finished: (key, point) -> entry
+        self.cache: dict[tuple, dict[str, tuple]] = {}  # (ensemble key, point) -> {observable: means}
+        self.restored: dict[str, dict] = {}  # evaluations an interrupted run finished: (key, point) -> entry
         self.restored_simulations, self.restored_wall = 0, 0.0
-        self.on_evaluation = None  # called with each new evaluation's entry (run() saves it at once)
+        # called with each new evaluation's entry (run() saves it at once)
+        self.on_evaluation: Callable[[dict], None] | None = None
 
     @property
     def simulations(self) -> int:
@@ -111,6 +120,7 @@ class Problem:
                 continue
             for i, t in enumerate(self.cfg.targets):
                 if _eval_key(t) == key:
+                    ev = cast(Evaluator, ev)  # a CoupledEvaluator's key is in fd_keys
                     g, wall = ev.windowed(p, t["observable"], o["window"], min(o["gradient_seeds"], t["seeds"]))
                     J[i] = [g[n] for n in names]
         scale = np.asarray([math.sqrt(t["weight"]) / abs(t["value"]) for t in self.cfg.targets])
