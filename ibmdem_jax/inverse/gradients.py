@@ -93,9 +93,10 @@ def rollout(
         if rest:
             carry, _ = jax.lax.scan(remat(body), carry, None, length=rest)
         return carry
-    ck = default_checkpoints(n_steps) if checkpoints is None else checkpoints
-    # possible bug: a string other than "all" / "segment:S" gets here, min() raises a TypeError (no ValueError)
-    (s, acc), _ = treeverse_scan(body, (state, zero), n_steps, min(ck, max(n_steps, 1)))  # type: ignore[arg-type]
+    if isinstance(checkpoints, str) or (checkpoints is not None and int(checkpoints) < 1):
+        raise ValueError(f'checkpoints={checkpoints!r}: one of None, "all", "segment:S" (S >= 1) or an int >= 1')
+    ck = default_checkpoints(n_steps) if checkpoints is None else int(checkpoints)
+    (s, acc), _ = treeverse_scan(body, (state, zero), n_steps, min(ck, max(n_steps, 1)))
     return s, acc
 
 

@@ -54,8 +54,8 @@ def plot_run(path, out_dir="figures", t0: float | None = None) -> list[str]:
         if H is not None:
             ax.axhline(H * 1e3, color="r", ls="--", lw=1)
     a1.set_ylabel("z (mm)")
-    # possible bug: H is None for a file without a bed_height diagnostic (guarded above), a TypeError here
-    a1.set_title(f"front view (x–z), t = {t[-1]:.3f} s, {len(pos)} bodies; H = {H * 1e3:.1f} mm (red)")  # type: ignore[operator]
+    height = "" if H is None else f"; H = {H * 1e3:.1f} mm (red)"
+    a1.set_title(f"front view (x–z), t = {t[-1]:.3f} s, {len(pos)} bodies{height}")
     a2.set_title("side (y–z)")
     fig.colorbar(c, ax=a2, label="depth (mm)")
     fig.tight_layout()

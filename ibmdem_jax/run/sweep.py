@@ -580,8 +580,9 @@ def run_batch(raw: dict, table: dict, *, base_dir=".", t_end: float | None = Non
     state being ``tree_map(lambda a: a[b], state)``. For scripts and validation cases that want the
     states, not a file; a member's hard error raises (there is no file to report it in)."""
     spec = parse(table, schema.validate({k: v for k, v in raw.items() if k != "sweep"}))
-    # possible bug: an empty ``table`` parses to None, and build() then fails with an AttributeError, not a SceneError
-    batch = build(raw, spec, base_dir=base_dir)  # type: ignore[arg-type]
+    if spec is None:
+        raise SceneError("run_batch: the sweep table is empty; give parameter values or seeds > 1")
+    batch = build(raw, spec, base_dir=base_dir)
     cfg = batch.scene.config
     model = _model(batch)
     state, summary, _ = runner.run(

@@ -176,14 +176,14 @@ class RunWriter:
                 ck = f.get("checkpoint")
                 if ck is not None and "frames" in ck.attrs:
                     keep, keep_fields = int(ck.attrs["frames"]), int(ck.attrs.get("field_frames", 0))
+                elif resume_at_step is None:
+                    raise ValueError(
+                        f"{self.path}: its checkpoint does not say how many frames it wrote; resume it by step"
+                    )
                 else:
-                    # possible bug: resume=True with resume_at_step None on a file whose checkpoint has no
-                    # "frames" attribute (older files) or no checkpoint: searchsorted(..., None) raises TypeError
-                    keep = int(np.searchsorted(f["step"][:], resume_at_step, side="right"))  # type: ignore[call-overload]
+                    keep = int(np.searchsorted(f["step"][:], resume_at_step, side="right"))
                     keep_fields = (
-                        int(np.searchsorted(f["fields/step"][:], resume_at_step, side="right"))  # type: ignore[call-overload]
-                        if "fields" in f
-                        else 0
+                        int(np.searchsorted(f["fields/step"][:], resume_at_step, side="right")) if "fields" in f else 0
                     )
                 for ds in _frame_datasets(f):
                     ds.resize(keep, axis=ax)
