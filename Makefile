@@ -36,10 +36,11 @@ test: $(STAMP)
 test-long: $(STAMP)
 	$(BIN)/python -m pytest -q -m long --durations=10 tests
 
-## lint and format check (ruff; the rules and why some are left out: pyproject.toml [tool.ruff])
+## lint, format and type check (ruff, mypy; the rules and why some are left out: pyproject.toml [tool.ruff], [tool.mypy])
 lint: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
+	$(BIN)/mypy
 
 ## build the documentation site into site/ (mkdocs-material; generated scene, CLI and validation pages)
 docs: $(STAMP)
