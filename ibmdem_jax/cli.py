@@ -1,4 +1,4 @@
-"""Command line: ``ibmdem run | validate | bench | plot | calibrate``.
+"""Command line: ``ibmdem run | validate | bench | plot | export | calibrate``.
 
 Run ``ibmdem <command> --help`` for each command's options; ``ibmdem run --keys`` lists every
 scene-file key with its default and allowed range.
@@ -27,6 +27,7 @@ EPILOG = """examples:
   ibmdem run experiments/pour_h50.toml --sweep contact.friction_pp=0.2:0.9:8 --seeds 4   the same from flags
   ibmdem plot pour.h5 --out figures                           packing views + height/energy history
   ibmdem plot run.h5 --t0 0.3                                 + for a bed: the seed's Figs. 9-13, 15-17 and a JSON
+  ibmdem export pour.h5                                       pour.xdmf for ParaView (File > Open, "XDMF Reader")
   ibmdem validate                                             the default validation set (all pass)
   ibmdem validate --list                                      every case by tier, with the reasons
   ibmdem validate dem-normal-impact --json                    one case, machine-readable
@@ -388,6 +389,40 @@ def _cmd_plot(args) -> int:
     return 0
 
 
+EXPORT_HELP = """Write a ParaView description of a run file: RUN.xdmf (XDMF 2) beside the run file, or in
+--out DIR, and one sidecar RUN.export.h5 with the arrays the run file does not hold (body axes,
+radii, the cell-centred gas). The XDMF points into the run file's own datasets (they are not
+copied; keep the files together: the paths are relative).
+
+What ParaView shows: one time step per frame; the block "particles" (a point per body, with the
+arrays velocity, angular_velocity, contact_force, fluid_force and fluid_torque in coupled runs,
+orientation (quaternion w, x, y, z), axis (the body z axis: a cylinder's axis), radius, length,
+shape_index, id); with gas snapshots (output.fields_every > 0) the block "gas" (the gas cells:
+gas_velocity, pressure, solid_fraction, cell-centred; the latest snapshot at or before the frame).
+A sweep gets one series per member: RUN.member000.xdmf, RUN.member001.xdmf, ...
+
+Open it: ParaView > File > Open > RUN.xdmf, choose "XDMF Reader" (the Xdmf3 readers show no
+points), Apply. Particles as shapes: Filters > Glyph on the particles; spheres: Glyph Type Sphere,
+Scale Array radius, Scale Factor 2; cylinders: Glyph Type Cylinder, Orientation Array axis, no
+scale array, Scale Factor D, Glyph Transform Rotate 0 0 -90 and Scale 1 L/D 1 (ParaView's cylinder
+lies along y, Glyph turns x onto the axis). Glyph Mode "All Points" draws every body.
+Headless: pvpython, XDMFReader(FileNames=[...]); xvfb-run for screenshots.
+Details: docs/guide/paraview.md."""
+
+
+def _cmd_export(args) -> int:
+    from ibmdem_jax.report import export
+
+    try:
+        paths = export.export(args.run, args.out)
+    except export.ExportError as exc:
+        print(f"export error: {exc}", file=sys.stderr)
+        return 2
+    for p in paths:
+        print(p)
+    return 0
+
+
 def _cmd_calibrate(args) -> int:
     """``ibmdem calibrate``: the parameter trajectory on stdout (progress bar on stderr), the
     trajectory in calibration.h5 + a plot, and one JSON object as the last line of stdout."""
@@ -552,6 +587,21 @@ def main(argv=None) -> int:
         "a third of the run); a frequency is reported only from a window of ≥ 3 periods",
     )
     p.set_defaults(fn=_cmd_plot)
+    e = sub.add_parser(
+        "export",
+        help="ParaView files of a run file (XDMF + an HDF5 sidecar)",
+        description=EXPORT_HELP,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="examples:\n"
+        "  ibmdem export pour.h5                  writes pour.xdmf and pour.export.h5 beside pour.h5\n"
+        "  ibmdem export bed.h5 --out paraview    the same into paraview/ (paths stay relative)\n"
+        "  ibmdem export sweep.h5                 sweep.member000.xdmf, ... one series per member\n"
+        "  pvpython -c \"from paraview.simple import *; r = XDMFReader(FileNames=['pour.xdmf']); "
+        "print(r.TimestepValues)\"",
+    )
+    e.add_argument("run", help="HDF5 run file written by `ibmdem run`")
+    e.add_argument("--out", metavar="DIR", default=None, help="output folder (default: the run file's folder)")
+    e.set_defaults(fn=_cmd_export)
     args, extra = ap.parse_known_args(argv)
     if extra:
         if getattr(args, "fn", None) is not _cmd_bench:
