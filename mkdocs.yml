@@ -104,6 +104,7 @@ nav:
       - Command line: guide/cli.md
       - Run files and restarts: guide/run-files.md
       - Plotting: guide/plotting.md
+      - ParaView: guide/paraview.md
       - Performance tips: guide/performance.md
       - Running at scale: guide/scale.md
       - Sweeps: sweeps.md
