@@ -32,7 +32,9 @@ test: $(STAMP)
 	JAX_COMPILATION_CACHE_DIR=$$(mktemp -d) JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS=0.5 \
 	  $(BIN)/python -m pytest -q -m "not long" --durations=25 tests
 
-## the slow-tier validation cases' tests (bed-weight-balance, the Re = 20 / 100 drag, the sphere packing, meso-bed-weight, meso-umf-deep; ~27 min)
+## the long tier: the full-size versions of the cases make test runs at their quick size (Re = 300 drag, the heavy settling
+## sphere, the rotating sphere, bed-ergun-viscous) and the slow-tier cases (bed-weight-balance, the Re = 20 / 100 drag, the
+## sphere packing, meso-bed-weight, meso-umf-deep); ~30 min
 test-long: $(STAMP)
 	$(BIN)/python -m pytest -q -m long --durations=10 tests
 

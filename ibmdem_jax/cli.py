@@ -31,6 +31,7 @@ EPILOG = """examples:
   ibmdem validate                                             the default validation set (all pass)
   ibmdem validate --list                                      every case by tier, with the reasons
   ibmdem validate dem-normal-impact --json                    one case, machine-readable
+  ibmdem validate --quick                                     the quick-size versions (what make test runs)
   ibmdem bench dem-pour --json                                performance case (vs LIGGGHTS if installed)
   ibmdem calibrate experiments/calibrate_twin_pour.toml       recover mu_pp, mu_pw of a twin pour by gradients
 """
@@ -275,6 +276,8 @@ def _cmd_validate(args) -> int:
                     print(f"{c.name:34s} [{c.group}] {c.description}")
                     if c.reason:
                         print(f"{'':34s}   {tier}: {c.reason}")
+                    if c.quick is not None:
+                        print(f"{'':34s}   quick: {c.quick_description}")
         return 0
     names = args.cases or (list(cases) if args.all else default_cases())
     unknown = [n for n in names if n not in cases]
@@ -291,17 +294,17 @@ def _cmd_validate(args) -> int:
     ok, t0 = True, time.perf_counter()
     record = Record(args.record) if args.record else None
     for n in names:
-        res = run_case(n)
+        res = run_case(n, quick=args.quick)
         ok &= res["passed"]
-        if record:
+        if record and not res.get("quick"):
             record.add(res, cases[n])
         if args.json:
             print(json.dumps(res), flush=True)
         else:
             tier = cases[n].tier
             print(
-                f"{'PASS' if res['passed'] else 'FAIL'} {n} ({res['runtime_s']:.1f} s)"
-                f"{'' if tier == 'default' else f'  [{tier}]'}"
+                f"{'PASS' if res['passed'] else 'FAIL'} {n}{' (quick size)' if res.get('quick') else ''} "
+                f"({res['runtime_s']:.1f} s){'' if tier == 'default' else f'  [{tier}]'}"
             )
             for k, m in res["metrics"].items():
                 tol = f"{m['tolerance']:.3g}{' rel' if m['tolerance_kind'] == 'relative' else ''}"
@@ -532,6 +535,12 @@ def main(argv=None) -> int:
     v.add_argument("--list", action="store_true", help="the cases by tier, with the reason for each non-default one")
     v.add_argument("--all", action="store_true", help="every case, slow, contradicted and not-met included")
     v.add_argument("--json", action="store_true", help="one JSON object per case")
+    v.add_argument(
+        "--quick",
+        action="store_true",
+        help="each case's quick-size version where it has one (what `make test` runs: the same code on a "
+        "coarser grid or a shorter run, at the tolerance that size reaches; --list says which); never recorded",
+    )
     v.add_argument(
         "--record",
         metavar="FILE",

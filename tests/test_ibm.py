@@ -82,6 +82,12 @@ def test_sphere_drag_re100():
 
 
 @pytest.mark.slow
+def test_sphere_drag_re300_quick():
+    assert_passed(ibm._drag300_quick())
+
+
+@pytest.mark.slow
+@pytest.mark.long
 def test_sphere_drag_re300():
     assert_passed(ibm._drag300())
 
@@ -93,11 +99,23 @@ def test_sphere_packing_re10():
 
 
 @pytest.mark.slow
+def test_rotating_sphere_torque_quick():
+    assert_passed(ibm._rotating_quick())
+
+
+@pytest.mark.slow
+@pytest.mark.long
 def test_rotating_sphere_torque():
     assert_passed(ibm._rotating())
 
 
 @pytest.mark.slow
+def test_settling_heavy_quick():
+    assert_passed(ibm._settle_heavy_quick())
+
+
+@pytest.mark.slow
+@pytest.mark.long
 def test_settling_heavy():
     assert_passed(ibm._settle_heavy())
 

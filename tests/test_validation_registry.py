@@ -6,7 +6,7 @@ import re
 
 import pytest
 
-from ibmdem_jax.validation.registry import TIERS, Metric, case, load_all
+from ibmdem_jax.validation.registry import TIERS, Metric, case, load_all, quick
 
 TESTS = pathlib.Path(__file__).parent
 
@@ -28,8 +28,9 @@ def test_every_default_case_is_run_by_the_test_suite():
     names = set(re.findall(r"[\"']([a-z]+(?:-[a-z0-9]+)+)[\"']", text))
     groups = set(re.findall(r"c\.group == [\"'](\w+)[\"']", text))
 
-    def called(c):  # ``meso._ergun(``: the case module's name and the function
-        return f"{c.fn.__module__.rsplit('.', 1)[-1]}.{c.fn.__name__}(" in text
+    def called(c):  # ``meso._ergun(``: the case module's name and the function (or its quick version's)
+        fns = [c.fn] + ([c.quick] if c.quick is not None else [])
+        return any(f"{f.__module__.rsplit('.', 1)[-1]}.{f.__name__}(" in text for f in fns)
 
     missing = [
         n
@@ -46,6 +47,20 @@ def test_info_metrics_never_fail_and_tiers_need_reasons():
         case("x-no-reason", "x", "d", tier="slow")
     with pytest.raises(ValueError, match="tier"):
         case("x-bad-tier", "x", "d", tier="sometimes", reason="r")
+    with pytest.raises(ValueError, match="no such case"):
+        quick("x-not-registered", "d")(lambda: {})
+
+
+def test_every_quick_version_is_run_by_the_suite_and_its_case_by_the_long_tier():
+    """A case with a quick-size version: the quick one runs in ``make test``; the full one stays in a
+    test (marked long where it is the slow part)."""
+    text = "\n".join(p.read_text() for p in TESTS.rglob("test_*.py") if p.name != pathlib.Path(__file__).name)
+    for c in load_all().values():
+        if c.quick is not None:
+            mod = c.fn.__module__.rsplit(".", 1)[-1]
+            assert f"{mod}.{c.quick.__name__}(" in text, c.name
+            assert f"{mod}.{c.fn.__name__}(" in text, c.name
+            assert c.quick_description, c.name
 
 
 def test_validate_by_name_prints_each_metric_and_the_wall_time(capsys):

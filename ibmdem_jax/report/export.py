@@ -186,7 +186,7 @@ def low_faces(attrs, shape, t: float, inlet_velocity: float | None = None) -> li
         profile = next((s.get("profile", "uniform") for s in spec if isinstance(s, dict) and s.get("kind") == "inlet"))
     except (tomllib.TOMLDecodeError, StopIteration, AttributeError):
         pass
-    low = []
+    low: list = []  # per axis: "periodic", 0.0 (a wall) or the inlet profile (array)
     for d, (lo, _) in enumerate(kinds):
         if lo == "periodic":
             low.append("periodic")

@@ -1,5 +1,5 @@
 """Validation cases against published and analytic references (``ibmdem validate``)."""
 
-from .registry import CASES, Case, Metric, assert_passed, bound, case, load_all, run_case
+from .registry import CASES, Case, Metric, assert_passed, bound, case, load_all, quick, run_case
 
-__all__ = ["CASES", "Case", "Metric", "assert_passed", "bound", "case", "load_all", "run_case"]
+__all__ = ["CASES", "Case", "Metric", "assert_passed", "bound", "case", "load_all", "quick", "run_case"]

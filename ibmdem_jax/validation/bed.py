@@ -31,7 +31,7 @@ from ibmdem_jax.studies.packed_bed import (
     fit_quadratic,
     frozen_bed,
 )
-from .registry import Metric, bound, case
+from .registry import Metric, bound, case, quick
 
 BED_SCENE = ROOT / "experiments" / "bed_h50_cpu.toml"
 SWEEP = (0.1, 0.3, 0.6, 1.0, 1.4)
@@ -55,11 +55,11 @@ _BODY_FITTED_WHY = (
 )
 
 
-def frozen_vs_ergun(u_s: float, dp_over_dx: int, body_fitted: float | None = None) -> dict:
+def frozen_vs_ergun(u_s: float, dp_over_dx: int, body_fitted: float | None = None, t_end: float | None = None) -> dict:
     """Δp of the frozen packing against Ergun; with ``body_fitted`` (Pa) against that reference at
-    15 %, Ergun then printed as information."""
+    15 %, Ergun then printed as information. ``t_end``: simulated time (default ``settle_time``)."""
     pk = _packing()
-    r = frozen_bed(pk, dp_over_dx, u_s)
+    r = frozen_bed(pk, dp_over_dx, u_s, t_end=t_end)
     ref = ergun_pressure_drop(u_s, pk)
     tag = f"u{u_s:g}_dp{dp_over_dx}"
     if body_fitted is None:
@@ -77,6 +77,14 @@ def frozen_vs_ergun(u_s: float, dp_over_dx: int, body_fitted: float | None = Non
 )
 def _ergun_viscous():
     return frozen_vs_ergun(0.01, 8)
+
+
+@quick(
+    "bed-ergun-viscous",
+    "0.5 s of gas instead of 1 s: the same Δp vs Ergun (15 %; −9.7 % measured, −9.9 % at 1 s; ≈ 22 s)",
+)
+def _ergun_viscous_quick():
+    return frozen_vs_ergun(0.01, 8, t_end=0.5)
 
 
 @case(

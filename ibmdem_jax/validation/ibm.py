@@ -27,7 +27,7 @@ from ibmdem_jax.fluid.grid import Grid
 from ..ibm import Geometry, IbmStatic, component_boxes, direct_forcing, particle_volume, solid_fraction
 from ..ibm.volume_fraction import FORCINGS
 from ibmdem_jax.studies.fixed_particle import Channel, initial_states, mean_drag, run_batch, run_history
-from .registry import Metric, bound, case
+from .registry import Metric, bound, case, quick
 
 
 def schiller_naumann(re: float) -> float:
@@ -202,6 +202,11 @@ def _drag300():
     return _drag_case(300, coarse_tolerance=0.25)
 
 
+@quick("ibm-sphere-drag-re300", "d/Δ = 8 only: C_D vs Schiller–Naumann within 25 % (+17 % measured; ≈ 16 s)")
+def _drag300_quick():
+    return {"cd_dp8": Metric(sphere_drag(300, dp_over_dx=8)[0], schiller_naumann(300), 0.25)}
+
+
 # ------------------------------------------------------------------ Stokes arrays
 
 ARRAYS = {"c": (0.064, 0.216), "dp_over_dx": 6}
@@ -333,14 +338,25 @@ def rotating_reference(box: float = 3.0, nu: float = 10.0) -> float:
     "Sphere rotating in quiescent fluid, Re = 0.025, d/Δ = 16: torque vs 8πμa³ω/(1 − (a/b)³) (10 %)",
 )
 def _rotating():
+    return _rotating_at(16)
+
+
+def _rotating_at(dp_over_dx: int):
     box, nu = 3.0, 10.0
-    t, tz, _, _ = rotating_sphere_torque(box=box, nu=nu)
+    t, tz, _, _ = rotating_sphere_torque(dp_over_dx=dp_over_dx, box=box, nu=nu)
     ref = rotating_reference(box, nu)
     late = tz[t >= 0.8 * t[-1]]
     return {
         "torque": Metric(float(late.mean()), ref, 0.10),
         "torque_steady_drift": bound(float(abs(late[-1] - late[0]) / abs(ref)), 0.01),
     }
+
+
+@quick(
+    "ibm-rotating-sphere", "d/Δ = 10: the same torque (10 %) and drift checks (−7.6 % measured, −4.3 % at 16; ≈ 9 s)"
+)
+def _rotating_quick():
+    return _rotating_at(10)
 
 
 # ------------------------------------------------------------------ settling
@@ -392,8 +408,8 @@ def _record_vz(state):
     return state.fluid.t, state.bodies.velocity[0, 2]
 
 
-def _settling_case(ratio: float):
-    t, v, u_sn, _, tau = settling(ratio)
+def _settling_case(ratio: float, dp_over_dx: int = 8):
+    t, v, u_sn, _, tau = settling(ratio, dp_over_dx=dp_over_dx)
     late = t >= t[-1] - tau
     u_rel = u_sn - float(v[late].mean())
     return {"terminal_velocity": Metric(u_rel, u_sn, 0.05), "velocity_steady": bound(float(np.ptp(v[late])), 0.01)}
@@ -406,6 +422,13 @@ def _settling_case(ratio: float):
 )
 def _settle_heavy():
     return _settling_case(10.0)
+
+
+@quick(
+    "ibm-settling-heavy", "d/Δ = 6: the same terminal-velocity (5 %) and steadiness checks (−3.2 % measured; ≈ 12 s)"
+)
+def _settle_heavy_quick():
+    return _settling_case(10.0, dp_over_dx=6)
 
 
 @case(

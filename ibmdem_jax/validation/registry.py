@@ -85,6 +85,8 @@ class Case:
     fn: Callable[[], dict[str, Metric]]
     tier: str = "default"
     reason: str = ""
+    quick: Callable[[], dict[str, Metric]] | None = None  # the quick-size version (``quick``), if any
+    quick_description: str = ""
 
 
 CASES: dict[str, Case] = {}
@@ -175,6 +177,25 @@ def case(name: str, group: str, description: str, tier: str = "default", reason:
     return deco
 
 
+def quick(name: str, description: str):
+    """Decorator registering the quick-size version of the case ``name`` (registered before it): the
+    same code paths on a coarser grid or a shorter run, against the same reference at the tolerance
+    that size reaches (``description`` states both). The test suite (``make test``) runs the quick
+    version; ``ibmdem validate`` the case itself (``--quick``: the quick versions where they exist),
+    and ``make test-long`` runs the full case's test. Quick results are never recorded (the
+    documentation's table holds the full cases)."""
+
+    def deco(fn):
+        if name not in CASES:
+            raise ValueError(f"quick version of {name!r}: no such case (register the case first)")
+        if CASES[name].quick is not None:
+            raise ValueError(f"validation case {name!r}: quick version registered twice")
+        CASES[name] = dataclasses.replace(CASES[name], quick=fn, quick_description=description)
+        return fn
+
+    return deco
+
+
 def default_cases() -> list[str]:
     """The names `ibmdem validate` runs with no arguments: every case of the default tier."""
     return [n for n, c in load_all().items() if c.tier == "default"]
@@ -190,11 +211,15 @@ def load_all() -> dict[str, Case]:
     return CASES
 
 
-def run_case(name: str) -> dict:
-    """Run one case; returns the JSON object of DESIGN §5."""
+def run_case(name: str, quick: bool = False) -> dict:
+    """Run one case (``quick``: its quick-size version where it has one, marked ``"quick": true``);
+    returns the JSON object of DESIGN §5."""
     cases = load_all()
     if name not in cases:
         raise KeyError(f"unknown validation case {name!r}; known: {', '.join(sorted(cases))}")
+    c = cases[name]
+    fast = quick and c.quick is not None
     t0 = time.perf_counter()
-    metrics = cases[name].fn()
-    return _result(name, metrics, time.perf_counter() - t0)
+    metrics = c.quick() if fast and c.quick is not None else c.fn()
+    res = _result(name, metrics, time.perf_counter() - t0)
+    return {**res, "quick": True} if fast else res
