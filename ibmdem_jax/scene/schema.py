@@ -335,7 +335,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
             "adaptive",
             choices=("kajishima", "sharpened", "adaptive"),
             doc="IBM forcing: 'adaptive' (the sharpened weight where the cell Reynolds number |û − u_p|Δ/ν "
-            "is below 1, Kajishima's above: the most accurate at d_p/Δ = 4–8 in every validation case), "
+            "is below 1, Kajishima's above: the most accurate at d_p/Δ = 4–8 in the validation cases, except a "
+            "packed bed below Re_p ≈ 10, where it over-predicts Δp more the finer the grid: use 'kajishima' there), "
             "'kajishima' (the seed's volume-weighted forcing as published; the seed's bed scenes pin it) or "
             "'sharpened' (forcing weight 1 − (1 − α)^8, surface retracted 0.05 Δ: Stokes arrays right, "
             "dense packings at 1 m/s 2–3× too resistive); docs/ibm.md",
