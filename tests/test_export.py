@@ -19,7 +19,7 @@ import pytest
 
 from ibmdem_jax import cli
 from ibmdem_jax.dem import quaternion
-from ibmdem_jax.report import export as ex
+from ibmdem_jax.report import analysis, export as ex
 from ibmdem_jax.scene import runfile as io
 
 DIAG = {k: 0.0 for k in io.DIAGNOSTICS}
@@ -211,7 +211,7 @@ def test_low_faces_follow_the_inlet_ramp_and_profile():
     prof = ex.low_faces(attrs, (4, 2, 3), t=1.0, inlet_velocity=3.0)[2]
     assert np.isclose(prof.mean(), 3.0) and prof[0, 0, 0] < prof[1, 0, 0]
     u = np.ones((3, 2, 2, 2))
-    assert np.allclose(ex.cell_centred_velocity(u, ["periodic", 1.0, 0.0])[2, :, :, 0], 0.5)
+    assert np.allclose(analysis.cell_centre_velocity(u, ["periodic", 1.0, 0.0])[2, :, :, 0], 0.5)
 
 
 PV_SCRIPT = """

@@ -32,7 +32,7 @@ class V3(NamedTuple):
         return V3(a.x * s, a.y * s, a.z * s)
 
     def __rmul__(a, s):  # a def, not `__rmul__ = __mul__`: a NamedTuple body takes no plain assignments
-        return V3(a.x * s, a.y * s, a.z * s)
+        return a * s
 
     def __truediv__(a, s):
         return V3(a.x / s, a.y / s, a.z / s)

@@ -55,6 +55,27 @@ def assemble(lo_rows, q, hi_rows, axis):
     return P
 
 
+def _face_coordinate(shape, a: int) -> np.ndarray:
+    """The normalised cell-centre coordinate s in (0, 1) along axis a, shaped to broadcast."""
+    s = (np.arange(shape[a]) + 0.5) / shape[a]
+    return s.reshape([-1 if b == a else 1 for b in range(len(shape))])
+
+
+def inlet_shape(shape, axis: int, periodic, profile: str) -> np.ndarray:
+    """The inlet's velocity over its face cells per unit inlet velocity (host numpy; the cell shape
+    with the inlet axis of size 1): 1 for ``uniform`` (and ``jet``'s background); for ``parabolic``
+    the product of 6 s (1 - s) over the non-periodic transverse axes, rescaled to a discrete mean of
+    exactly 1 (flux = U_in * area). ``periodic[a]``: whether axis a is periodic. Also what
+    ``report.export`` reconstructs a run file's inlet face from."""
+    prof = np.ones([1 if a == axis else n for a, n in enumerate(shape)])
+    for a in range(len(shape)):
+        if a != axis and profile == "parabolic" and not periodic[a]:
+            s = _face_coordinate(shape, a)
+            shape_a = s * (1.0 - s)
+            prof = prof * shape_a / shape_a.mean()  # discrete mean exactly 1 (flux = U_in * area)
+    return prof
+
+
 def inlet_profile(static: FluidStatic, params: FluidParams, dtype) -> jnp.ndarray:
     """Normal velocity on the inlet face, shape = cell shape with the inlet axis of size 1.
 
@@ -64,21 +85,14 @@ def inlet_profile(static: FluidStatic, params: FluidParams, dtype) -> jnp.ndarra
     every transverse axis, inlet_velocity outside.
     """
     g = static.grid
-    ax = static.inlet_axis
+    ax = cast(int, static.inlet_axis)  # called for a static with an inlet
     shape = [1 if a == ax else n for a, n in enumerate(g.shape)]
-    prof = np.ones(shape)
+    periodic = [static.periodic(a) for a in range(g.ndim)]
+    prof = inlet_shape(g.shape, ax, periodic, static.inlet_profile)
     inside = np.ones(shape, bool)
     for a in range(g.ndim):
-        if a == ax:
-            continue
-        s = (np.arange(g.shape[a]) + 0.5) / g.shape[a]
-        bshape = [1] * g.ndim
-        bshape[a] = -1
-        s = s.reshape(bshape)
-        if static.inlet_profile == "parabolic" and not static.periodic(a):
-            shape_a = s * (1.0 - s)
-            prof = prof * shape_a / shape_a.mean()  # discrete mean exactly 1 (flux = U_in * area)
-        inside = inside & (np.abs(s - 0.5) < 0.5 * static.jet_width)
+        if a != ax:
+            inside = inside & (np.abs(_face_coordinate(g.shape, a) - 0.5) < 0.5 * static.jet_width)
     u_in = params.inlet_velocity.astype(dtype)
     if static.inlet_profile == "jet":
         return jnp.where(jnp.asarray(inside), params.jet_velocity.astype(dtype), u_in) * jnp.ones(shape, dtype)

@@ -157,19 +157,19 @@ def fluid_torque_power(fluid_torque, angular_velocity):
 def cell_centre_velocity(u_faces, low_face=(0.0, 0.0, 0.0)):
     """Cell-centre gas velocity (3, nx, ny, nz) from the run file's staggered face velocities
     (``/fields/velocity``: component d stored at the high face of each cell), averaging each cell's
-    two faces; ``low_face[d]``: the velocity on the domain's low boundary face of axis d (0 at a wall,
-    u_s at the inlet)."""
+    two faces; ``low_face[d]``: the normal velocity on the domain's low boundary face of axis d — a
+    value broadcastable to the face layer (0 at a wall, u_s or the inlet's profile at the inlet) or
+    ``"periodic"`` (the wrapped last face)."""
     u = np.asarray(u_faces, float)
     out = np.empty_like(u)
     for d in range(3):
-        low = np.concatenate(
-            [
-                np.full_like(np.take(u[d], [0], axis=d), low_face[d]),
-                np.take(u[d], np.arange(u.shape[d + 1] - 1), axis=d),
-            ],
-            axis=d,
-        )
-        out[d] = 0.5 * (u[d] + low)
+        ud, n = u[d], u.shape[d + 1]
+        if isinstance(low_face[d], str) and low_face[d] == "periodic":
+            below = np.roll(ud, 1, axis=d)
+        else:
+            layer = np.broadcast_to(low_face[d], np.take(ud, [0], axis=d).shape)
+            below = np.concatenate([layer, np.take(ud, np.arange(n - 1), axis=d)], axis=d)
+        out[d] = 0.5 * (ud + below)
     return out
 
 

@@ -68,6 +68,10 @@ import xml.etree.ElementTree as ET
 import h5py
 import numpy as np
 
+from ibmdem_jax.fluid.boundaries import inlet_shape
+from ibmdem_jax.report.analysis import cell_centre_velocity
+from ibmdem_jax.report.packing_view import rotation_matrices
+
 SHAPE_INDEX = {"sphere": 0, "cylinder": 1}
 _GAS_NAMES = {"velocity": "gas_velocity", "pressure": "pressure", "solid_fraction": "solid_fraction"}
 
@@ -144,37 +148,17 @@ def _particle_shape(text) -> dict | None:
 
 
 def body_z_axis(q) -> np.ndarray:
-    """R(q) e_z, the body z axis in the lab frame, of unit quaternions ``q`` (..., 4) = (w, x, y, z),
+    """R(q) e_z, the body z axis in the lab frame, of unit quaternions ``q`` (N, 4) = (w, x, y, z),
     body → lab: the third column of the rotation matrix."""
-    q = np.asarray(q, np.float64)
-    w, x, y, z = (q[..., i] for i in range(4))
-    return np.stack([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)], -1)
-
-
-def cell_centred_velocity(u, low) -> np.ndarray:
-    """Cell-centre gas velocity (3, nx, ny, nz) from the staggered face velocities ``u`` of the run
-    file (component d on the high face of each cell along d): the mean of each cell's two faces.
-    ``low[d]``: the normal velocity on the low boundary face of axis d — ``"periodic"`` (the wrapped
-    last face), or a value broadcastable to the face layer (0 at a wall, the inlet profile)."""
-    u = np.asarray(u, np.float64)
-    out = np.empty_like(u)
-    for d in range(3):
-        ud, n = u[d], u.shape[d + 1]
-        if isinstance(low[d], str) and low[d] == "periodic":
-            below = np.roll(ud, 1, axis=d)
-        else:
-            layer = np.broadcast_to(low[d], np.take(ud, [0], axis=d).shape)
-            below = np.concatenate([layer, np.take(ud, np.arange(n - 1), axis=d)], axis=d)
-        out[d] = 0.5 * (ud + below)
-    return out
+    return rotation_matrices(q)[:, :, 2]
 
 
 def low_faces(attrs, shape, t: float, inlet_velocity: float | None = None) -> list:
     """The normal gas velocity on the low boundary face of each axis at gas time ``t``, from a coupled
     run file's root attributes (``coupled_faces``, ``coupled_inlet_velocity``, ``coupled_inlet_ramp``
     and the scene's inlet profile): ``"periodic"``, 0 (wall, slip), or the inlet's u_s · min(t / ramp,
-    1) · profile (uniform, or parabolic over the non-periodic transverse axes with mean 1, as the
-    gas solver's ``inlet_profile``). ``inlet_velocity``: a sweep member's u_s."""
+    1) · profile (the gas solver's own ``fluid.boundaries.inlet_shape``). ``inlet_velocity``: a sweep
+    member's u_s."""
     faces = dict(kv.split("=", 1) for kv in str(attrs.get("coupled_faces", "")).split())
     kinds = [(faces.get(f"{a}-", "wall"), faces.get(f"{a}+", "wall")) for a in "xyz"]
     u_s = float(attrs.get("coupled_inlet_velocity", 0.0)) if inlet_velocity is None else float(inlet_velocity)
@@ -186,17 +170,13 @@ def low_faces(attrs, shape, t: float, inlet_velocity: float | None = None) -> li
         profile = next((s.get("profile", "uniform") for s in spec if isinstance(s, dict) and s.get("kind") == "inlet"))
     except (tomllib.TOMLDecodeError, StopIteration, AttributeError):
         pass
+    periodic = [lo == "periodic" for lo, _ in kinds]
     low: list = []  # per axis: "periodic", 0.0 (a wall) or the inlet profile (array)
     for d, (lo, _) in enumerate(kinds):
         if lo == "periodic":
             low.append("periodic")
         elif lo == "inlet":
-            prof = np.ones([1 if a == d else n for a, n in enumerate(shape)])
-            for a in range(3):
-                if a != d and profile == "parabolic" and kinds[a][0] != "periodic":
-                    s = ((np.arange(shape[a]) + 0.5) / shape[a]).reshape([-1 if b == a else 1 for b in range(3)])
-                    prof = prof * s * (1 - s) / np.mean(s * (1 - s))
-            low.append(u_s * ramp * prof)
+            low.append(u_s * ramp * inlet_shape(shape, d, periodic, profile))
         else:
             low.append(0.0)
     return low
@@ -274,7 +254,7 @@ def _write_gas(f, s, lead) -> None:
         for j in range(S):
             at = (m, j) if lead else (j,)
             low = low_faces(f.attrs, (nx, ny, nz), float(fl["time"][at]), u_s)
-            uc = cell_centred_velocity(fl["velocity"][at], low)
+            uc = cell_centre_velocity(fl["velocity"][at], low)
             out["velocity"][at] = np.transpose(uc, (3, 2, 1, 0))
             out["pressure"][at] = np.transpose(fl["pressure"][at])
             out["solid_fraction"][at] = np.transpose(fl["solid_fraction"][at])

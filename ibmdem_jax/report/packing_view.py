@@ -7,8 +7,9 @@ from __future__ import annotations
 import numpy as np
 
 
-def _rotation_matrices(q: np.ndarray) -> np.ndarray:
-    w, x, y, z = q.T
+def rotation_matrices(q: np.ndarray) -> np.ndarray:
+    """R(q) (N, 3, 3), body → lab, of unit quaternions q (N, 4) = (w, x, y, z) (host numpy)."""
+    w, x, y, z = np.asarray(q, np.float64).T
     return np.stack(
         [
             np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
@@ -52,7 +53,7 @@ def plot_packing(ax, pos, quat, diameter, length, kind, axes=(0, 2), colour_by=N
     (per body, as given); returns the PolyCollection."""
     from matplotlib.collections import PolyCollection
 
-    Rs = _rotation_matrices(quat)
+    Rs = rotation_matrices(quat)
     if kind == "sphere":
         t = np.linspace(0, 2 * np.pi, 40)
         polys = [

@@ -218,8 +218,7 @@ def run_case(name: str, quick: bool = False) -> dict:
     if name not in cases:
         raise KeyError(f"unknown validation case {name!r}; known: {', '.join(sorted(cases))}")
     c = cases[name]
-    fast = quick and c.quick is not None
+    fn = c.quick if quick and c.quick is not None else c.fn
     t0 = time.perf_counter()
-    metrics = c.quick() if fast and c.quick is not None else c.fn()
-    res = _result(name, metrics, time.perf_counter() - t0)
-    return {**res, "quick": True} if fast else res
+    res = _result(name, fn(), time.perf_counter() - t0)
+    return {**res, "quick": True} if fn is not c.fn else res

@@ -65,13 +65,13 @@ def make_twin_targets(cfg: Config, log, progress: bool = False) -> dict:
             done[key] = (ev, ev.observations(truth, names))
         ev, obs = done[key]
         v = obs[t["observable"]]
-        t["value"] = float(v.mean())
-        t["twin_stderr"] = float(v.std(ddof=1) / np.sqrt(len(v))) if len(v) > 1 else float("nan")
-        out[t["name"]] = (t["value"], t["twin_stderr"], ev.simulations)
+        value = float(v.mean())
+        stderr = float(v.std(ddof=1) / np.sqrt(len(v))) if len(v) > 1 else float("nan")
+        t["value"], t["twin_stderr"] = value, stderr
+        out[t["name"]] = (value, stderr, ev.simulations)
         scale, unit = UNIT.get(t["observable"], (1e3, "mm"))
-        # mypy keeps t["value"] narrowed to None (the `continue` above) across the float assigned to it
         log(
-            f"twin target {t['name']}: {t['value'] * scale:.3f} ± {t['twin_stderr'] * scale:.3f} {unit} "  # type: ignore[operator]
+            f"twin target {t['name']}: {value * scale:.3f} ± {stderr * scale:.3f} {unit} "
             f"({tw['seeds']} replicas at the truth)"
         )
     return out
